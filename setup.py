@@ -1,0 +1,48 @@
+"""ament_python package umvic_ros.
+
+On a robot PC (ROS 2 Jazzy from apt): rosdep install --from-paths src -y && colcon build, then
+``ros2 run umvic_ros <script>``. Dependencies are declared in package.xml (rosdep keys); they are
+deliberately not install_requires, so colcon never tries to pip-install ROS packages. The pip
+route (`make venv`) installs them from requirements.txt instead.
+"""
+
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = "umvic_ros"
+
+data_files = [
+    ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
+    ("share/" + package_name, ["package.xml"]),
+    ("share/" + package_name + "/urdf", glob("urdf/*.urdf")),
+    ("share/" + package_name + "/config", glob("config/*.yaml")),
+]
+for sub in ("worlds", "experiments"):
+    files = glob(f"config/{sub}/*.yaml")
+    if files:
+        data_files.append((f"share/{package_name}/config/{sub}", files))
+
+setup(
+    name=package_name,
+    version="0.1.0",
+    packages=find_packages(exclude=["test", "test.*"]),
+    data_files=data_files,
+    install_requires=["setuptools"],
+    extras_require={
+        # pip route only; on a robot PC these come from package.xml / rosdep
+        "core": ["numpy", "PyYAML", "pin"],
+        "sim": ["mujoco"],
+        "bags": ["rosbags", "matplotlib"],
+    },
+    zip_safe=False,
+    maintainer="umvic_ros maintainers",
+    maintainer_email="umvic-ros@example.com",
+    description="UMVIC power-shaping tracking and variable impedance control for series-elastic arms",
+    license="BSD-3-Clause",
+    tests_require=["pytest"],
+    entry_points={
+        "console_scripts": [
+        ],
+    },
+)

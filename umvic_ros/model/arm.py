@@ -1,0 +1,168 @@
+"""The arm's rigid-body model from the URDF (pinocchio), plus its SEA parameters.
+
+UMVIC needs only the gravity torque g(q) and its time derivatives along the reference,
+paper eqs. (9), (32), (33):
+
+    th_d   = q_d   + K^-1 g(q_d)
+    th_d'  = q_d'  + K^-1 d/dt g(q_d)      d/dt g   = G q'
+    th_d'' = q_d'' + K^-1 d2/dt2 g(q_d)    d2/dt2 g = G q'' + (d/dt G) q'
+
+with G = dg/dq. M(q) and C(q, q') are here too, for baselines, for logging V (eq. 13) and for
+tests; the UMVIC law itself must not call them.
+
+Sign convention (pinocchio's): ``M q'' + C q' + g(q) = tau``, so g is the torque gravity
+exerts *against* the joints, i.e. the torque needed to hold the arm still. At q = 0 (arm
+stretched out horizontally) g_s1 = -52.88 Nm.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from umvic_ros.model.sea import DescriptionError, SeaParameters
+from umvic_ros.paths import config_path, urdf_path
+
+#: Step of the directional central difference used for (d/dt G) q' (rad along a unit vector).
+#: Truncation error ~ h^2/6 |d^4 g| ~ 1e-9 relative; round-off ~ eps/h ~ 1e-12.
+DG_STEP = 1e-4
+
+
+class ArmModel:
+    """Pinocchio model of the arm's actuated joints, with the matching SEA parameters.
+
+    All methods take and return numpy float arrays in ``joint_names`` order (the URDF's
+    tree order, which for the Baxter arm is left_s0 .. left_w2). Returned arrays are fresh
+    copies unless stated otherwise.
+    """
+
+    def __init__(
+        self,
+        urdf: str | Path | None = None,
+        sea: SeaParameters | str | Path | None = None,
+        *,
+        urdf_string: str | None = None,
+        tip_frame: str = "left_hand",
+    ) -> None:
+        if urdf_string is not None:
+            self.model = pin.buildModelFromXML(urdf_string)
+            self.urdf_path = None
+        else:
+            self.urdf_path = Path(urdf) if urdf is not None else urdf_path()
+            self.model = pin.buildModelFromUrdf(str(self.urdf_path))
+        self.data = self.model.createData()
+        self._dg_data = self.model.createData()
+        self.n = self.model.nv
+        if self.model.nq != self.n:
+            raise DescriptionError("only revolute/prismatic (nq == nv) joints are supported")
+        self.joint_names = tuple(self.model.names[i] for i in range(1, self.model.njoints))
+        if not isinstance(sea, SeaParameters):
+            sea = SeaParameters.from_yaml(sea if sea is not None else config_path("sea_arm.yaml"), self.joint_names)
+        elif sea.joint_names != self.joint_names:
+            sea = _reorder(sea, self.joint_names)
+        self.sea = sea
+        self.q_min = self.model.lowerPositionLimit.copy()
+        self.q_max = self.model.upperPositionLimit.copy()
+        self.dq_max = self.model.velocityLimit.copy()
+        effort = self.model.effortLimit.copy()
+        if not np.allclose(effort, sea.tau_max, rtol=0, atol=1e-12):
+            raise DescriptionError(
+                f"URDF effort limits {effort.tolist()} differ from SEA tau_max {sea.tau_max.tolist()}"
+            )
+        self.tip_frame = tip_frame
+        self.tip_frame_id = self.frame_id(tip_frame) if tip_frame else None
+
+    # ---------------------------------------------------------------- frames
+    def frame_id(self, name: str) -> int:
+        """Id of a body frame (Baxter names a fixed joint and a link both ``left_hand``)."""
+        if self.model.existFrame(name, pin.FrameType.BODY):
+            return self.model.getFrameId(name, pin.FrameType.BODY)
+        if self.model.existFrame(name):
+            return self.model.getFrameId(name)
+        raise DescriptionError(f"no frame named {name!r} in the URDF")
+
+    def frame_pose(self, q: np.ndarray, frame: str | int | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Position (3,) and rotation (3, 3) of a frame in the URDF root (``base``)."""
+        fid = self.tip_frame_id if frame is None else (frame if isinstance(frame, int) else self.frame_id(frame))
+        pin.forwardKinematics(self.model, self.data, q)
+        oMf = pin.updateFramePlacement(self.model, self.data, fid)
+        return oMf.translation.copy(), oMf.rotation.copy()
+
+    def frame_jacobian(self, q: np.ndarray, frame: str | int | None = None) -> np.ndarray:
+        """6 x n Jacobian [linear; angular] of a frame's origin, in world-aligned axes."""
+        fid = self.tip_frame_id if frame is None else (frame if isinstance(frame, int) else self.frame_id(frame))
+        return pin.computeFrameJacobian(self.model, self.data, q, fid, pin.LOCAL_WORLD_ALIGNED).copy()
+
+    # --------------------------------------------------------------- gravity
+    def gravity(self, q: np.ndarray) -> np.ndarray:
+        """g(q) (paper's tau_g), n-vector."""
+        return pin.computeGeneralizedGravity(self.model, self.data, q).copy()
+
+    def gravity_jacobian(self, q: np.ndarray) -> np.ndarray:
+        """G(q) = dg/dq, n x n (symmetric for a conservative field)."""
+        return pin.computeGeneralizedGravityDerivatives(self.model, self.data, q).copy()
+
+    def _dG_along(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
+        """(d/dt G(q(t))) q' = sum_k dG/dq_k q'_k q', by a directional central difference of G."""
+        s = float(np.linalg.norm(dq))
+        if s == 0.0:
+            return np.zeros(self.n)
+        u = dq / s
+        h = DG_STEP
+        d = self._dg_data
+        Gp = pin.computeGeneralizedGravityDerivatives(self.model, d, q + h * u).copy()
+        Gm = pin.computeGeneralizedGravityDerivatives(self.model, d, q - h * u)
+        return (s * s / (2.0 * h)) * ((Gp - Gm) @ u)
+
+    def gravity_rates(
+        self, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """g, d/dt g and d2/dt2 g along a path with derivatives (q, q', q'').
+
+        d/dt g = G q',  d2/dt2 g = G q'' + (d/dt G) q'  (used in paper eqs. 32, 33).
+        """
+        g = pin.computeGeneralizedGravity(self.model, self.data, q).copy()
+        G = pin.computeGeneralizedGravityDerivatives(self.model, self.data, q)
+        g_dot = G @ dq
+        g_ddot = G @ ddq + self._dG_along(q, dq)
+        return g, g_dot, g_ddot
+
+    def potential_energy(self, q: np.ndarray) -> float:
+        """Gravitational potential energy (its gradient is g(q))."""
+        return float(pin.computePotentialEnergy(self.model, self.data, q))
+
+    # ------------------------------------------ full model (not for UMVIC)
+    def mass_matrix(self, q: np.ndarray) -> np.ndarray:
+        """M(q), symmetric n x n. For baselines, V logging and tests only."""
+        M = pin.crba(self.model, self.data, q)
+        return np.triu(M) + np.triu(M, 1).T
+
+    def coriolis_matrix(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
+        """C(q, q') from Christoffel symbols (M' - 2C skew-symmetric). Baselines/tests only."""
+        return pin.computeCoriolisMatrix(self.model, self.data, q, dq).copy()
+
+    def inverse_dynamics(self, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray) -> np.ndarray:
+        """M(q) q'' + C(q, q') q' + g(q) (RNEA). Baselines/tests only."""
+        return pin.rnea(self.model, self.data, q, dq, ddq).copy()
+
+    def kinetic_energy(self, q: np.ndarray, dq: np.ndarray) -> float:
+        """0.5 q'^T M(q) q'."""
+        return float(pin.computeKineticEnergy(self.model, self.data, q, dq))
+
+
+def _reorder(sea: SeaParameters, names: tuple[str, ...]) -> SeaParameters:
+    missing = [j for j in names if j not in sea.joint_names]
+    if missing:
+        raise DescriptionError(f"SEA parameters lack joints {missing}")
+    idx = [sea.joint_names.index(j) for j in names]
+    return SeaParameters(
+        joint_names=names,
+        K=sea.K[idx],
+        D=sea.D[idx],
+        J=sea.J[idx],
+        tau_max=sea.tau_max[idx],
+        link_viscous=sea.link_viscous[idx],
+        link_coulomb=sea.link_coulomb[idx],
+    )
