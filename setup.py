@@ -43,6 +43,11 @@ setup(
     tests_require=["pytest"],
     entry_points={
         "console_scripts": [
+            "umvic_controller = umvic_ros.nodes.controller_node:main",
+            "sea_arm_sim = umvic_ros.nodes.sim_node:main",
+            "umvic_experiment = umvic_ros.experiments.cli:main",
+            "umvic_plot = umvic_ros.plots.cli:main",
+            "umvic_bench = umvic_ros.bench.cli:main",
         ],
     },
 )

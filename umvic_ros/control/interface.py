@@ -1,0 +1,130 @@
+"""The one interface every controller implements (UMVIC and the comparison baselines).
+
+A controller is a plain object, callable in a unit test with numpy arrays:
+
+    ctrl = make_controller("umvic", model, params)      # params: the YAML mapping
+    ctrl.reset(t0, state)                               # start from the measured pose
+    out = ctrl.step(t, state, ref)                      # ref = trajectory.sample(t)
+    out.tau                                             # motor torque, as computed (no clamp)
+    out.record                                          # every intermediate signal, by name
+
+Nothing here imports rclpy or mujoco. A node converts messages into ``MeasuredState`` and
+``Reference``, keeps time and calls ``step``; clamping to the actuator limits, rate limiting
+and the safe behaviour on bad input live outside the law (so that "the law's output before
+any clamp" can be logged and compared).
+
+Array conventions: 1-D float64 arrays of length n in the model's joint order
+(``ArmModel.joint_names``). ``step`` may return views of preallocated buffers that the next
+call overwrites: copy what you keep.
+"""
+
+from __future__ import annotations
+
+import abc
+from dataclasses import dataclass, field
+from typing import Callable, Mapping
+
+import numpy as np
+
+
+@dataclass
+class MeasuredState:
+    """What the robot measures at one instant.
+
+    q, dq:          link position and velocity (rad, rad/s)
+    theta, dtheta:  motor position and velocity, referred to the link side through the gear
+                    (the paper's th, th'); on Baxter th is reconstructed as q + tau_s / K
+    wrench:         optional (6,) external force (N) and torque (Nm) at the hand, in ``base``
+                    axes, as sensed (estimate); None when not available
+    """
+
+    q: np.ndarray
+    dq: np.ndarray
+    theta: np.ndarray
+    dtheta: np.ndarray
+    wrench: np.ndarray | None = None
+
+
+@dataclass
+class Reference:
+    """The link reference q_d(t) and its time derivatives up to order 4.
+
+    UMVIC uses q, dq, ddq (and the trajectory's smoothness for th_d''); ESP needs d3q and
+    d4q. Derivatives a trajectory does not provide are zeros, never missing.
+    """
+
+    q: np.ndarray
+    dq: np.ndarray
+    ddq: np.ndarray
+    d3q: np.ndarray
+    d4q: np.ndarray
+
+
+@dataclass
+class ControlOutput:
+    """Result of one ``step``.
+
+    tau:    motor torque command (Nm) exactly as the law computed it, before any clamp.
+    record: name -> value for every intermediate signal (arrays of length n or floats),
+            e.g. ``theta_d``, ``dtheta_d``, ``ddtheta_d``, ``theta_E``, ``q_E``, ``q_ES``,
+            ``tau_md``, ``tau_pss``, ``p_ss``, ``p_sse``, ``p_sl``, ``E_psi``, ``V``,
+            the gains ``K_PM``, ``K_DM``, ``K_PJ``, ``K_DJ`` and flags / counters.
+            Keys are stable for a given controller and mode, so a logger can preallocate.
+    """
+
+    tau: np.ndarray
+    record: dict[str, np.ndarray | float] = field(default_factory=dict)
+
+
+class Controller(abc.ABC):
+    """Base class of all controllers. Construct from (model, params mapping)."""
+
+    #: registry name, e.g. "umvic", "motor_pd", "umvic_full_model", "esp"
+    name: str = ""
+
+    @abc.abstractmethod
+    def reset(self, t: float, state: MeasuredState) -> None:
+        """Start (or restart) at time t from the measured state: internal states (E_psi,
+        filters, gain ramps) are initialised and gains ramp in from the measured pose."""
+
+    @abc.abstractmethod
+    def step(self, t: float, state: MeasuredState, ref: Reference) -> ControlOutput:
+        """One control step at time t (s). Returns the unclamped motor torque and the record."""
+
+    def set_gain_targets(self, targets: Mapping[str, np.ndarray], t: float | None = None) -> None:
+        """Ask for new gains (e.g. ``{"K_PJ": array}`` from the contact trigger). Decreases may
+        apply at once; increases ramp, per the controller's gain rules. Controllers without
+        such gains raise ``KeyError`` naming the gain."""
+        raise KeyError(f"{self.name} has no adjustable gains {sorted(targets)}")
+
+
+ControllerFactory = Callable[..., Controller]
+_REGISTRY: dict[str, ControllerFactory] = {}
+
+
+def register(name: str) -> Callable[[ControllerFactory], ControllerFactory]:
+    """Class decorator: make a controller constructible by name."""
+
+    def deco(cls: ControllerFactory) -> ControllerFactory:
+        _REGISTRY[name] = cls
+        return cls
+
+    return deco
+
+
+def make_controller(name: str, model, params: Mapping | None = None) -> Controller:
+    """Construct a registered controller from the model and its parameter mapping."""
+    # import the implementations so that they register themselves
+    from umvic_ros.control import _implementations  # noqa: F401
+
+    try:
+        factory = _REGISTRY[name]
+    except KeyError:
+        raise ValueError(f"unknown controller {name!r}; known: {sorted(_REGISTRY)}") from None
+    return factory(model, params or {})
+
+
+def controller_names() -> list[str]:
+    from umvic_ros.control import _implementations  # noqa: F401
+
+    return sorted(_REGISTRY)
