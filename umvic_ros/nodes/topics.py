@@ -1,0 +1,186 @@
+"""The topics of the umvic_ros nodes: names, message types and QoS, in one place.
+
+Everyone who publishes, subscribes or records imports these (CONTRACTS section 4); nobody
+restates a name. The module itself needs neither rclpy nor any message package: names, type
+names and QoS are plain data, so a rosbags-based recorder can use them too.
+``qos_profile(spec, mode)`` and ``msg_class(spec)`` import rclpy / the message package lazily.
+
+Names are relative (remappable with ``--ros-args -r joint_states:=/robot/joint_states``);
+``~/`` names are private to the controller node: with the default node name
+``umvic_controller`` in the root namespace they resolve to ``/umvic_controller/<name>``.
+
+Modes (the ``mode`` argument, the sim node's ``mode`` parameter and the controller's
+``loop.mode`` family):
+
+* ``lockstep``: every topic RELIABLE, KEEP_LAST with depth ``LOCKSTEP_DEPTH``. In lockstep at
+  most one state and one command are in flight, so nothing is ever dropped.
+* ``realtime``: the 2 kHz streams (states, wrench, commands, signals) BEST_EFFORT with a short
+  queue (a late sample is worth less than the next one); low-rate topics stay RELIABLE.
+
+Signal messages (``~/...``, published by the controller once per control step, stamped with
+the stamp of the state the step used) use standard messages only:
+
+* ``~/q_d``, ``~/theta_d`` (sensor_msgs/JointState, names = the ``joints`` parameter):
+  position, velocity, effort = the signal and its first two time derivatives
+  (q_d, q_d', q_d''; th_d, th_d', th_d'' of eqs. 9, 32, 33).
+* ``~/tau_pss`` (JointState): effort = tau_PSS (eq. 16), position = the per-joint bound p_d,
+  velocity = th_e' (the PSS divisor).
+* The "named vector" convention for everything that is not one value per joint: a
+  sensor_msgs/JointState whose ``name[i]`` labels ``position[i]``; ``velocity`` and ``effort``
+  carry what the topic's table below says (zeros when unused, never empty: see SERIALIZATION).
+  ``~/gains``: names ``<joint>/<gain>`` for gain in K_PM, K_DM, K_PJ, K_DJ; position = the gain
+  in use, velocity = its rate of change (the K' of eq. 38), effort = its target.
+  ``~/energy``, ``~/contact``, ``~/timing``: names listed in ``ENERGY_NAMES``,
+  ``CONTACT_NAMES``, ``TIMING_NAMES``; position = value; velocity, effort = 0.
+
+SERIALIZATION: rclpy's serialize_message of a message with an EMPTY float64 sequence carries
+trailing padding that the rosbags reader rejects, so publishers here always fill every float
+array (position, velocity, effort of a JointState, data of a Float64MultiArray).
+"""
+
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass
+
+LOCKSTEP = "lockstep"
+REALTIME = "realtime"
+MODES = (LOCKSTEP, REALTIME)
+
+#: queue depth of every topic in lockstep (far more than can be in flight)
+LOCKSTEP_DEPTH = 1000
+#: queue depth of the best-effort streams in realtime
+REALTIME_DEPTH = 10
+
+
+@dataclass(frozen=True)
+class TopicSpec:
+    """One topic. ``type_name`` is the ROS interface name ("pkg/msg/Type", as rosbags wants).
+
+    ``stream``: a per-step (2 kHz) stream, best effort in realtime. ``latched``: transient-local
+    durability (late joiners get the last ``depth`` samples), used for events.
+    """
+
+    name: str
+    type_name: str
+    publisher: str
+    stream: bool = True
+    latched: bool = False
+    depth: int = REALTIME_DEPTH
+    doc: str = ""
+
+    @property
+    def private(self) -> bool:
+        return self.name.startswith("~/")
+
+    def resolved(self, controller_node: str = "umvic_controller", namespace: str = "/") -> str:
+        """Absolute name, for recorders: ``~/x`` -> ``/<ns>/<controller_node>/x``."""
+        ns = namespace.rstrip("/")
+        if self.name.startswith("/"):
+            return self.name
+        if self.private:
+            return f"{ns}/{controller_node}/{self.name[2:]}"
+        return f"{ns}/{self.name}"
+
+
+JOINT_STATE = "sensor_msgs/msg/JointState"
+FLOAT64_ARRAY = "std_msgs/msg/Float64MultiArray"
+
+# ------------------------------------------------------------------ sim -> controller
+JOINT_STATES = TopicSpec("joint_states", JOINT_STATE, "sim",
+                         doc="link q (position), q' (velocity); effort = spring torque K (th - q)")
+MOTOR_STATES = TopicSpec("motor_states", JOINT_STATE, "sim",
+                         doc="motor th (position), th' (velocity); effort = applied motor torque")
+WRENCH = TopicSpec("wrench", "geometry_msgs/msg/WrenchStamped", "sim",
+                   doc="sensed hand wrench (force N, torque Nm) in base axes, frame_id 'base'")
+CLOCK = TopicSpec("/clock", "rosgraph_msgs/msg/Clock", "sim", doc="sim time")
+SIM_EVENTS = TopicSpec("sim/events", "std_msgs/msg/String", "sim", stream=False, latched=True, depth=100,
+                       doc="JSON of SeaArmSim.events() whenever it changes")
+SIM_TRUTH = TopicSpec("sim/truth", FLOAT64_ARRAY, "sim",
+                      doc="evaluation signals; layout in umvic_ros.nodes.sim_node (TRUTH_LAYOUT)")
+
+# ----------------------------------------------------------- anyone -> controller
+REFERENCE = TopicSpec("reference", "trajectory_msgs/msg/JointTrajectory", "user", stream=False, depth=10,
+                      doc="optional reference trajectory, replaces the parameter trajectory")
+
+# ------------------------------------------------------------------ controller -> robot
+TORQUE_COMMAND = TopicSpec("torque_command", FLOAT64_ARRAY, "controller",
+                           doc="motor torques (Nm) in the order of the `joints` parameter")
+TORQUE_COMMAND_STAMPED = TopicSpec("torque_command_stamped", JOINT_STATE, "controller",
+                                   doc="effort = the same torques; header.stamp = stamp of the state used; "
+                                       "position = q, velocity = q' of that state")
+
+# ------------------------------------------------------------------ controller signals
+SIG_Q_D = TopicSpec("~/q_d", JOINT_STATE, "controller", doc="q_d, q_d', q_d''")
+SIG_THETA_D = TopicSpec("~/theta_d", JOINT_STATE, "controller", doc="th_d, th_d', th_d''")
+SIG_TAU_PSS = TopicSpec("~/tau_pss", JOINT_STATE, "controller", doc="effort tau_PSS, position p_d, velocity th_e'")
+SIG_GAINS = TopicSpec("~/gains", JOINT_STATE, "controller", doc="<joint>/<gain>: position value, velocity rate, effort target")
+SIG_ENERGY = TopicSpec("~/energy", JOINT_STATE, "controller", doc="named vector ENERGY_NAMES")
+SIG_CONTACT = TopicSpec("~/contact", JOINT_STATE, "controller", doc="named vector CONTACT_NAMES")
+SIG_TIMING = TopicSpec("~/timing", JOINT_STATE, "controller", doc="named vector TIMING_NAMES")
+
+DIAGNOSTICS = TopicSpec("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", "controller, sim", stream=False,
+                        depth=10, doc="a few Hz; counts of rejected inputs, trigger window, loop stats")
+
+GAIN_NAMES = ("K_PM", "K_DM", "K_PJ", "K_DJ")
+#: ~/energy: V (eq. 13, when the law provides it; NaN-free: 0 if not), E_psi (the virtual store),
+#: p_ss (17), p_sse (38), p_sl (41), delivered = cumulative fraction of p_sse delivered by tau_PSS,
+#: store_clamps = count of energy-store clamps
+ENERGY_NAMES = ("V", "E_psi", "p_ss", "p_sse", "p_sl", "pss_delivered_frac", "store_clamps")
+#: ~/contact: active (0/1), force_norm = |mean force over the window| (N), force_threshold (N),
+#: restore_threshold (N), window_samples, window_s (at the measured wrench rate), events (count)
+CONTACT_NAMES = ("active", "force_norm", "force_threshold", "restore_threshold", "window_samples",
+                 "window_s", "events")
+#: ~/timing (s unless stated): period = time since the previous step (wall), compute = time the
+#: step took, state_age = wall now - receive time of the state used, stamp_age = ROS now - state
+#: stamp, missed = missed deadlines so far (count), steps (count), mode_code (0 normal, 1 hold,
+#: 2 terminal, 3 shadow, 4 held by service)
+TIMING_NAMES = ("period", "compute", "state_age", "stamp_age", "missed", "steps", "mode_code")
+
+SIM_TOPICS = (JOINT_STATES, MOTOR_STATES, WRENCH, CLOCK, SIM_EVENTS, SIM_TRUTH)
+CONTROLLER_OUTPUTS = (TORQUE_COMMAND, TORQUE_COMMAND_STAMPED)
+CONTROLLER_SIGNALS = (SIG_Q_D, SIG_THETA_D, SIG_TAU_PSS, SIG_GAINS, SIG_ENERGY, SIG_CONTACT, SIG_TIMING)
+ALL_TOPICS = SIM_TOPICS + (REFERENCE,) + CONTROLLER_OUTPUTS + CONTROLLER_SIGNALS + (DIAGNOSTICS,)
+
+SERVICES = {  # std_srvs/srv/Trigger, private to the controller node
+    "~/hold": "hold the current pose (torque g(q) at the measured q, gains out) until ~/resume",
+    "~/resume": "leave hold: restart from the measured pose with gains ramping in",
+    "~/reset_trigger": "clear the contact trigger; K_PJ ramps back to nominal",
+    "~/tare_wrench": "take the current window mean as the wrench offset",
+}
+
+
+def qos_fields(spec: TopicSpec, mode: str) -> dict:
+    """The QoS of ``spec`` in ``mode`` as plain values (for rosbags' offered_qos_profiles)."""
+    if mode not in MODES:
+        raise ValueError(f"mode {mode!r}: must be one of {MODES}")
+    if mode == LOCKSTEP:
+        reliable, depth = True, max(LOCKSTEP_DEPTH, spec.depth)
+    else:
+        reliable, depth = (not spec.stream), spec.depth
+    return {
+        "history": "keep_last",
+        "depth": depth,
+        "reliability": "reliable" if reliable else "best_effort",
+        "durability": "transient_local" if spec.latched else "volatile",
+    }
+
+
+def qos_profile(spec: TopicSpec, mode: str):
+    """An rclpy QoSProfile for ``spec`` in ``mode``."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    f = qos_fields(spec, mode)
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=f["depth"],
+        reliability=ReliabilityPolicy.RELIABLE if f["reliability"] == "reliable" else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if f["durability"] == "transient_local" else DurabilityPolicy.VOLATILE,
+    )
+
+
+def msg_class(spec_or_type: TopicSpec | str):
+    """The Python message class, e.g. sensor_msgs.msg.JointState."""
+    type_name = spec_or_type.type_name if isinstance(spec_or_type, TopicSpec) else spec_or_type
+    pkg, kind, name = type_name.split("/")
+    return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
