@@ -1,0 +1,242 @@
+"""Contact trigger of the paper's section VI.C: drop K_PJ of some joints on contact.
+
+The paper (VI.C, Figs. 9-13, 20-25): "the wrist and elbow position gains decrease abruptly"
+once "the real-time value of the external contact force vector's norm", "smoothed using a
+60-sample averaging filter", exceeds a predefined threshold; tracking recovers afterwards.
+Here, per wrench sample:
+
+    f_bar = mean of the force part (components 0..2) of the last ``window`` wrench samples,
+            component-wise, minus the tare offset
+    |f_bar| > force_threshold                         -> contact: K_PJ_i = K_PJ_contact_i
+    |f_bar| < hysteresis * force_threshold for hold_time (s, sample times) -> restore nominal
+
+for the configured ``joints`` (default left_e1, left_w1). The trigger only computes *targets*;
+the node hands them to ``Controller.set_gain_targets`` which applies decreases at once and
+ramps increases (so the law's eq. 38 sees K_PJ'). The trigger does not fire before the window
+is full (a partly filled average is noisier than the threshold was tuned for).
+
+``window_s`` states the window in seconds at the measured wrench rate (mean sample interval
+over the window), for the diagnostics.
+
+Configuration (the ``trigger`` section of config/umvic.yaml, owned by this module)::
+
+    trigger:
+      enabled: true
+      joints: [left_e1, left_w1]
+      force_threshold: 8.0      # N, > 0
+      window: 60                # samples, >= 1
+      hold_time: 0.5            # s, >= 0
+      hysteresis: 0.8           # restore below hysteresis * force_threshold, in (0, 1]
+      K_PJ_contact: [50.0, 20.0]  # Nm/rad per trigger joint, >= 0 (gain conditions are the
+                                  # controller's: the node validates them with its loader)
+
+Pure numpy, no rclpy.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Mapping, Sequence
+
+import numpy as np
+
+DEFAULTS = {
+    "enabled": True,
+    "joints": ["left_e1", "left_w1"],
+    "force_threshold": 8.0,
+    "window": 60,
+    "hold_time": 0.5,
+    "hysteresis": 0.8,
+    "K_PJ_contact": None,  # required when enabled
+}
+
+
+class TriggerConfigError(ValueError):
+    """The trigger section is invalid; the message names the key and the reason."""
+
+
+@dataclass(frozen=True)
+class TriggerConfig:
+    enabled: bool
+    joints: tuple[str, ...]
+    force_threshold: float
+    window: int
+    hold_time: float
+    hysteresis: float
+    K_PJ_contact: np.ndarray  # per trigger joint, in ``joints`` order
+
+    @classmethod
+    def from_mapping(cls, section: Mapping | None, model_joints: Sequence[str]) -> "TriggerConfig":
+        """Validate the ``trigger`` mapping against the model's joint names."""
+        section = dict(section or {})
+        unknown = sorted(set(section) - set(DEFAULTS))
+        if unknown:
+            raise TriggerConfigError(f"trigger: unknown key(s) {unknown}; known: {sorted(DEFAULTS)}")
+        c = {**DEFAULTS, **section}
+        if not isinstance(c["enabled"], bool):
+            raise TriggerConfigError(f"trigger.enabled: {c['enabled']!r} is not a bool")
+        joints = c["joints"]
+        if isinstance(joints, str) or not isinstance(joints, Sequence) or not all(isinstance(j, str) for j in joints):
+            raise TriggerConfigError(f"trigger.joints: {joints!r} is not a list of joint names")
+        joints = tuple(joints)
+        bad = [j for j in joints if j not in model_joints]
+        if bad:
+            raise TriggerConfigError(f"trigger.joints: {bad} not in the model's joints {list(model_joints)}")
+        if len(set(joints)) != len(joints):
+            raise TriggerConfigError(f"trigger.joints: duplicated names in {list(joints)}")
+
+        def num(key, lo, hi, lo_open=False, integer=False):
+            v = c[key]
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise TriggerConfigError(f"trigger.{key}: {v!r} is not a number")
+            if integer and (not float(v).is_integer()):
+                raise TriggerConfigError(f"trigger.{key}: {v!r} is not an integer")
+            v = float(v)
+            if not math.isfinite(v) or v < lo or (lo_open and v == lo) or v > hi:
+                rng = f"{'(' if lo_open else '['}{lo}, {hi}]"
+                raise TriggerConfigError(f"trigger.{key}: {v} outside {rng}")
+            return int(v) if integer else v
+
+        thr = num("force_threshold", 0.0, 1e4, lo_open=True)
+        window = num("window", 1, 100000, integer=True)
+        hold = num("hold_time", 0.0, 3600.0)
+        hyst = num("hysteresis", 0.0, 1.0, lo_open=True)
+        kc = c["K_PJ_contact"]
+        if kc is None:
+            if c["enabled"] and joints:
+                raise TriggerConfigError("trigger.K_PJ_contact: required (one value per trigger joint)")
+            kc = []
+        try:
+            kc = np.array(kc, dtype=float).reshape(-1)
+        except (TypeError, ValueError):
+            raise TriggerConfigError(f"trigger.K_PJ_contact: {c['K_PJ_contact']!r} is not a list of numbers") from None
+        if kc.shape != (len(joints),):
+            raise TriggerConfigError(
+                f"trigger.K_PJ_contact: {kc.size} values for {len(joints)} trigger joints {list(joints)}")
+        for j, v in zip(joints, kc):
+            if not math.isfinite(v) or v < 0.0:
+                raise TriggerConfigError(f"trigger.K_PJ_contact of {j}: {v}; must be finite and >= 0")
+        kc.setflags(write=False)
+        return cls(c["enabled"], joints, thr, window, hold, hyst, kc)
+
+
+class ContactTrigger:
+    """Windowed force-norm trigger. Arrays (K_PJ) in model joint order."""
+
+    def __init__(self, cfg: TriggerConfig, model_joints: Sequence[str], K_PJ_nominal: np.ndarray):
+        self.cfg = cfg
+        self.model_joints = tuple(model_joints)
+        self.idx = np.array([self.model_joints.index(j) for j in cfg.joints], dtype=int)
+        self._forces = np.zeros((cfg.window, 3))
+        self._times = np.zeros(cfg.window)
+        self.offset = np.zeros(3)
+        self.set_nominal(K_PJ_nominal)
+        self.reset()
+
+    # ------------------------------------------------------------------ state
+    def reset(self) -> None:
+        """Clear the window and the contact state (targets back to nominal)."""
+        self._count = 0  # samples seen since reset (window full when >= window)
+        self._head = 0
+        self._sum = np.zeros(3)
+        self.active = False
+        self._below_since: float | None = None
+        self.force_norm = 0.0
+        self.events = getattr(self, "events", 0)
+        self.rejected = getattr(self, "rejected", 0)
+        self._t_last: float | None = None
+
+    def set_nominal(self, K_PJ_nominal: np.ndarray) -> None:
+        k = np.array(K_PJ_nominal, dtype=float).reshape(-1)
+        if k.shape != (len(self.model_joints),):
+            raise ValueError(f"K_PJ nominal: {k.size} values for {len(self.model_joints)} joints")
+        self.K_PJ_nominal = k
+
+    def tare(self) -> np.ndarray:
+        """Take the current window mean (raw) as the force offset; returns it."""
+        n = min(self._count, self.cfg.window)
+        if n:
+            self.offset = self._sum / n
+        return self.offset.copy()
+
+    @property
+    def restore_threshold(self) -> float:
+        return self.cfg.hysteresis * self.cfg.force_threshold
+
+    @property
+    def window_full(self) -> bool:
+        return self._count >= self.cfg.window
+
+    @property
+    def mean_force(self) -> np.ndarray:
+        n = min(self._count, self.cfg.window)
+        return (self._sum / n - self.offset) if n else np.zeros(3)
+
+    def window_seconds(self) -> float:
+        """The window length in seconds at the measured wrench rate (NaN before 2 samples)."""
+        n = min(self._count, self.cfg.window)
+        if n < 2:
+            return float("nan")
+        newest = self._times[(self._head - 1) % self.cfg.window]
+        oldest = self._times[(self._head - n) % self.cfg.window]
+        dt = (newest - oldest) / (n - 1)
+        return float(dt * self.cfg.window)
+
+    def targets(self) -> np.ndarray:
+        """The K_PJ the trigger wants now (model order)."""
+        k = self.K_PJ_nominal.copy()
+        if self.active:
+            k[self.idx] = self.cfg.K_PJ_contact
+        return k
+
+    # ------------------------------------------------------------------ update
+    def update(self, t: float, wrench: np.ndarray) -> bool:
+        """Add one wrench sample at time t (s). Returns True when the contact state changed
+        (then hand ``targets()`` to the controller). Non-finite samples or time going back
+        are counted in ``rejected`` and ignored."""
+        w = np.asarray(wrench, dtype=float).reshape(-1)
+        if w.size < 3 or not np.all(np.isfinite(w[:3])) or not math.isfinite(t) or (
+                self._t_last is not None and t < self._t_last):
+            self.rejected += 1
+            return False
+        self._t_last = t
+        f = w[:3]
+        W = self.cfg.window
+        if self._count >= W:
+            self._sum -= self._forces[self._head]
+        self._forces[self._head] = f
+        self._times[self._head] = t
+        self._sum += f
+        self._head = (self._head + 1) % W
+        self._count += 1
+        if self._count % (16 * W) == 0:  # bound round-off drift of the running sum
+            self._sum = self._forces.sum(axis=0)
+        if not self.cfg.enabled or not self.window_full:
+            self.force_norm = float(np.linalg.norm(self.mean_force))
+            return False
+        self.force_norm = norm = float(np.linalg.norm(self.mean_force))
+        if not self.active:
+            if norm > self.cfg.force_threshold:
+                self.active = True
+                self._below_since = None
+                self.events += 1
+                return True
+            return False
+        if norm < self.restore_threshold:
+            if self._below_since is None:
+                self._below_since = t
+            if t - self._below_since >= self.cfg.hold_time:
+                self.active = False
+                self._below_since = None
+                return True
+        else:
+            self._below_since = None
+        return False
+
+    def clear(self) -> bool:
+        """Leave contact now (service ~/reset_trigger). Returns True if it was active."""
+        was = self.active
+        self.active = False
+        self._below_since = None
+        return was
