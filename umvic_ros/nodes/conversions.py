@@ -1,0 +1,210 @@
+"""Messages <-> numpy arrays, joint-name matching, and the motor-state estimate from spring torque.
+
+Joint matching: a JointState is matched to the configured joints by NAME. Names that are not
+configured (the other arm, head, torso) are ignored. A configured joint that is missing, or
+that appears more than once, rejects the whole message (``InputError`` with ``kind``
+"missing_joint" / "duplicate_joint"), as do array lengths that differ from ``len(name)``
+("length") and non-finite values in the configured entries ("nonfinite"). The index
+computation is cached per name list, so a robot that always sends the same list pays for it
+once.
+
+Motor state from spring torque (``motor_state_source: spring_torque``; Baxter publishes link
+angle and SEA deflection torque, not the motor angle):
+
+    th  = q + tau_s / K                       (tau_s = K (th - q), the effort of joint_states)
+    th' = q' + delta_f'                       delta = tau_s / K
+    delta_f' : first-order low-pass filtered derivative of delta (a "dirty derivative"),
+               H(s) = s / (T s + 1), T = 1 / (2 pi f_c), discretised exactly for the measured
+               sample interval dt:  a = exp(-dt / T),
+               d_k = a d_{k-1} + (1 - a) (delta_k - delta_{k-1}) / dt
+
+Only the small deflection is differentiated; the link velocity q' is taken as measured. th'
+feeds the PSS divisor th_e' = th' - th_d' (eq. 16), so its noise matters. White deflection
+noise sigma_delta = sigma_tau / K reaches th' with RMS
+
+    sigma_dth = sigma_delta (1 - a) / dt sqrt(2 / (1 + a))
+
+(f_c = 50 Hz at 2 kHz: 300 /s; a 0.1 Nm torque-sensor noise on a wrist joint, K = 250, gives
+0.12 rad/s on th'), and the filter lags by atan(f / f_c) (16 degrees at the 14 Hz motor
+resonance). test_nodes_conversions checks both figures. Default f_c: ``DEFAULT_CUTOFF_HZ``.
+
+No rclpy here (only message classes), so this module is testable without a ROS graph.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+import numpy as np
+
+#: default cutoff of the spring-torque deflection-rate filter (Hz)
+DEFAULT_CUTOFF_HZ = 50.0
+
+#: sensor_msgs/JointState array fields
+FIELDS = ("position", "velocity", "effort")
+
+
+class InputError(ValueError):
+    """A message rejected by the input guards. ``kind`` is the diagnostics counter name."""
+
+    def __init__(self, kind: str, message: str):
+        super().__init__(message)
+        self.kind = kind
+
+
+class JointMatcher:
+    """Maps a message's ``name`` list to index arrays giving the configured joints in order."""
+
+    def __init__(self, joints: Sequence[str]):
+        self.joints = tuple(joints)
+        if len(set(self.joints)) != len(self.joints):
+            raise ValueError(f"configured joints contain duplicates: {list(self.joints)}")
+        self._wanted = set(self.joints)
+        self._cache: dict[tuple[str, ...], np.ndarray] = {}
+
+    def indices(self, names: Sequence[str]) -> np.ndarray:
+        key = tuple(names)
+        idx = self._cache.get(key)
+        if idx is not None:
+            return idx
+        pos: dict[str, int] = {}
+        dup = []
+        for i, nm in enumerate(key):
+            if nm in self._wanted:
+                if nm in pos:
+                    dup.append(nm)
+                pos[nm] = i
+        if dup:
+            raise InputError("duplicate_joint", f"joint(s) {sorted(set(dup))} appear more than once in {list(key)}")
+        missing = [j for j in self.joints if j not in pos]
+        if missing:
+            raise InputError("missing_joint", f"joint(s) {missing} missing from {list(key)}")
+        idx = np.array([pos[j] for j in self.joints], dtype=np.intp)
+        if len(self._cache) > 64:  # a sender that changes its list every message: do not grow
+            self._cache.clear()
+        self._cache[key] = idx
+        return idx
+
+    def take(self, names: Sequence[str], arrays: dict[str, Sequence[float]], fields: Sequence[str]) -> list[np.ndarray]:
+        """The configured entries of each field, in configured order, validated."""
+        idx = self.indices(names)
+        n = len(names)
+        out = []
+        for f in fields:
+            a = arrays[f]
+            if len(a) != n:
+                raise InputError("length", f"{f} has {len(a)} values for {n} names")
+            v = np.asarray(a, dtype=float)[idx]
+            if not np.all(np.isfinite(v)):
+                bad = [self.joints[i] for i in np.flatnonzero(~np.isfinite(v))]
+                raise InputError("nonfinite", f"{f} non-finite for {bad}")
+            out.append(v)
+        return out
+
+
+def joint_state_arrays(msg, matcher: JointMatcher, fields: Sequence[str] = FIELDS) -> list[np.ndarray]:
+    """Arrays of a sensor_msgs/JointState for the configured joints (see ``JointMatcher.take``)."""
+    return matcher.take(msg.name, {f: getattr(msg, f) for f in fields}, fields)
+
+
+def wrench_array(msg) -> np.ndarray:
+    """geometry_msgs/WrenchStamped (or Wrench) -> (6,) [force; torque]; InputError if non-finite."""
+    w = getattr(msg, "wrench", msg)
+    a = np.array([w.force.x, w.force.y, w.force.z, w.torque.x, w.torque.y, w.torque.z], dtype=float)
+    if not np.all(np.isfinite(a)):
+        raise InputError("wrench_nonfinite", f"wrench has non-finite components {a.tolist()}")
+    return a
+
+
+def stamp_to_sec(stamp) -> float:
+    return stamp.sec + 1e-9 * stamp.nanosec
+
+
+def stamp_to_ns(stamp) -> int:
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def set_stamp_ns(stamp, ns: int) -> None:
+    stamp.sec, stamp.nanosec = divmod(int(ns), 1_000_000_000)
+
+
+def sec_to_ns(t: float) -> int:
+    """Seconds -> integer nanoseconds, rounded (so that a 5e-4 s grid maps to exact stamps)."""
+    return int(round(t * 1e9))
+
+
+def fill_joint_state(msg, names: Sequence[str], position=None, velocity=None, effort=None):
+    """Fill a JointState. Missing arrays become zeros: never an empty float64 array (the
+    rosbags reader rejects rclpy's serialisation of empty float64 sequences)."""
+    n = len(names)
+    msg.name = list(names)
+    z = None
+    for f, v in (("position", position), ("velocity", velocity), ("effort", effort)):
+        if v is None:
+            if z is None:
+                z = [0.0] * n
+            setattr(msg, f, z)
+        else:
+            setattr(msg, f, np.asarray(v, dtype=float).tolist())
+    return msg
+
+
+def fill_float64_array(msg, data, label: str = "", stride_names: Sequence[str] | None = None):
+    """Fill a std_msgs/Float64MultiArray (1-D); never empty (a single 0.0 if there is no data)."""
+    d = np.asarray(data, dtype=float).reshape(-1).tolist()
+    if not d:
+        d = [0.0]
+    msg.data = d
+    if label:
+        from std_msgs.msg import MultiArrayDimension
+
+        msg.layout.dim = [MultiArrayDimension(label=label, size=len(d), stride=len(d))]
+    return msg
+
+
+def wrench_fill(msg, w: np.ndarray, frame_id: str = "base"):
+    msg.header.frame_id = frame_id
+    f, t = msg.wrench.force, msg.wrench.torque
+    f.x, f.y, f.z, t.x, t.y, t.z = (float(v) for v in w[:6])
+    return msg
+
+
+class SpringTorqueMotorEstimate:
+    """th, th' from link q, q' and spring torque tau_s = K (th - q) (see the module docstring)."""
+
+    def __init__(self, K: np.ndarray, cutoff_hz: float = DEFAULT_CUTOFF_HZ):
+        K = np.asarray(K, dtype=float)
+        if not (np.all(np.isfinite(K)) and np.all(K > 0)):
+            raise ValueError(f"K must be finite and > 0, got {K.tolist()}")
+        if not (math.isfinite(cutoff_hz) and cutoff_hz > 0):
+            raise ValueError(f"spring-torque filter cutoff {cutoff_hz} Hz must be > 0")
+        self.K = K
+        self.T = 1.0 / (2.0 * math.pi * cutoff_hz)
+        self.cutoff_hz = cutoff_hz
+        self.reset()
+
+    def noise_gain(self, dt: float) -> float:
+        """RMS of th' per unit RMS of white deflection noise at sample interval dt."""
+        a = math.exp(-dt / self.T)
+        return (1.0 - a) / dt * math.sqrt(2.0 / (1.0 + a))
+
+    def reset(self) -> None:
+        self._t: float | None = None
+        self._delta: np.ndarray | None = None
+        self._ddelta = np.zeros_like(self.K)
+
+    def update(self, t: float, q: np.ndarray, dq: np.ndarray, tau_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        delta = tau_s / self.K
+        if self._t is None or t <= self._t:
+            # first sample (or repeated stamp): no derivative information; the deflection rate
+            # is assumed zero at start (the node starts from rest) / kept at its last value
+            if self._t is None:
+                self._ddelta[:] = 0.0
+        else:
+            dt = t - self._t
+            a = math.exp(-dt / self.T)
+            self._ddelta = a * self._ddelta + (1.0 - a) * (delta - self._delta) / dt
+        self._t = t
+        self._delta = delta
+        return q + delta, dq + self._ddelta
