@@ -226,7 +226,31 @@ class BagReader:
         for conn, timestamp, data in self._reader.messages(connections=conns):
             yield conn.topic, timestamp, deserialize(data, conn.msgtype)
 
-    def _typed(self, topic: str, msgtype: str) -> list[tuple[int, object]]:
+    def series(self, topics: Iterable[str] | None = None) -> dict[str, object]:
+        """Gather several topics in one pass over the bag.
+
+        Args:
+            topics: Topics to gather (all if None); topics the bag does not have are left out
+                of the result.
+
+        Returns:
+            topic -> :class:`JointStateSeries`, :class:`ArraySeries`, :class:`WrenchSeries`,
+            list of ``(log_time_s, str)`` (String), times array (Clock), or the list of
+            ``(log_time_ns, message)`` for other types.
+
+        """
+        infos = self.topics
+        names = [x for x in (infos if topics is None else topics) if x in infos]
+        rows: dict[str, list[tuple[int, object]]] = {x: [] for x in names}
+        for topic, timestamp, message in self.messages(names):
+            rows[topic].append((timestamp, message))
+        out: dict[str, object] = {}
+        for topic in names:
+            builder = _BUILDERS.get(infos[topic].msgtype)
+            out[topic] = builder(topic, rows[topic]) if builder else rows[topic]
+        return out
+
+    def _typed(self, topic: str, msgtype: str) -> object:
         info = self.topics.get(topic)
         if info is None:
             msg = f'bag {self.path} has no topic {topic!r}; it has {sorted(self.topics)}'
@@ -234,7 +258,7 @@ class BagReader:
         if info.msgtype != msgtype:
             msg = f'topic {topic!r} is {info.msgtype}, not {msgtype}'
             raise BagError(msg)
-        return [(t, m) for _, t, m in self.messages([topic])]
+        return self.series([topic])[topic]
 
     def joint_states(self, topic: str) -> JointStateSeries:
         """Gather a ``sensor_msgs/msg/JointState`` topic.
@@ -243,21 +267,7 @@ class BagReader:
             BagError: Topic missing, of another type, or names changing between messages.
 
         """
-        rows = self._typed(topic, 'sensor_msgs/msg/JointState')
-        names: tuple[str, ...] = tuple(rows[0][1].name) if rows else ()  # type: ignore[attr-defined]
-        for i, (_, m) in enumerate(rows):
-            if tuple(m.name) != names:  # type: ignore[attr-defined]
-                msg = f'{topic}: message {i} names {list(m.name)} differ from {list(names)}'  # type: ignore[attr-defined]
-                raise BagError(msg)
-        width = len(names)
-        return JointStateSeries(
-            log_time=np.array([t for t, _ in rows], dtype=float) * 1e-9,
-            stamp=np.array([_stamp(m.header) for _, m in rows]),  # type: ignore[attr-defined]
-            names=names,
-            position=_rows([m.position for _, m in rows], width, topic, 'position'),  # type: ignore[attr-defined]
-            velocity=_rows([m.velocity for _, m in rows], width, topic, 'velocity'),  # type: ignore[attr-defined]
-            effort=_rows([m.effort for _, m in rows], width, topic, 'effort'),  # type: ignore[attr-defined]
-        )
+        return self._typed(topic, JOINT_STATE)  # type: ignore[return-value]
 
     def arrays(self, topic: str) -> ArraySeries:
         """Gather a ``std_msgs/msg/Float64MultiArray`` topic (all messages of equal length).
@@ -266,32 +276,83 @@ class BagReader:
             BagError: Topic missing, of another type, or messages of different lengths.
 
         """
-        rows = self._typed(topic, 'std_msgs/msg/Float64MultiArray')
-        width = len(rows[0][1].data) if rows else 0  # type: ignore[attr-defined]
-        return ArraySeries(
-            log_time=np.array([t for t, _ in rows], dtype=float) * 1e-9,
-            data=_rows([m.data for _, m in rows], width, topic, 'data').reshape(len(rows), width),  # type: ignore[attr-defined]
-        )
+        return self._typed(topic, FLOAT64_ARRAY)  # type: ignore[return-value]
 
     def wrenches(self, topic: str) -> WrenchSeries:
         """Gather a ``geometry_msgs/msg/WrenchStamped`` topic."""
-        rows = self._typed(topic, 'geometry_msgs/msg/WrenchStamped')
-
-        def vec(v: object) -> list[float]:
-            return [v.x, v.y, v.z]  # type: ignore[attr-defined]
-
-        return WrenchSeries(
-            log_time=np.array([t for t, _ in rows], dtype=float) * 1e-9,
-            stamp=np.array([_stamp(m.header) for _, m in rows]),  # type: ignore[attr-defined]
-            force=np.array([vec(m.wrench.force) for _, m in rows]).reshape(-1, 3),  # type: ignore[attr-defined]
-            torque=np.array([vec(m.wrench.torque) for _, m in rows]).reshape(-1, 3),  # type: ignore[attr-defined]
-        )
+        return self._typed(topic, WRENCH_STAMPED)  # type: ignore[return-value]
 
     def strings(self, topic: str) -> list[tuple[float, str]]:
         """Return ``(log_time_s, data)`` of a ``std_msgs/msg/String`` topic."""
-        return [(t * 1e-9, m.data) for t, m in self._typed(topic, 'std_msgs/msg/String')]  # type: ignore[attr-defined]
+        return self._typed(topic, STRING)  # type: ignore[return-value]
 
     def clock(self, topic: str = '/clock') -> np.ndarray:
         """Return the times (s) of a ``rosgraph_msgs/msg/Clock`` topic."""
-        rows = self._typed(topic, 'rosgraph_msgs/msg/Clock')
-        return np.array([m.clock.sec + 1e-9 * m.clock.nanosec for _, m in rows])  # type: ignore[attr-defined]
+        return self._typed(topic, CLOCK)  # type: ignore[return-value]
+
+
+JOINT_STATE = 'sensor_msgs/msg/JointState'
+FLOAT64_ARRAY = 'std_msgs/msg/Float64MultiArray'
+WRENCH_STAMPED = 'geometry_msgs/msg/WrenchStamped'
+STRING = 'std_msgs/msg/String'
+CLOCK = 'rosgraph_msgs/msg/Clock'
+
+
+def _log_time(rows: list[tuple[int, object]]) -> np.ndarray:
+    return np.array([t for t, _ in rows], dtype=float) * 1e-9
+
+
+def _joint_states(topic: str, rows: list[tuple[int, object]]) -> JointStateSeries:
+    names: tuple[str, ...] = tuple(rows[0][1].name) if rows else ()  # type: ignore[attr-defined]
+    for i, (_, m) in enumerate(rows):
+        if tuple(m.name) != names:  # type: ignore[attr-defined]
+            msg = f'{topic}: message {i} names {list(m.name)} differ from {list(names)}'  # type: ignore[attr-defined]
+            raise BagError(msg)
+    width = len(names)
+    return JointStateSeries(
+        log_time=_log_time(rows),
+        stamp=np.array([_stamp(m.header) for _, m in rows]),  # type: ignore[attr-defined]
+        names=names,
+        position=_rows([m.position for _, m in rows], width, topic, 'position'),  # type: ignore[attr-defined]
+        velocity=_rows([m.velocity for _, m in rows], width, topic, 'velocity'),  # type: ignore[attr-defined]
+        effort=_rows([m.effort for _, m in rows], width, topic, 'effort'),  # type: ignore[attr-defined]
+    )
+
+
+def _arrays(topic: str, rows: list[tuple[int, object]]) -> ArraySeries:
+    width = len(rows[0][1].data) if rows else 0  # type: ignore[attr-defined]
+    data = _rows([m.data for _, m in rows], width, topic, 'data')  # type: ignore[attr-defined]
+    return ArraySeries(log_time=_log_time(rows), data=data.reshape(len(rows), width))
+
+
+def _vec(v: object) -> list[float]:
+    return [v.x, v.y, v.z]  # type: ignore[attr-defined]
+
+
+def _wrenches(topic: str, rows: list[tuple[int, object]]) -> WrenchSeries:
+    del topic
+    return WrenchSeries(
+        log_time=_log_time(rows),
+        stamp=np.array([_stamp(m.header) for _, m in rows]),  # type: ignore[attr-defined]
+        force=np.array([_vec(m.wrench.force) for _, m in rows]).reshape(-1, 3),  # type: ignore[attr-defined]
+        torque=np.array([_vec(m.wrench.torque) for _, m in rows]).reshape(-1, 3),  # type: ignore[attr-defined]
+    )
+
+
+def _strings(topic: str, rows: list[tuple[int, object]]) -> list[tuple[float, str]]:
+    del topic
+    return [(t * 1e-9, m.data) for t, m in rows]  # type: ignore[attr-defined]
+
+
+def _clock(topic: str, rows: list[tuple[int, object]]) -> np.ndarray:
+    del topic
+    return np.array([m.clock.sec + 1e-9 * m.clock.nanosec for _, m in rows])  # type: ignore[attr-defined]
+
+
+_BUILDERS = {
+    JOINT_STATE: _joint_states,
+    FLOAT64_ARRAY: _arrays,
+    WRENCH_STAMPED: _wrenches,
+    STRING: _strings,
+    CLOCK: _clock,
+}

@@ -37,7 +37,7 @@ if TYPE_CHECKING:
     from rosbags.interfaces import Connection
 
 
-class BagError(Exception):
+class BagError(ValueError):
     """A bag cannot be written or read as asked; the message names the topic or key."""
 
 

@@ -1,0 +1,67 @@
+"""metrics.json from a bag: the issue-5 keys, per-joint numbers against a synthetic run whose
+answers are known, and message loss reported (not hidden)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from run_bag import JOINTS, TAU_MAX, write_run_bag
+from umvic_ros.bags.run import Run
+from umvic_ros.experiments.metrics import compute_metrics, match_stamps
+
+REQUIRED = {"experiment", "world", "world_hash", "controller", "duration_s", "joints",
+            "energy_store_clamps", "pss_power_delivered_frac", "trigger_events",
+            "messages_published", "messages_recorded"}
+PER_JOINT = {"rms_error_rad", "max_abs_torque_Nm", "max_abs_torque_cmd_Nm", "saturation_samples"}
+
+
+@pytest.fixture(scope="module")
+def synthetic(tmp_path_factory):
+    path = tmp_path_factory.mktemp("m") / "bag"
+    return path, write_run_bag(path, rate_hz=200.0, duration_s=2.5, drop_every=10)
+
+
+def test_keys_and_known_numbers(synthetic):
+    path, syn = synthetic
+    published = {"/torque_command": syn.steps, "/joint_states": syn.steps}
+    m = compute_metrics(Run(path), messages_published=published, extra={"wall_time_s": 1.5})
+    json.dumps(m, allow_nan=False)  # strict JSON
+    assert REQUIRED <= set(m)
+    assert m["experiment"] == "synthetic" and m["world"] == "free" and m["controller"] == "umvic"
+    assert m["wall_time_s"] == 1.5
+    assert m["duration_s"] == pytest.approx(syn.duration_s - 1 / syn.rate_hz)
+    assert list(m["joints"]) == list(JOINTS)
+    for i, j in enumerate(JOINTS):
+        pj = m["joints"][j]
+        assert PER_JOINT <= set(pj)
+        # a sine error of amplitude a over whole periods has RMS a / sqrt(2)
+        assert pj["rms_error_rad"] == pytest.approx(syn.err_amp[i] / np.sqrt(2), rel=1e-3)
+        assert pj["max_abs_torque_Nm"] <= TAU_MAX[i] + 1e-12
+    assert m["joints"]["left_w2"]["max_abs_torque_Nm"] == pytest.approx(15.0)
+    assert m["joints"]["left_s0"]["saturation_samples"] == 0
+    assert m["joints"]["left_w2"]["saturation_samples"] > 0
+    assert m["energy_store_clamps"] == 2
+    assert m["pss_power_delivered_frac"] == pytest.approx(0.97)
+    assert m["trigger_events"] == 1
+
+
+def test_loss_is_reported(synthetic):
+    path, syn = synthetic
+    m = compute_metrics(Run(path), messages_published={"/torque_command": syn.steps})
+    dropped = len(range(0, syn.steps, 10))
+    assert m["messages_recorded"]["/torque_command"] == syn.steps - dropped
+    assert m["messages_lost"]["/torque_command"] == dropped
+    # a topic whose publisher did not report a count is not claimed loss-free
+    assert m["messages_published"]["/wrench"] is None and m["messages_lost"]["/wrench"] is None
+
+
+def test_match_stamps():
+    a = np.array([0.0, 0.001, 0.002, 0.005])
+    b = np.array([0.002, 0.0, 0.003, 0.001 + 1e-9])
+    ia, ib = match_stamps(a, b)
+    assert ia.tolist() == [0, 1, 2] and ib.tolist() == [1, 3, 0]
+    ia, ib = match_stamps(a, np.zeros(0))
+    assert len(ia) == len(ib) == 0

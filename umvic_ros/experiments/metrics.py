@@ -1,0 +1,180 @@
+"""metrics.json of a run, computed from its bag (issue 5, item 8).
+
+Keys (per joint objects are keyed by joint name, in the controller's ``joints`` order):
+
+* ``experiment``, ``world``, ``world_hash``, ``controller``, ``mode``, ``duration_s`` (sim time
+  covered by the recorded joint states).
+* ``joints``: per joint
+
+  - ``rms_error_rad``: RMS of q - q_d over the control steps, q from ``joint_states`` matched
+    by stamp to ``~/q_d`` (which is stamped with the state the step used);
+  - ``max_abs_torque_Nm``: max |applied motor torque| (``motor_states`` effort: after the
+    controller's clamp and the simulator's);
+  - ``max_abs_torque_cmd_Nm``: max |the law's output before any clamp| (``~/tau_law`` when the
+    controller publishes it, see ``torque_cmd_source``);
+  - ``saturation_samples``: control steps with |law output| > tau_max (the clamp was active).
+
+* ``energy_store_clamps``, ``pss_power_delivered_frac``: last values of ``~/energy``
+  (``store_clamps``; ``pss_delivered_frac`` = fraction of the requested shaping power p_sse that
+  tau_PSS delivered over the run).
+* ``trigger_events``: last ``events`` of ``~/contact``.
+* ``messages_published`` / ``messages_recorded`` / ``messages_lost`` per topic (resolved name):
+  published counts come from the publishers (the runner collects them), recorded counts from
+  the bag; lost = published - recorded. Nothing is hidden: a topic the publishers did not
+  report has ``messages_published`` null.
+
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from umvic_ros.nodes import topics as T
+
+if TYPE_CHECKING:
+    from collections.abc import Mapping
+
+    from umvic_ros.bags.reader import JointStateSeries
+    from umvic_ros.bags.run import Run
+
+#: stamps closer than this (s) are the same control step
+STAMP_TOL = 1e-7
+
+
+def match_stamps(a: np.ndarray, b: np.ndarray, tol: float = STAMP_TOL) -> tuple[np.ndarray, np.ndarray]:
+    """Return index arrays (ia, ib) of the samples of ``a`` and ``b`` with equal stamps.
+
+    Args:
+        a, b: Stamps (s), any order; repeated stamps in ``b`` match their first occurrence.
+        tol: Matching tolerance (s).
+
+    """
+    if len(a) == 0 or len(b) == 0:
+        return np.zeros(0, dtype=int), np.zeros(0, dtype=int)
+    order = np.argsort(b, kind='stable')
+    sb = b[order]
+    pos = np.clip(np.searchsorted(sb, a - tol), 0, len(sb) - 1)
+    ok = np.abs(sb[pos] - a) <= tol
+    return np.nonzero(ok)[0], order[pos[ok]]
+
+
+def _finite_or_none(x: float) -> float | None:
+    return float(x) if math.isfinite(x) else None
+
+
+def _last(series: JointStateSeries | None, name: str) -> float | None:
+    if series is None or name not in series.names:
+        return None
+    col = series.value(name)
+    col = col[np.isfinite(col)]
+    return float(col[-1]) if len(col) else None
+
+
+def law_torque(run: Run) -> tuple[np.ndarray | None, str]:
+    """Return the law's torque (steps x joints, ``run.joints`` order) and where it came from.
+
+    ``~/tau_law`` (effort) when the controller publishes it; else the ``torque_command``
+    (after the node's clamp, so saturation is then counted as |tau| >= tau_max).
+    """
+    spec = getattr(T, 'SIG_TAU_LAW', None)
+    series = run.joint_states(spec) if spec is not None else None
+    if series is not None:
+        return series.effort[:, series.columns(run.joints)], run.topic(spec)
+    stamped = run.joint_states(T.TORQUE_COMMAND_STAMPED)
+    if stamped is not None:
+        return stamped.effort[:, stamped.columns(run.joints)], run.topic(T.TORQUE_COMMAND_STAMPED) + ' (after clamp)'
+    cmd = run.arrays(T.TORQUE_COMMAND)
+    if cmd is not None:
+        return cmd.data, run.topic(T.TORQUE_COMMAND) + ' (after clamp)'
+    return None, 'none'
+
+
+def compute_metrics(
+    run: Run,
+    *,
+    messages_published: Mapping[str, int | None] | None = None,
+    extra: Mapping[str, object] | None = None,
+) -> dict[str, object]:
+    """Compute the metrics of one run.
+
+    Args:
+        run: The run's bag.
+        messages_published: Per resolved topic name, messages the publishers sent.
+        extra: Keys added to (or overriding) the result, e.g. the runner's wall time.
+
+    Returns:
+        The metrics mapping (JSON-serializable; NaN becomes None).
+
+    """
+    joints = run.joints
+    n = len(joints)
+    meta = run.meta
+    js = run.joint_states(T.JOINT_STATES)
+    q_d = run.joint_states(T.SIG_Q_D)
+    ms = run.joint_states(T.MOTOR_STATES)
+
+    rms = np.full(n, np.nan)
+    if js is not None and q_d is not None:
+        ia, ib = match_stamps(q_d.stamp, js.stamp)
+        if len(ia):
+            err = js.position[ib][:, js.columns(joints)] - q_d.position[ia][:, q_d.columns(joints)]
+            rms = np.sqrt(np.nanmean(err**2, axis=0))
+    applied = np.full(n, np.nan)
+    if ms is not None:
+        applied = np.nanmax(np.abs(ms.effort[:, ms.columns(joints)]), axis=0)
+    tau, tau_source = law_torque(run)
+    tau_max = run.tau_max
+    cmd_max = np.full(n, np.nan)
+    saturated = np.zeros(n, dtype=int)
+    if tau is not None and len(tau):
+        cmd_max = np.nanmax(np.abs(tau), axis=0)
+        if tau_source.endswith('(after clamp)'):
+            saturated = (np.abs(tau) >= tau_max * (1 - 1e-9)).sum(axis=0)
+        else:
+            saturated = (np.abs(tau) > tau_max).sum(axis=0)
+
+    duration = None
+    if js is not None and len(js):
+        duration = float(js.stamp.max() - js.stamp.min())
+
+    energy = run.joint_states(T.SIG_ENERGY)
+    contact = run.joint_states(T.SIG_CONTACT)
+    clamps = _last(energy, 'store_clamps')
+    events = _last(contact, 'events')
+
+    published = dict(messages_published or {})
+    recorded = {name: run.counts.get(name, 0) for name in sorted(set(run.counts) | set(published))}
+    lost = {
+        name: (published[name] - recorded[name]) if published.get(name) is not None else None
+        for name in recorded
+    }
+    out: dict[str, object] = {
+        'experiment': meta.get('experiment'),
+        'world': meta.get('world'),
+        'world_hash': meta.get('world_hash'),
+        'controller': meta.get('controller'),
+        'mode': meta.get('mode'),
+        'duration_s': duration,
+        'joints': {
+            j: {
+                'rms_error_rad': _finite_or_none(rms[i]),
+                'max_abs_torque_Nm': _finite_or_none(applied[i]),
+                'max_abs_torque_cmd_Nm': _finite_or_none(cmd_max[i]),
+                'saturation_samples': int(saturated[i]),
+                'tau_max_Nm': float(tau_max[i]),
+            }
+            for i, j in enumerate(joints)
+        },
+        'torque_cmd_source': tau_source,
+        'energy_store_clamps': int(clamps) if clamps is not None else None,
+        'pss_power_delivered_frac': _last(energy, 'pss_delivered_frac'),
+        'trigger_events': int(events) if events is not None else None,
+        'messages_published': {k: published.get(k) for k in recorded},
+        'messages_recorded': recorded,
+        'messages_lost': lost,
+    }
+    out.update(extra or {})
+    return out

@@ -1,0 +1,306 @@
+"""The figures of a run, in the manner of the paper's section VI plots.
+
+One PNG per figure, each a column of per-joint (or per-signal) panels over sim time:
+
+* ``tracking.png``: q (measured, ``joint_states``) vs q_d (``~/q_d``), and q - q_d (mrad);
+* ``gains.png``: K_PJ and K_PM in use (``~/gains``), trigger joints highlighted;
+* ``tau_pss.png``: tau_PSS (eq. 16) with its per-joint bounds +-p_d (``~/tau_pss``);
+* ``energy.png``: the virtual energy store E_psi, the storage V (eq. 13), the shaping powers;
+* ``contact.png``: |F| of the sensed wrench and its 60-sample window mean with the trigger's
+  force and restore thresholds, contact intervals shaded;
+* ``torques.png``: motor torque commands with the limits +-tau_max, applied torque and the
+  law's unclamped output where recorded.
+
+A figure whose topics the bag does not have is skipped (and named in the result).
+"""
+
+from __future__ import annotations
+
+
+from pathlib import Path
+from typing import TYPE_CHECKING, Callable
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from umvic_ros.bags.run import Run  # noqa: E402
+from umvic_ros.nodes import topics as T  # noqa: E402
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+STYLE = {
+    "figure.dpi": 110,
+    "savefig.dpi": 110,
+    "font.size": 9,
+    "axes.titlesize": 9,
+    "axes.labelsize": 9,
+    "legend.fontsize": 8,
+    "axes.grid": True,
+    "grid.alpha": 0.3,
+    "axes.spines.top": False,
+    "axes.spines.right": False,
+    "lines.linewidth": 1.2,
+}
+C_MEAS, C_DES, C_LIM, C_AUX = "#1f4e9c", "#d1495b", "#555555", "#edae49"
+
+
+def _short(joint: str) -> str:
+    return joint.split("_", 1)[1] if "_" in joint else joint
+
+
+def _panels(n: int, title: str, width: float = 8.0, row_h: float = 1.35) -> tuple[Figure, list]:
+    fig, axes = plt.subplots(n, 1, sharex=True, figsize=(width, 0.9 + row_h * n), squeeze=False)
+    fig.suptitle(title, fontsize=10)
+    return fig, list(axes[:, 0])
+
+
+def _finish(fig: Figure, axes: list, xlabel: str = "t [s]") -> Figure:
+    axes[-1].set_xlabel(xlabel)
+    fig.align_ylabels(axes)
+    fig.tight_layout(rect=(0, 0, 1, 0.97))
+    return fig
+
+
+def _contact_spans(run: Run) -> list[tuple[float, float]]:
+    contact = run.joint_states(T.SIG_CONTACT)
+    if contact is None or "active" not in contact.names:
+        return []
+    active = contact.value("active") > 0.5
+    t = contact.stamp
+    spans = []
+    start = None
+    for tk, a in zip(t, active):
+        if a and start is None:
+            start = tk
+        elif not a and start is not None:
+            spans.append((start, tk))
+            start = None
+    if start is not None:
+        spans.append((start, t[-1]))
+    return spans
+
+
+def _shade(ax, spans: list[tuple[float, float]], label: bool = False) -> None:
+    for i, (a, b) in enumerate(spans):
+        ax.axvspan(a, b, color=C_AUX, alpha=0.18, lw=0, label="contact" if label and i == 0 else None)
+
+
+def fig_tracking(run: Run) -> Figure | None:
+    js, q_d = run.joint_states(T.JOINT_STATES), run.joint_states(T.SIG_Q_D)
+    if js is None or q_d is None:
+        return None
+    from umvic_ros.experiments.metrics import match_stamps
+
+    joints = run.joints
+    spans = _contact_spans(run)
+    fig, axes = plt.subplots(len(joints), 2, sharex=True, figsize=(10.0, 0.9 + 1.3 * len(joints)),
+                             squeeze=False, gridspec_kw={"width_ratios": [3, 2]})
+    fig.suptitle(f"Joint tracking: q (measured) vs q_d  [{_run_label(run)}]", fontsize=10)
+    ia, ib = match_stamps(q_d.stamp, js.stamp)
+    for i, j in enumerate(joints):
+        ax, ae = axes[i]
+        cj, cd = js.index(j), q_d.index(j)
+        ax.plot(js.stamp, js.position[:, cj], color=C_MEAS, label="q")
+        ax.plot(q_d.stamp, q_d.position[:, cd], "--", color=C_DES, label="q_d")
+        ax.set_ylabel(f"{_short(j)} [rad]")
+        err = 1e3 * (js.position[ib, cj] - q_d.position[ia, cd])
+        ae.plot(q_d.stamp[ia], err, color=C_MEAS)
+        ae.set_ylabel("q - q_d [mrad]")
+        if len(err):
+            rms = float(np.sqrt(np.mean(err**2)))
+            ae.text(0.99, 0.9, f"rms {rms:.2f} mrad", transform=ae.transAxes, ha="right", va="top", fontsize=7)
+        _shade(ax, spans, label=i == 0)
+        _shade(ae, spans)
+    axes[0][0].legend(loc="upper right", ncol=3)
+    axes[-1][1].set_xlabel("t [s]")
+    return _finish(fig, list(axes[:, 0]))
+
+
+def fig_gains(run: Run) -> Figure | None:
+    gains = run.joint_states(T.SIG_GAINS)
+    if gains is None:
+        return None
+    joints = run.joints
+    trig = set(run.meta.get("trigger_joints") or [])
+    fig, axes = _panels(2, f"Gains in use (trigger joints bold)  [{_run_label(run)}]", row_h=2.0)
+    spans = _contact_spans(run)
+    cmap = plt.get_cmap("tab10")
+    for ax, gain in zip(axes, ("K_PJ", "K_PM")):
+        for i, j in enumerate(joints):
+            name = f"{j}/{gain}"
+            if name not in gains.names:
+                continue
+            bold = j in trig
+            ax.plot(gains.stamp, gains.value(name), color=cmap(i % 10), lw=2.0 if bold else 0.9,
+                    alpha=1.0 if bold else 0.7, label=_short(j))
+        ax.set_ylabel(f"{gain} [Nm/rad]")
+        _shade(ax, spans)
+    axes[0].legend(loc="upper right", ncol=len(joints), fontsize=7)
+    return _finish(fig, axes)
+
+
+def fig_tau_pss(run: Run) -> Figure | None:
+    pss = run.joint_states(T.SIG_TAU_PSS)
+    if pss is None:
+        return None
+    joints = run.joints
+    fig, axes = _panels(len(joints), f"Power-shaping torque tau_PSS (eq. 16) with bounds +-p_d  [{_run_label(run)}]")
+    spans = _contact_spans(run)
+    for ax, j in zip(axes, joints):
+        c = pss.index(j)
+        ax.plot(pss.stamp, pss.effort[:, c], color=C_MEAS, label="tau_PSS")
+        ax.plot(pss.stamp, pss.position[:, c], color=C_LIM, ls=":", label="+-p_d")
+        ax.plot(pss.stamp, -pss.position[:, c], color=C_LIM, ls=":")
+        ax.set_ylabel(f"{_short(j)} [Nm]")
+        _shade(ax, spans)
+    axes[0].legend(loc="upper right", ncol=2)
+    return _finish(fig, axes)
+
+
+def fig_energy(run: Run) -> Figure | None:
+    energy = run.joint_states(T.SIG_ENERGY)
+    if energy is None:
+        return None
+    fig, axes = _panels(3, f"Virtual energy store and shaping power  [{_run_label(run)}]", row_h=1.8)
+    t = energy.stamp
+    spans = _contact_spans(run)
+    ax = axes[0]
+    ax.plot(t, energy.value("E_psi"), color=C_MEAS, label="E_psi")
+    ax.set_ylabel("E_psi [J]")
+    clamps = energy.value("store_clamps")
+    if np.nanmax(clamps, initial=0) > 0:
+        k = np.nonzero(np.diff(clamps, prepend=clamps[0]) > 0)[0]
+        ax.plot(t[k], energy.value("E_psi")[k], "x", color=C_DES, label="store clamp")
+    ax.legend(loc="upper right")
+    axes[1].plot(t, energy.value("V"), color=C_MEAS)
+    axes[1].set_ylabel("V [J] (eq. 13)")
+    for name, color in (("p_ss", C_MEAS), ("p_sse", C_DES), ("p_sl", C_AUX)):
+        axes[2].plot(t, energy.value(name), color=color, label=name, lw=0.9)
+    axes[2].set_ylabel("power [W]")
+    frac = energy.value("pss_delivered_frac")
+    last = frac[np.isfinite(frac)]
+    if len(last):
+        axes[2].text(0.01, 0.9, f"p_sse delivered: {100 * last[-1]:.1f} %", transform=axes[2].transAxes,
+                     va="top", fontsize=7)
+    axes[2].legend(loc="upper right", ncol=3)
+    for a in axes:
+        _shade(a, spans)
+    return _finish(fig, axes)
+
+
+def fig_contact(run: Run) -> Figure | None:
+    contact, wrench = run.joint_states(T.SIG_CONTACT), run.wrenches()
+    if contact is None and wrench is None:
+        return None
+    fig, axes = _panels(1, f"Contact force and trigger threshold  [{_run_label(run)}]", row_h=3.0)
+    ax = axes[0]
+    if wrench is not None:
+        ax.plot(wrench.stamp, np.linalg.norm(wrench.force, axis=1), color=C_LIM, lw=0.6, alpha=0.6,
+                label="|F| sensed")
+    if contact is not None:
+        t = contact.stamp
+        ax.plot(t, contact.value("force_norm"), color=C_MEAS, label="|mean F| over window")
+        ax.plot(t, contact.value("force_threshold"), "--", color=C_DES, label="force_threshold")
+        if "restore_threshold" in contact.names:
+            ax.plot(t, contact.value("restore_threshold"), ":", color=C_DES, label="restore threshold")
+        win = contact.value("window_s")
+        if np.isfinite(win).any():
+            ax.text(0.01, 0.95, f"window {int(contact.value('window_samples')[-1])} samples "
+                    f"= {1e3 * np.nanmedian(win):.1f} ms", transform=ax.transAxes, va="top", fontsize=7)
+    _shade(ax, _contact_spans(run), label=True)
+    ax.set_ylabel("force [N]")
+    ax.legend(loc="upper right", ncol=2)
+    return _finish(fig, axes)
+
+
+def fig_torques(run: Run) -> Figure | None:
+    stamped = run.joint_states(T.TORQUE_COMMAND_STAMPED)
+    cmd = run.arrays(T.TORQUE_COMMAND)
+    if stamped is None and cmd is None:
+        return None
+    from umvic_ros.experiments.metrics import law_torque
+
+    joints = run.joints
+    tau_max = run.tau_max
+    applied = run.joint_states(T.MOTOR_STATES)
+    law, source = law_torque(run)
+    law_t = None
+    if law is not None and not source.endswith("(after clamp)"):
+        law_t = run.joint_states(T.SIG_TAU_LAW).stamp  # type: ignore[attr-defined,union-attr]
+    fig, axes = _panels(len(joints), f"Motor torques with limits +-tau_max  [{_run_label(run)}]")
+    spans = _contact_spans(run)
+    for i, (ax, j) in enumerate(zip(axes, joints)):
+        if law_t is not None:
+            ax.plot(law_t, law[:, i], color=C_AUX, lw=0.8, label="law output (unclamped)")  # type: ignore[index]
+        if stamped is not None:
+            ax.plot(stamped.stamp, stamped.effort[:, stamped.index(j)], color=C_MEAS, label="command")
+        else:
+            ax.plot(cmd.log_time - cmd.log_time[0], cmd.data[:, i], color=C_MEAS, label="command")  # type: ignore[union-attr]
+        if applied is not None:
+            ax.plot(applied.stamp, applied.effort[:, applied.index(j)], color=C_DES, lw=0.7, ls="--",
+                    label="applied")
+        ax.axhline(tau_max[i], color=C_LIM, ls=":", lw=1.0, label="+-tau_max")
+        ax.axhline(-tau_max[i], color=C_LIM, ls=":", lw=1.0)
+        ax.set_ylabel(f"{_short(j)} [Nm]")
+        lim = max(tau_max[i] * 1.15, 1e-3)
+        if law_t is not None:
+            peak = float(np.nanmax(np.abs(law[:, i]))) if len(law) else 0.0  # type: ignore[index]
+            lim = max(lim, min(peak * 1.05, 3 * tau_max[i]))
+        ax.set_ylim(-lim, lim)
+        _shade(ax, spans)
+    axes[0].legend(loc="upper right", ncol=4)
+    return _finish(fig, axes)
+
+
+def _run_label(run: Run) -> str:
+    m = run.meta
+    parts = [str(m[k]) for k in ("experiment", "controller", "mode") if m.get(k)]
+    return ", ".join(parts) or run.path.name
+
+
+FIGURES: dict[str, Callable[[Run], Figure | None]] = {
+    "tracking": fig_tracking,
+    "gains": fig_gains,
+    "tau_pss": fig_tau_pss,
+    "energy": fig_energy,
+    "contact": fig_contact,
+    "torques": fig_torques,
+}
+
+
+def plot_run(bag: Path | str | Run, out: Path | str, names: list[str] | None = None) -> dict[str, Path | None]:
+    """Draw the figures of the run in ``bag`` into ``out`` (created).
+
+    Returns:
+        figure name -> PNG path, or None when the bag lacks the figure's topics.
+
+    Raises:
+        ValueError: An unknown figure name.
+
+    """
+    run = bag if isinstance(bag, Run) else Run(bag)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    names = list(FIGURES) if names is None else names
+    unknown = [x for x in names if x not in FIGURES]
+    if unknown:
+        raise ValueError(f"unknown figures {unknown}; known: {list(FIGURES)}")
+    result: dict[str, Path | None] = {}
+    with plt.rc_context(STYLE):
+        for name in names:
+            fig = FIGURES[name](run)
+            if fig is None:
+                result[name] = None
+                continue
+            path = out / f"{name}.png"
+            fig.savefig(path)
+            plt.close(fig)
+            result[name] = path
+    return result
+
+
