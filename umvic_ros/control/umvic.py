@@ -1,0 +1,698 @@
+"""The UMVIC control law (paper sections IV-V), ROS-free: ``umvic``, ``motor_pd``, ``umvic_full_model``.
+
+Notation and corrected equations: ``../shared/design/umvic-control-law.md``. Per step, with
+th_E = th_d - th, q_E = q_d - q, q_ES = a_vs q_d - q, th_e' = -th_E':
+
+    tau_m = K_PM th_E + K_DM th_E' + K_PJ q_ES + a_v1 K_DJ q_E' + tau_MD + a_v0 tau_C0 + tau_PSS   (5)
+    tau_MD = J th_d'' + D (th_d' - q_d') + K (th_d - q_d)                                           (8)
+    p_ss  = q'^T (g(q) - D th' - K (th - q))                                                        (17)
+            + th_E'^T (K th_E + K_PJ q_ES + (K_DJ - D) q_E' - K q_E) - q_ES'^T K_PJ q_ES
+    p_sse = p_ss - 0.5 th_E^T K_PM' th_E - 0.5 q_ES^T K_PJ' q_ES                                   (38)
+    tau_PSS: p_sse distributed over the joints (``pss.py``), |tau_PSS_i| <= p_d_i, power p_sl
+
+(17) is the paper's expression rearranged with th_e = -th_E, q_e = -q_E (same terms). With the
+unbounded PSS (p_sl = p_sse) and a_v1 = 1 the closed loop of plant (1)-(2) obeys exactly
+
+    V' = -q'^T D q' - th_e'^T (D + K_DM) th_e' + q'^T tau_e,
+    V  = 0.5 q'^T M q' + 0.5 th_e'^T J th_e' + 0.5 th_E^T K_PM th_E + 0.5 q_ES^T K_PJ q_ES     (13)
+
+for any th_d whose derivatives are consistent (test/test_umvic_law.py checks it at random
+states of the 7-joint arm). The law uses only J, D, K and g; M enters V, which is evaluated for
+the record only (``log_energy``).
+
+Saturation prevention (V.D, eqs. 41-42) as a virtual energy store
+-----------------------------------------------------------------
+E_psi = 0.5 psi^2 |q_FT'|^2 >= 0 is the controller state, with E_psi' = p_sse - p_sl: the power
+the bounded PSS cannot deliver is paid from (or, when p_sse > p_sl > 0, banked into) the store,
+so V + E_psi obeys the same identity as V does with the unbounded PSS. p_sl is always the power
+the bounded tau_PSS actually delivers (sign of p_sse, |p_sl| <= |p_sse|); psi = sqrt(2 E_psi) /
+|q_FT'| is recorded for comparison with the paper's Fig. 15. Integration: forward Euler over the
+sample interval with the powers of the previous step (the torque is held over that interval).
+
+* ``E_psi0`` (J, default 0.0): the initial value, part of the guarantee; restored at ``reset``.
+* When E_psi would go negative (the store is empty and the bounded PSS still cannot absorb the
+  power that the non-collocated terms pump into V) the law does NOT change the torque (the only
+  other lever would be a gain modulation, which V.D is meant to avoid): E_psi is held at 0, the
+  unfunded energy is accumulated in ``E_deficit`` (J) and the steps are counted
+  (``n_store_empty``). The guarantee then reads V + E_psi - E_deficit non-increasing (plus the
+  energy released by abrupt gain decreases, ``E_released``, which lowers V). Every clamp of a
+  tau_PSS element is counted (``n_pss_clamp`` per joint, ``n_pss_clamp_steps``).
+* ``E_psi_max`` (J, default inf): an upper bound; power that would fill the store beyond it is
+  dropped (counted in ``E_spilled``), which only makes the ledger more conservative.
+* Delivered fraction: per step ``pss_fraction`` = p_sl / p_sse (1 when p_sse = 0) and since
+  reset ``pss_fraction_cum`` = int |p_sl| dt / int |p_sse| dt.
+
+Link-to-motor conversions (option ``conversion``; strategies below, one shared law)
+-----------------------------------------------------------------------------------
+``simplified`` (default): eqs. (9), (32), (33), the a_v1 branch at all times, a_vs = 1,
+    a_v0 = 0: th_d = q_d + K^-1 g(q_d) and its time derivatives. Reference-only, so
+    ``prepare(t_next, ref_next)`` computes th_d, th_d', th_d'' and tau_MD off the critical path.
+    With a nonlinear spring (option ``spring``), th_d - q_d = f^-1(g(q_d)), the static
+    deflection, i.e. (9) with the secant K taken at the desired deflection; (52)-(53) with
+    a_v1 = 1 then reduce to the exact derivatives of that (reference-only) expression. tau_MD (8)
+    and p_ss (17) use the secant K(t) = f(delta)/delta at the MEASURED deflection delta = th - q
+    (the paper's "replace K by K(t)"), which keeps the V' identity exact.
+``full_model`` (controller ``umvic_full_model``): th_d = q_d + phi with the filter state
+    K phi + D phi' = ID(q_d) = M(q_d) q_d'' + C q_d' + g(q_d); th_d' = q_d' + phi',
+    th_d'' = q_d'' + phi'', phi'' = D^-1 (ID' - K phi') (ID, ID' from
+    ``umvic_ros.model.derivatives.RigidBodyRates``). Also reference-only (prepared). phi starts
+    at ID/K of the first reference (a reference at rest); it is advanced exactly for ID varying
+    linearly over each sample interval.
+``switching`` / ``linear_c0``: see ``SwitchingConversion`` (options, with a safety test).
+
+``motor_pd``: the same class with link terms and PSS switched off: tau_m = tau_MD + K_PM th_E
++ K_DM th_E' (the ablation).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Mapping
+
+import numpy as np
+import pinocchio as pin
+
+from umvic_ros.control.interface import ControlOutput, Controller, MeasuredState, Reference, register
+from umvic_ros.control.pss import DISTRIBUTIONS, EPS_DTHETA, PssDistribution
+
+CONVERSIONS = ("simplified", "full_model", "switching", "linear_c0")
+
+
+class UmvicConfigError(ValueError):
+    """An option of the ``umvic`` section is invalid; the message names the key and the reason."""
+
+
+# ============================================================================ springs
+class LinearSpring:
+    """tau_s = K delta (the SEA file's constant K)."""
+
+    nonlinear = False
+
+    def __init__(self, K: np.ndarray) -> None:
+        self.K = np.asarray(K, dtype=float)
+
+    def secant(self, delta: np.ndarray, out: np.ndarray) -> np.ndarray:
+        out[:] = self.K
+        return out
+
+
+class CubicSpring:
+    """Hardening spring f(delta) = K0 delta + K3 delta^3 per joint (K0 = the SEA file's K).
+
+    Secant K(delta) = f(delta)/delta = K0 + K3 delta^2 (the K(t) of section V.B); tangent
+    f'(delta) = K0 + 3 K3 delta^2; f'' = 6 K3 delta. ``inverse`` solves f(delta) = tau (Newton,
+    monotone f, converges to rounding in a few iterations from delta = tau / K0).
+    Belongs with the SEA parameters of ``umvic_ros.model`` once a robot has such a spring.
+    """
+
+    nonlinear = True
+
+    def __init__(self, K0: np.ndarray, K3: np.ndarray) -> None:
+        self.K0 = np.asarray(K0, dtype=float)
+        self.K3 = np.asarray(K3, dtype=float)
+
+    def torque(self, delta):
+        return self.K0 * delta + self.K3 * delta**3
+
+    def secant(self, delta, out=None):
+        r = self.K0 + self.K3 * delta * delta
+        if out is None:
+            return r
+        out[:] = r
+        return out
+
+    def tangent(self, delta):
+        return self.K0 + 3.0 * self.K3 * delta * delta
+
+    def curvature(self, delta):
+        return 6.0 * self.K3 * delta
+
+    def inverse(self, tau):
+        d = tau / self.K0
+        for _ in range(30):
+            step = (self.torque(d) - tau) / self.tangent(d)
+            d = d - step
+            if np.max(np.abs(step)) <= 1e-15 * (1.0 + np.max(np.abs(d))):
+                break
+        return d
+
+
+# ======================================================================= conversions
+class _ReferenceConversion:
+    """Base of the reference-only conversions: th_d, th_d', th_d'' and tau_MD's reference part
+    ``tau_md_ref`` = J th_d'' + D (th_d' - q_d') (+ K (th_d - q_d) for a linear spring), cached
+    per (t, reference) so that ``prepare`` and ``step`` share one evaluation."""
+
+    state_dependent = False
+
+    def __init__(self, model, spring) -> None:
+        n = model.n
+        self.model = model
+        self.spring = spring
+        self.J = np.asarray(model.sea.J, dtype=float)
+        self.D = np.asarray(model.sea.D, dtype=float)
+        self.K = np.asarray(model.sea.K, dtype=float)
+        self.theta_d = np.zeros(n)
+        self.dtheta_d = np.zeros(n)
+        self.ddtheta_d = np.zeros(n)
+        self.tau_md_ref = np.zeros(n)
+        self._t: float | None = None
+        self._ref: Reference | None = None
+        self._q = np.full(n, np.nan)
+        self._dq = np.full(n, np.nan)
+        self._ddq = np.full(n, np.nan)
+        self.n_prepared_hits = 0
+        self.n_computed = 0
+
+    def reset(self) -> None:
+        self._t = None
+        self._ref = None
+        self.n_prepared_hits = 0
+        self.n_computed = 0
+
+    def evaluate(self, t: float, ref: Reference) -> None:
+        """Make theta_d, dtheta_d, ddtheta_d, tau_md_ref those of (t, ref) (cached)."""
+        if t == self._t and (ref is self._ref or (
+                np.array_equal(ref.q, self._q) and np.array_equal(ref.dq, self._dq)
+                and np.array_equal(ref.ddq, self._ddq))):
+            self.n_prepared_hits += 1
+            return
+        self._compute(t, ref)
+        self.n_computed += 1
+        self._t = t
+        self._ref = ref
+        self._q[:] = ref.q
+        self._dq[:] = ref.dq
+        self._ddq[:] = ref.ddq
+
+    def _finish(self, ref: Reference) -> None:
+        # tau_MD (8), reference part; the K (th_d - q_d) term for a nonlinear spring uses the
+        # measured secant and is added by the law
+        np.subtract(self.dtheta_d, ref.dq, out=self.tau_md_ref)
+        self.tau_md_ref *= self.D
+        self.tau_md_ref += self.J * self.ddtheta_d
+        if not self.spring.nonlinear:
+            self.tau_md_ref += self.K * (self.theta_d - ref.q)
+
+
+class SimplifiedConversion(_ReferenceConversion):
+    """Eqs. (9), (32), (33): th_d = q_d + K^-1 g(q_d), th_d' = q_d' + K^-1 d/dt g(q_d),
+    th_d'' = q_d'' + K^-1 d2/dt2 g(q_d) (ArmModel.gravity_rates). Nonlinear spring: the static
+    deflection delta_d = f^-1(g_d), delta_d' = g_d'/f'(delta_d),
+    delta_d'' = (g_d'' - f''(delta_d) delta_d'^2)/f'(delta_d) (= (52)-(53) with a_v1 = 1 and the
+    secant at delta_d)."""
+
+    name = "simplified"
+
+    def _compute(self, t, ref) -> None:
+        g, gd, gdd = self.model.gravity_rates(ref.q, ref.dq, ref.ddq)
+        if self.spring.nonlinear:
+            sp = self.spring
+            d = sp.inverse(g)
+            ft = sp.tangent(d)
+            dd = gd / ft
+            ddd = (gdd - sp.curvature(d) * dd * dd) / ft
+        else:
+            d, dd, ddd = g / self.K, gd / self.K, gdd / self.K
+        np.add(ref.q, d, out=self.theta_d)
+        np.add(ref.dq, dd, out=self.dtheta_d)
+        np.add(ref.ddq, ddd, out=self.ddtheta_d)
+        self._finish(ref)
+
+
+class FullModelConversion(_ReferenceConversion):
+    """th_d = q_d + phi, K phi + D phi' = ID(q_d)(t) (link equation at q = q_d), see module doc.
+
+    Exact discretisation for ID linear over the interval [t0, t1] (u = ID/K, a = K/D):
+    phi1 = u1 - c/a + (phi0 - u0 + c/a) exp(-a h), c = (u1 - u0)/h. Re-evaluating the same t
+    with a different reference restarts from the previous sample (no double advance).
+    """
+
+    name = "full_model"
+
+    def __init__(self, model, spring) -> None:
+        if spring.nonlinear:
+            raise UmvicConfigError("umvic_full_model: conversion full_model supports the linear spring only")
+        super().__init__(model, spring)
+        from umvic_ros.model.derivatives import RigidBodyRates
+
+        self.rb = RigidBodyRates(model)
+        n = model.n
+        self.a = self.K / self.D
+        self.phi = np.zeros(n)
+        self.dphi = np.zeros(n)
+        self._u = np.zeros(n)
+        # the previous sample (t0, phi0, u0), from which the current one was advanced
+        self._t0: float | None = None
+        self._phi0 = np.zeros(n)
+        self._u0 = np.zeros(n)
+        self._tc: float | None = None  # time of phi
+
+    def reset(self) -> None:
+        super().reset()
+        self._t0 = None
+        self._tc = None
+
+    def _compute(self, t, ref) -> None:
+        ID, dID, _ = self.rb.inverse_dynamics_rates(ref.q, ref.dq, ref.ddq, ref.d3q, ref.d4q)
+        u1 = ID / self.K
+        if self._tc is None:
+            self.phi[:] = u1
+            self._t0, self._phi0[:], self._u0[:] = t, u1, u1
+        else:
+            if t != self._tc:  # advance from the current sample
+                self._t0 = self._tc
+                self._phi0[:] = self.phi
+                self._u0[:] = self._u
+            h = t - self._t0
+            if h > 0.0:
+                c = (u1 - self._u0) / h
+                ca = c / self.a
+                self.phi[:] = u1 - ca + (self._phi0 - self._u0 + ca) * np.exp(-self.a * h)
+            else:
+                self.phi[:] = self._phi0
+        self._tc = t
+        self._u[:] = u1
+        np.subtract(ID, self.K * self.phi, out=self.dphi)
+        self.dphi /= self.D
+        ddphi = (dID - self.K * self.dphi) / self.D
+        np.add(ref.q, self.phi, out=self.theta_d)
+        np.add(ref.dq, self.dphi, out=self.dtheta_d)
+        np.add(ref.ddq, ddphi, out=self.ddtheta_d)
+        self._finish(ref)
+
+
+def _make_conversion(name: str, model, spring):
+    if name == "simplified":
+        return SimplifiedConversion(model, spring)
+    if name == "full_model":
+        return FullModelConversion(model, spring)
+    raise UmvicConfigError(f"umvic.conversion: {name!r} is not available; one of {CONVERSIONS}")
+
+
+# =========================================================================== options
+_DEFAULTS = {
+    "conversion": "simplified",
+    "pss_distribution": "sign_l1",
+    "p_d": None,  # per joint (Nm), in `joints` order; default 0.2 * tau_max
+    "E_psi0": 0.0,
+    "E_psi_max": math.inf,
+    "eps_dtheta": EPS_DTHETA,
+    "log_energy": True,
+    "spring": None,  # None | {"type": "cubic", "K3": [...]} (Nm/rad^3, `joints` order)
+}
+
+
+def _vec(v, n, key, order):
+    try:
+        a = np.array(v, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise UmvicConfigError(f"{key}: {v!r} is not a list of numbers") from None
+    if a.shape != (n,):
+        raise UmvicConfigError(f"{key}: {a.size} values for {n} joints")
+    return a[order] if order is not None else a
+
+
+def _joint_order(params: Mapping, model):
+    joints = params.get("joints")
+    if joints is None:
+        return None
+    joints = list(joints)
+    if sorted(joints) != sorted(model.joint_names):
+        raise UmvicConfigError(f"joints: {joints} is not a permutation of the model joints {list(model.joint_names)}")
+    return np.array([joints.index(j) for j in model.joint_names])
+
+
+def parse_umvic_options(section: Mapping | None, model, order=None) -> dict:
+    """Validate the ``umvic`` section (per-joint arrays reordered to model order by ``order``)."""
+    section = dict(section or {})
+    unknown = sorted(set(section) - set(_DEFAULTS))
+    if unknown:
+        raise UmvicConfigError(f"umvic: unknown keys {unknown}; known: {sorted(_DEFAULTS)}")
+    o = dict(_DEFAULTS)
+    o.update(section)
+    n = model.n
+    if o["conversion"] not in CONVERSIONS:
+        raise UmvicConfigError(f"umvic.conversion: {o['conversion']!r}; one of {CONVERSIONS}")
+    if o["pss_distribution"] not in DISTRIBUTIONS:
+        raise UmvicConfigError(f"umvic.pss_distribution: {o['pss_distribution']!r}; one of {DISTRIBUTIONS}")
+    o["p_d"] = 0.2 * np.asarray(model.sea.tau_max, float) if o["p_d"] is None else _vec(o["p_d"], n, "umvic.p_d", order)
+    for i, v in enumerate(o["p_d"]):
+        if not (v > 0.0):  # inf allowed (unbounded PSS, for tests)
+            raise UmvicConfigError(f"umvic.p_d of {model.joint_names[i]}: {v}; must be > 0")
+    for key in ("E_psi0", "E_psi_max", "eps_dtheta"):
+        v = float(o[key])
+        if math.isnan(v) or v < 0.0 or (key != "E_psi_max" and not math.isfinite(v)):
+            raise UmvicConfigError(f"umvic.{key}: {o[key]}; must be finite and >= 0")
+        o[key] = v
+    if o["E_psi0"] > o["E_psi_max"]:
+        raise UmvicConfigError(f"umvic.E_psi0 = {o['E_psi0']} exceeds umvic.E_psi_max = {o['E_psi_max']}")
+    o["log_energy"] = bool(o["log_energy"])
+    sp = o["spring"]
+    if sp is None:
+        o["spring"] = LinearSpring(model.sea.K)
+    else:
+        if not isinstance(sp, Mapping) or sp.get("type") != "cubic" or set(sp) != {"type", "K3"}:
+            raise UmvicConfigError(f"umvic.spring: {sp!r}; expected {{type: cubic, K3: [...]}}")
+        K3 = _vec(sp["K3"], n, "umvic.spring.K3", order)
+        if np.any(~np.isfinite(K3)) or np.any(K3 < 0):
+            raise UmvicConfigError(f"umvic.spring.K3: {K3.tolist()}; must be finite and >= 0 (hardening)")
+        o["spring"] = CubicSpring(model.sea.K, K3)
+    return o
+
+
+# ============================================================================= gains
+class _FixedGains:
+    """Constant gains behind the ``GainSchedule.update`` signature, for tests and
+    ``gains=`` injection: update(t, th_E, th_E', q_ES) -> (K, K', released)."""
+
+    def __init__(self, K_PM, K_DM, K_PJ, K_DJ):
+        from umvic_ros.control.gains import GainSet
+
+        self.gains = GainSet(np.array([K_PM, K_DM, K_PJ, K_DJ], dtype=float))
+        self.rates = GainSet(self.gains.array.shape[1])
+
+    def reset(self, t, initial=None):
+        pass
+
+    def set_targets(self, targets, t=None):
+        raise KeyError(f"fixed gains cannot change {sorted(targets)}")
+
+    def update(self, t, theta_E, dtheta_E, q_ES):
+        return self.gains, self.rates, 0.0
+
+
+def _make_schedule(params: Mapping, model, order):
+    from umvic_ros.control.gains import GAIN_NAMES, GainSchedule
+
+    g = dict(params.get("gains") or {})
+    if not g:
+        raise UmvicConfigError("gains: missing (need K_PM, K_DM, K_PJ, K_DJ per joint)")
+    ramp_time = float(g.pop("ramp_time", 2.0))
+    extra = {k: g.pop(k) for k in ("initial_scale", "rest_velocity", "rest_error") if k in g}
+    targets = {k: _vec(g[k], model.n, f"gains.{k}", order) for k in GAIN_NAMES if k in g}
+    return GainSchedule(targets if len(targets) == 4 else g, ramp_time=ramp_time,
+                        joint_names=model.joint_names, **extra)
+
+
+# ========================================================================== the law
+class UmvicController(Controller):
+    """UMVIC (eq. 5 with 8, 16-18, 38 and the E_psi store); see the module docstring.
+
+    ``UmvicController(model, params, *, gains=None, link_terms=True, pss=True, conversion=None)``:
+    params is the ``ros__parameters`` mapping (``gains``, ``umvic``, ``joints``); ``gains`` an
+    object with the ``GainSchedule`` interface overriding params' gains (tests).
+
+    The step path the node calls: ``step(t, state, ref)`` then, right after publishing,
+    ``prepare(t_next, ref_next)`` (optional: without it ``step`` computes th_d itself; both paths
+    give identical results).
+    """
+
+    name = "umvic"
+    _link_terms = True
+    _pss = True
+    _conversion: str | None = None
+
+    def __init__(self, model, params: Mapping | None = None, *, gains=None, link_terms: bool | None = None,
+                 pss: bool | None = None, conversion: str | None = None) -> None:
+        params = params or {}
+        self.model = model
+        n = self.n = model.n
+        order = _joint_order(params, model)
+        opt = parse_umvic_options(params.get("umvic"), model, order)
+        self.link_terms = self._link_terms if link_terms is None else bool(link_terms)
+        self.use_pss = (self._pss if pss is None else bool(pss)) and self.link_terms
+        conv = conversion or self._conversion or opt["conversion"]
+        self.options = opt
+        self.spring = opt["spring"]
+        self.conversion = _make_conversion(conv, model, self.spring)
+        self.conversion_name = conv
+        self.gains = gains if gains is not None else _make_schedule(params, model, order)
+        self._validate_gains()
+        self.pss = PssDistribution(opt["pss_distribution"], opt["p_d"], opt["eps_dtheta"])
+        self.log_energy = opt["log_energy"]
+        self.E_psi0 = opt["E_psi0"]
+        self.E_psi_max = opt["E_psi_max"]
+        sea = model.sea
+        self.J = np.asarray(sea.J, float)
+        self.D = np.asarray(sea.D, float)
+        self.K0 = np.asarray(sea.K, float)
+        self.Kt = self.K0.copy()  # K(t): secant at the measured deflection (nonlinear spring)
+        self._pm = model.model
+        self._gdata = self._pm.createData()
+        self._vdata = self._pm.createData()
+        self._shape = (n,)
+        z = lambda: np.zeros(n)  # noqa: E731
+        self.theta_E, self.dtheta_E, self.q_E, self.dq_E = z(), z(), z(), z()
+        self.tau, self.tau_md, self._w1, self._w2, self._delta = z(), z(), z(), z(), z()
+        self.q_ES = self.q_E  # a_vs = 1 in the reference-only conversions
+        self.dq_ES = self.dq_E
+        self._ones_n = np.ones(n)
+        self.record: dict = {}
+        self.reset_state()
+
+    # ------------------------------------------------------------------ setup
+    def _validate_gains(self):
+        from umvic_ros.control.gains import validate_gains
+
+        self.gain_report = validate_gains(self.gains.targets if hasattr(self.gains, "targets") else self.gains.gains,
+                                          self.model, conversion=self.conversion_name,
+                                          link_terms=self.link_terms)
+
+    def reset_state(self) -> None:
+        self.E_psi = self.E_psi0
+        self.E_deficit = 0.0
+        self.E_spilled = 0.0
+        self.E_released = 0.0
+        self.n_store_empty = 0
+        self.n_steps = 0
+        self._int_sse = 0.0
+        self._int_sl = 0.0
+        self._p_sse = 0.0
+        self._p_sl = 0.0
+        self._t_prev: float | None = None
+        self.conversion.reset()
+        self.pss.reset()
+        self.pss.tau[:] = 0.0
+
+    def reset(self, t: float, state: MeasuredState) -> None:
+        """Restart at t: E_psi = E_psi0, counters cleared, gains ramp in (GainSchedule.reset)."""
+        self._check_state(state)
+        self.reset_state()
+        self.gains.reset(t)
+        self._t_prev = float(t)
+
+    def set_gain_targets(self, targets: Mapping[str, np.ndarray], t: float | None = None) -> None:
+        """Decreases apply at the next step, increases ramp (GainSchedule); validated first."""
+        from umvic_ros.control.gains import GainSet, validate_gains
+
+        if not hasattr(self.gains, "targets"):
+            return self.gains.set_targets(targets, t)
+        new = self.gains.targets.copy()
+        names = ("K_PM", "K_DM", "K_PJ", "K_DJ")
+        for k, v in targets.items():
+            if k not in names:
+                raise KeyError(f"{self.name}: unknown gain {k!r}; known: {list(names)}")
+            new.array[names.index(k)] = np.asarray(v, float)
+        validate_gains(GainSet(new.array), self.model, conversion=self.conversion_name,
+                       label="contact", link_terms=self.link_terms)
+        self.gains.set_targets(targets, t)
+
+    def prepare(self, t: float, ref: Reference) -> None:
+        """Compute th_d, th_d', th_d'' and tau_MD's reference part for (t, ref) ahead of
+        ``step(t, ..., ref)`` (off the critical path). No effect for state-dependent modes."""
+        if not self.conversion.state_dependent:
+            self.conversion.evaluate(t, ref)
+
+    # ------------------------------------------------------------------- step
+    def _check_state(self, s: MeasuredState) -> None:
+        for key in ("q", "dq", "theta", "dtheta"):
+            a = getattr(s, key)
+            if getattr(a, "shape", None) != self._shape:
+                raise ValueError(f"{self.name}: state.{key} has shape {np.shape(a)}, expected ({self.n},)")
+
+    def _bad_input(self, t, state, ref) -> ValueError:
+        msgs = []
+        for owner, obj, keys in (("state", state, ("q", "dq", "theta", "dtheta")),
+                                 ("ref", ref, ("q", "dq", "ddq", "d3q", "d4q"))):
+            for k in keys:
+                a = np.asarray(getattr(obj, k))
+                bad = np.flatnonzero(~np.isfinite(a))
+                if bad.size:
+                    msgs.append(f"{owner}.{k} of {[self.model.joint_names[i] for i in bad]} = {a[bad].tolist()}")
+        if not math.isfinite(t):
+            msgs.append(f"t = {t}")
+        return ValueError(f"{self.name}: non-finite torque at t = {t}: " + ("; ".join(msgs) or "internal overflow"))
+
+    def step(self, t: float, state: MeasuredState, ref: Reference) -> ControlOutput:
+        q, dq, th, dth = state.q, state.dq, state.theta, state.dtheta
+        if q.shape != self._shape or dq.shape != self._shape or th.shape != self._shape or dth.shape != self._shape:
+            self._check_state(state)
+        conv = self.conversion
+        conv.evaluate(t, ref)
+        th_E, dth_E, q_E, dq_E = self.theta_E, self.dtheta_E, self.q_E, self.dq_E
+        np.subtract(conv.theta_d, th, out=th_E)
+        np.subtract(conv.dtheta_d, dth, out=dth_E)
+        np.subtract(ref.q, q, out=q_E)
+        np.subtract(ref.dq, dq, out=dq_E)
+        q_ES = self.q_ES
+        Kg, dKg, released = self.gains.update(t, th_E, dth_E, q_ES)
+        K_PM, K_DM, K_PJ, K_DJ = Kg.K_PM, Kg.K_DM, Kg.K_PJ, Kg.K_DJ
+        # store ledger over [t_prev, t] with the previous powers (zero-order hold)
+        if self._t_prev is not None and t > self._t_prev:
+            dt = t - self._t_prev
+            self._int_sse += dt * abs(self._p_sse)
+            self._int_sl += dt * abs(self._p_sl)
+            E = self.E_psi + dt * (self._p_sse - self._p_sl)
+            if E < 0.0:
+                self.E_deficit -= E
+                self.n_store_empty += 1
+                E = 0.0
+            elif E > self.E_psi_max:
+                self.E_spilled += E - self.E_psi_max
+                E = self.E_psi_max
+            self.E_psi = E
+        self._t_prev = t
+        self.E_released += released
+        # K(t): secant at the measured deflection (constant for the linear spring)
+        Kt = self.Kt
+        delta = self._delta
+        if self.spring.nonlinear:
+            np.subtract(th, q, out=delta)
+            self.spring.secant(delta, out=Kt)
+            np.subtract(conv.theta_d, ref.q, out=self._w1)
+            np.multiply(Kt, self._w1, out=self.tau_md)
+            self.tau_md += conv.tau_md_ref
+            tau_md = self.tau_md
+        else:
+            tau_md = conv.tau_md_ref
+        # eq. (5)
+        tau = self.tau
+        np.multiply(K_PM, th_E, out=tau)
+        w = self._w1
+        np.multiply(K_DM, dth_E, out=w)
+        tau += w
+        tau += tau_md
+        p_ss = p_sse = p_sl = 0.0
+        if self.link_terms:
+            np.multiply(K_PJ, q_ES, out=w)
+            tau += w
+            np.multiply(K_DJ, dq_E, out=w)
+            tau += w
+        if self.use_pss:
+            g = pin.computeGeneralizedGravity(self._pm, self._gdata, q)
+            # p_ss (17): q'^T (g - D th' - K (th - q)) + th_E'^T (K th_E + K_PJ q_ES + (K_DJ - D) q_E' - K q_E)
+            #            - q_ES'^T K_PJ q_ES
+            np.subtract(th, q, out=delta)
+            w2 = self._w2
+            np.multiply(Kt, delta, out=w2)
+            np.multiply(self.D, dth, out=w)
+            w2 += w
+            np.subtract(g, w2, out=w2)
+            p_ss = float(dq @ w2)
+            np.subtract(th_E, q_E, out=w2)
+            w2 *= Kt
+            np.subtract(K_DJ, self.D, out=w)
+            w *= dq_E
+            w2 += w
+            np.multiply(K_PJ, q_ES, out=w)
+            w2 += w
+            p_ss += float(dth_E @ w2) - float(self.dq_ES @ w)
+            # (38)
+            dK_PM, dK_PJ = dKg.K_PM, dKg.K_PJ
+            p_sse = p_ss
+            if dK_PM.any() or dK_PJ.any():
+                p_sse -= 0.5 * float(th_E @ (dK_PM * th_E) + q_ES @ (dK_PJ * q_ES))
+            # tau_PSS with th_e' = -th_E'
+            np.negative(dth_E, out=w)
+            p_sl = self.pss(w, p_sse)
+            tau += self.pss.tau
+        self._p_sse = p_sse
+        self._p_sl = p_sl
+        self.n_steps += 1
+        if not math.isfinite(float(tau @ self._ones_n)):
+            raise self._bad_input(t, state, ref)
+        return ControlOutput(tau, self._fill_record(state, Kg, dKg, p_ss, p_sse, p_sl, tau_md))
+
+    # ----------------------------------------------------------------- record
+    def _fill_record(self, state, Kg, dKg, p_ss, p_sse, p_sl, tau_md) -> dict:
+        r = self.record
+        conv = self.conversion
+        r["theta_d"] = conv.theta_d
+        r["dtheta_d"] = conv.dtheta_d
+        r["ddtheta_d"] = conv.ddtheta_d
+        r["theta_E"] = self.theta_E
+        r["dtheta_E"] = self.dtheta_E
+        r["q_E"] = self.q_E
+        r["dq_E"] = self.dq_E
+        r["q_ES"] = self.q_ES
+        r["tau_md"] = tau_md
+        r["tau_pss"] = self.pss.tau
+        r["K_t"] = self.Kt
+        r["K_PM"] = Kg.K_PM
+        r["K_DM"] = Kg.K_DM
+        r["K_PJ"] = Kg.K_PJ
+        r["K_DJ"] = Kg.K_DJ
+        r["dK_PM"] = dKg.K_PM
+        r["dK_PJ"] = dKg.K_PJ
+        r["a_v0"] = 0.0
+        r["a_v1"] = 1.0
+        r["a_vs"] = 1.0
+        r["p_ss"] = p_ss
+        r["p_sse"] = p_sse
+        r["p_sl"] = p_sl
+        r["pss_fraction"] = p_sl / p_sse if p_sse != 0.0 else 1.0
+        r["pss_fraction_cum"] = self._int_sl / self._int_sse if self._int_sse > 0.0 else 1.0
+        r["E_psi"] = self.E_psi
+        r["E_deficit"] = self.E_deficit
+        r["E_spilled"] = self.E_spilled
+        r["E_released"] = self.E_released
+        r["n_store_empty"] = self.n_store_empty
+        r["n_pss_clamp"] = self.pss.n_clamp
+        r["n_pss_clamp_steps"] = self.pss.n_clamp_calls
+        r["pss_clamped"] = self.pss.clamped_last
+        if self.log_energy:
+            V = self.lyapunov(state, Kg)
+            r["V"] = V
+            r["V_plus_E_psi"] = V + self.E_psi
+            v2 = float(state.dq @ state.dq + self.dtheta_E @ self.dtheta_E)
+            r["psi"] = math.sqrt(2.0 * self.E_psi / v2) if v2 > 0.0 else (0.0 if self.E_psi == 0.0 else math.inf)
+        return r
+
+    def lyapunov(self, state: MeasuredState, Kg=None) -> float:
+        """V of eq. (13) at the current errors (M(q) evaluated HERE only, for the record):
+        0.5 q'^T M q' + 0.5 th_e'^T J th_e' + 0.5 th_E^T K_PM th_E + 0.5 q_ES^T K_PJ q_ES
+        (the K_PJ term only with link terms)."""
+        Kg = Kg if Kg is not None else self.gains.gains
+        ke = pin.computeKineticEnergy(self._pm, self._vdata, state.q, state.dq)
+        d, e = self.dtheta_E, self.theta_E
+        V = ke + 0.5 * float(d @ (self.J * d) + e @ (Kg.K_PM * e))
+        if self.link_terms:
+            V += 0.5 * float(self.q_ES @ (Kg.K_PJ * self.q_ES))
+        return V
+
+
+@register("umvic")
+class Umvic(UmvicController):
+    """UMVIC with the ``umvic`` section's conversion (default ``simplified``)."""
+
+    name = "umvic"
+
+
+@register("motor_pd")
+class MotorPD(UmvicController):
+    """UMVIC's tau_MD feed-forward with motor PD only (K_PM th_E + K_DM th_E'): no link terms,
+    no PSS. The ablation of the non-collocated terms and their power shaping."""
+
+    name = "motor_pd"
+    _link_terms = False
+    _pss = False
+
+
+@register("umvic_full_model")
+class UmvicFullModel(UmvicController):
+    """UMVIC with the full-model link-to-motor conversion (``FullModelConversion``), identical
+    gains: the paper's Fig. 7 comparator."""
+
+    name = "umvic_full_model"
+    _conversion = "full_model"
