@@ -25,6 +25,8 @@ the stamp of the state the step used) use standard messages only:
   (q_d, q_d', q_d''; th_d, th_d', th_d'' of eqs. 9, 32, 33).
 * ``~/tau_pss`` (JointState): effort = tau_PSS (eq. 16), position = the per-joint bound p_d,
   velocity = th_e' (the PSS divisor).
+* ``~/tau`` (JointState): effort = the law's output before any clamp, position = the command
+  after torque_scale, the torque limit and the rate limit, velocity = 1.0 where clamped.
 * The "named vector" convention for everything that is not one value per joint: a
   sensor_msgs/JointState whose ``name[i]`` labels ``position[i]``; ``velocity`` and ``effort``
   carry what the topic's table below says (zeros when unused, never empty: see SERIALIZATION).
@@ -118,6 +120,10 @@ SIG_GAINS = TopicSpec("~/gains", JOINT_STATE, "controller", doc="<joint>/<gain>:
 SIG_ENERGY = TopicSpec("~/energy", JOINT_STATE, "controller", doc="named vector ENERGY_NAMES")
 SIG_CONTACT = TopicSpec("~/contact", JOINT_STATE, "controller", doc="named vector CONTACT_NAMES")
 SIG_TIMING = TopicSpec("~/timing", JOINT_STATE, "controller", doc="named vector TIMING_NAMES")
+SIG_TAU = TopicSpec("~/tau", JOINT_STATE, "controller",
+                    doc="effort = the law's torque BEFORE scale/clamp/rate limit; position = the command "
+                        "after them (what torque_command carries, also in shadow mode); velocity = 1.0 "
+                        "where the clamp to the torque limit acted, else 0.0")
 
 DIAGNOSTICS = TopicSpec("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", "controller, sim", stream=False,
                         depth=10, doc="a few Hz; counts of rejected inputs, trigger window, loop stats")
@@ -139,7 +145,7 @@ TIMING_NAMES = ("period", "compute", "state_age", "stamp_age", "missed", "steps"
 
 SIM_TOPICS = (JOINT_STATES, MOTOR_STATES, WRENCH, CLOCK, SIM_EVENTS, SIM_TRUTH)
 CONTROLLER_OUTPUTS = (TORQUE_COMMAND, TORQUE_COMMAND_STAMPED)
-CONTROLLER_SIGNALS = (SIG_Q_D, SIG_THETA_D, SIG_TAU_PSS, SIG_GAINS, SIG_ENERGY, SIG_CONTACT, SIG_TIMING)
+CONTROLLER_SIGNALS = (SIG_Q_D, SIG_THETA_D, SIG_TAU_PSS, SIG_GAINS, SIG_ENERGY, SIG_CONTACT, SIG_TIMING, SIG_TAU)
 ALL_TOPICS = SIM_TOPICS + (REFERENCE,) + CONTROLLER_OUTPUTS + CONTROLLER_SIGNALS + (DIAGNOSTICS,)
 
 SERVICES = {  # std_srvs/srv/Trigger, private to the controller node
