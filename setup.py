@@ -18,7 +18,7 @@ data_files = [
     ("share/" + package_name + "/urdf", glob("urdf/*.urdf")),
     ("share/" + package_name + "/config", glob("config/*.yaml")),
 ]
-for sub in ("worlds", "experiments"):
+for sub in ("worlds", "experiments", "controllers"):
     files = glob(f"config/{sub}/*.yaml")
     if files:
         data_files.append((f"share/{package_name}/config/{sub}", files))

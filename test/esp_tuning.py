@@ -1,0 +1,157 @@
+"""ESP closed-loop runs on the reference plant (test/plant.py): helpers for test_esp.py and the
+free-motion tuning of config/controllers/esp.yaml. Not a test module (no test_ prefix).
+
+    cd /work/main && .venv/bin/python test/esp_tuning.py --speed slow --seconds 20
+    .venv/bin/python test/esp_tuning.py --speed fast --seconds 10 --set K_P=1.0 ...
+
+Reference (the UMVIC tracking runs' shape): s1 and e1 sinusoids with a C^4 envelope that starts
+at rest at the start pose, w1 ramped to a constant offset (C^4 smoothstep); the other joints
+hold. |g_s1(q_d)| is checked <= 40 Nm along the whole run. The node's clamp is applied:
+np.clip(tau, -tau_max, tau_max), and saturated samples are counted per joint.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from plant import SpongPlant  # noqa: E402
+
+from umvic_ros.control import Reference, make_controller  # noqa: E402
+from umvic_ros.model import ArmModel  # noqa: E402
+
+#: start pose (rad): |g_s1| <= 40 Nm over the references below
+Q0 = np.array([0.0, -0.7, 0.0, 1.7, 0.0, 0.6, 0.0])
+#: per speed: (amplitude s1, e1 [rad], frequency [Hz], w1 ramp [rad], envelope/ramp time [s])
+SPEEDS = {"slow": (0.25, 0.35, 0.1, 0.4, 3.0), "fast": (0.25, 0.35, 0.4, 0.4, 2.0)}
+
+_S9 = np.polynomial.Polynomial([0, 0, 0, 0, 0, 126, -420, 540, -315, 70])
+_S9D = [_S9.deriv(k) for k in range(5)]
+
+
+def smooth9(x: float) -> np.ndarray:
+    """C^4 smoothstep (9th order) and its derivatives 0..4 w.r.t. x, clamped outside [0, 1]."""
+    if x <= 0.0:
+        return np.zeros(5)
+    if x >= 1.0:
+        return np.array([1.0, 0, 0, 0, 0])
+    return np.array([p(x) for p in _S9D])
+
+
+class SinusoidRamp:
+    """q_d(t) = q0 + env(t) A sin(w t) on s1, e1; q0 + R smooth9(t / T) on w1; derivatives to 4."""
+
+    def __init__(self, q0, amp_s1, amp_e1, f_hz, ramp_w1, T, t0=0.0):
+        self.q0 = np.array(q0, dtype=float)
+        self.A = np.zeros(7)
+        self.A[1], self.A[3] = amp_s1, amp_e1
+        self.w = 2 * np.pi * f_hz
+        self.R = np.zeros(7)
+        self.R[5] = ramp_w1
+        self.T, self.t0 = T, t0
+
+    def sample(self, t: float) -> Reference:
+        tau = t - self.t0
+        e = smooth9(tau / self.T) / self.T ** np.arange(5)  # env and its time derivatives
+        wt = self.w * tau
+        s = np.array([np.sin(wt + k * np.pi / 2) * self.w**k for k in range(5)])  # sin^(k)
+        binom = [[1], [1, 1], [1, 2, 1], [1, 3, 3, 1], [1, 4, 6, 4, 1]]
+        d = [sum(binom[k][j] * e[j] * s[k - j] for j in range(k + 1)) for k in range(5)]
+        out = [self.A * d[k] + self.R * e[k] for k in range(5)]
+        out[0] = out[0] + self.q0
+        return Reference(*out)
+
+
+def make_reference(speed: str, q0=Q0) -> SinusoidRamp:
+    a1, a2, f, r, T = SPEEDS[speed]
+    return SinusoidRamp(q0, a1, a2, f, r, T)
+
+
+def run(model, ctrl, ref, seconds, plant=None, x0=None, clamp=True, dt=5e-4, substeps=2, keep=()):
+    """Lockstep closed loop. Returns dict: err (steps x n), tau, sat counts, step times, records."""
+    plant = plant or SpongPlant(model, dt=dt, substeps=substeps)
+    x = x0 if x0 is not None else plant.at_rest(ref.sample(0.0).q)
+    N = int(round(seconds / plant.dt))
+    n = model.n
+    err = np.zeros((N, n))
+    taus = np.zeros((N, n))
+    sat = np.zeros(n, dtype=int)
+    times = np.zeros(N)
+    rec = {k: [] for k in keep}
+    tmax = model.sea.tau_max
+    ctrl.reset(0.0, x.measured())
+    gs1 = 0.0
+    for k in range(N):
+        t = k * plant.dt
+        r = ref.sample(t)
+        gs1 = max(gs1, abs(model.gravity(r.q)[1])) if k % 50 == 0 else gs1
+        c0 = time.perf_counter()
+        out = ctrl.step(t, x.measured(), r)
+        times[k] = time.perf_counter() - c0
+        tau = out.tau
+        if clamp:
+            sat += np.abs(tau) > tmax
+            tau = np.clip(tau, -tmax, tmax)
+        taus[k] = tau
+        err[k] = x.q - r.q
+        for key in keep:
+            v = out.record[key]
+            rec[key].append(np.copy(v))
+        if not np.all(np.isfinite(tau)) or np.abs(err[k]).max() > 2.0:
+            raise FloatingPointError(f"diverged at t = {t:.3f}: err {err[k]}")
+        x = plant.step(x, tau)
+    return {"err": err, "tau": taus, "sat": sat, "times": times, "rec": {k: np.array(v) for k, v in rec.items()},
+            "x": x, "gs1_max": gs1, "dt": plant.dt}
+
+
+def summary(res, skip=0.0):
+    i0 = int(skip / res["dt"])
+    e = res["err"][i0:]
+    rms = np.sqrt(np.mean(e**2, axis=0))
+    return rms, np.abs(e).max(axis=0)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--speed", choices=sorted(SPEEDS), default="slow")
+    ap.add_argument("--seconds", type=float, default=20.0)
+    ap.add_argument("--substeps", type=int, default=2)
+    ap.add_argument("--set", nargs="*", default=[], help="esp KEY=VALUE (per-joint scale factor for K_P/K_D/D_q)")
+    args = ap.parse_args(argv)
+    model = ArmModel()
+    from umvic_ros.control.esp import EspConfig
+
+    base = EspConfig(model, {})
+    esp = {}
+    for kv in args.set:
+        k, v = kv.split("=")
+        if k in ("K_P", "K_D", "D_q"):
+            esp[k] = (getattr(base, k) * float(v)).tolist()
+        elif v in ("true", "false"):
+            esp[k] = v == "true"
+        else:
+            try:
+                esp[k] = float(v)
+            except ValueError:
+                esp[k] = v
+    ctrl = make_controller("esp", model, {"esp": esp})
+    ref = make_reference(args.speed)
+    res = run(model, ctrl, ref, args.seconds, substeps=args.substeps)
+    rms, mx = summary(res, skip=0.0)
+    us = res["times"] * 1e6
+    names = model.joint_names
+    print(f"esp {args.speed} {args.seconds:g}s  set={args.set}  max|g_s1(q_d)| = {res['gs1_max']:.1f} Nm")
+    print("  rms err [rad]: " + " ".join(f"{j[5:]}={v:.2e}" for j, v in zip(names, rms)))
+    print("  max err [rad]: " + " ".join(f"{j[5:]}={v:.2e}" for j, v in zip(names, mx)))
+    print(f"  saturated samples: {res['sat'].tolist()} of {len(us)}; max|tau| {np.abs(res['tau']).max(axis=0).round(1).tolist()}")
+    print(f"  step time p50 {np.percentile(us, 50):.0f} us  p99 {np.percentile(us, 99):.0f} us")
+
+
+if __name__ == "__main__":
+    main()

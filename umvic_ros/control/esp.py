@@ -1,0 +1,294 @@
+"""ESP tracking control (Elastic Structure Preserving; Keppler, Lakatos, Ott, Albu-Schaeffer,
+IEEE T-RO 34(2), 2018), linear springs, D = 0 design model: registered as ``"esp"``.
+
+This is the STAND-IN for the paper's comparator [20] (Spyrakos-Papastavridis et al., RA-L 2022,
+"link-jerk feedback", whose equations could not be retrieved): a full-model, energy-based
+tracking law that needs M, C, g and the link acceleration and jerk. It is not a reproduction
+of [20]. Derivation and checks: ../shared/design/baseline-controllers.md sec. 4 (baseline B).
+
+Target closed loop (q~ = q - q_d, eta the new motor coordinates, tau_e = 0):
+
+    M(q) q~'' + C(q, q') q~' + D_q q~' + K (q~ - eta) = 0
+    J eta'' + K (eta - q~) + K_P eta + K_D eta'       = 0
+
+obtained with (note sec. 4)
+
+    n_E   = g(q) - D_q (q' - q_d') + M(q) q_d'' + C(q, q') q_d'
+    eta   = th  - q_d  - K^-1 n_E,      eta' = th' - q_d' - K^-1 n_E'
+    tau_m = n_E + J (q_d'' + K^-1 n_E'') - K_P eta - K_D eta'
+
+and the storage function (recorded as ``V``)
+
+    V = 1/2 q~'^T M q~' + 1/2 eta'^T J eta' + 1/2 (eta - q~)^T K (eta - q~) + 1/2 eta^T K_P eta
+    V' = -q~'^T D_q q~' - eta'^T K_D eta' + 1/2 eta^T K_P' eta       (last term: gain ramp only)
+
+n_E' needs the link acceleration q'' and n_E'' the link jerk q''' and q_d up to q_d''''. They are
+computed with ``umvic_ros.model.derivatives.RigidBodyRates`` (exact d/dt, ~1e-9 relative d2/dt2):
+
+* ``accel_source: model`` (default): q'' = M^-1 [K (th - q) + D (th' - q') - C q' - g] (the D term
+  with ``accel_damping: true``, default) and q''' from the D = 0 design model
+  M q''' = K (th' - q') - beta_1; with ``jerk_damping: true`` the plant's D (th'' - q'') is added
+  with th'' from the PREVIOUS motor command (one-step delay; the D > 0 plant's jerk depends on
+  the current input, note sec. 2). Both assume tau_e = 0: in contact they are biased by M^-1 tau_e.
+* ``accel_source: filtered``: q'' and q''' by two cascaded Tustin dirty derivatives of the
+  measured link velocity q' (i.e. the 2nd and 3rd filtered derivatives of the link position),
+  cutoff ``filter_cutoff_hz``; initialised at ``reset`` from the model-based values.
+
+Bring-up (``reset``): the law starts from the measured state; K_P, K_D and D_q ramp from
+``ramp_from`` x their nominal value to the nominal value over ``ramp_time`` s along the quintic
+smoothstep s(x) = 10x^3 - 15x^4 + 6x^5 (C^2, so D_q'' stays finite in n_E''), with D_q' and D_q''
+entering n_E', n_E'' exactly. Started at a static equilibrium with a reference that starts there
+at rest (the trajectory module's contract), eta = q~ = 0 and the law's first command is g(q):
+bumpless. ``ramp_time: 0`` applies nominal gains at once.
+
+Parameters: the ``esp`` section of the controller mapping (keys below; per-joint arrays in the
+mapping's ``joints`` order, model order if absent), each key defaulting to the frozen, tuned
+values of ``config/controllers/esp.yaml``. ``ramp_time`` falls back to ``gains.ramp_time``.
+Unknown keys, wrong lengths, non-finite or out-of-range values raise ``ValueError`` naming
+``esp.<key>`` (and the joint). ESP has no gains the contact trigger may change
+(``set_gain_targets`` raises ``KeyError``).
+"""
+
+from __future__ import annotations
+
+import math
+from functools import lru_cache
+from typing import Mapping
+
+import numpy as np
+import pinocchio as pin
+import yaml
+
+from umvic_ros.control.interface import ControlOutput, Controller, MeasuredState, Reference, register
+from umvic_ros.model.derivatives import RigidBodyRates, TustinDifferentiator
+from umvic_ros.paths import config_path
+
+#: per-joint gains (> 0), scalar options and their checks
+_PER_JOINT = ("K_P", "K_D", "D_q")
+_OPTIONS = {
+    "ramp_time": "a number >= 0 (s)",
+    "ramp_from": "a number in [0, 1]",
+    "accel_source": "'model' or 'filtered'",
+    "accel_damping": "true or false",
+    "jerk_damping": "true or false",
+    "filter_cutoff_hz": "a number > 0 (Hz)",
+}
+DEFAULTS_FILE = ("controllers", "esp.yaml")
+
+
+@lru_cache(maxsize=1)
+def _defaults() -> dict:
+    """The frozen, tuned ``esp`` section of config/controllers/esp.yaml (and its joint order)."""
+    with open(config_path(*DEFAULTS_FILE)) as f:
+        data = yaml.safe_load(f)
+    return {"joints": list(data["joints"]), "esp": dict(data["esp"])}
+
+
+def _smoothstep(x: float) -> tuple[float, float, float]:
+    """Quintic smoothstep and its first two derivatives w.r.t. x (clamped to [0, 1])."""
+    if x <= 0.0:
+        return 0.0, 0.0, 0.0
+    if x >= 1.0:
+        return 1.0, 0.0, 0.0
+    x2 = x * x
+    return x2 * x * (10.0 - 15.0 * x + 6.0 * x2), 30.0 * x2 * (1.0 - x) ** 2, 60.0 * x - 180.0 * x2 + 120.0 * x2 * x
+
+
+class EspConfig:
+    """Validated ESP parameters in model joint order."""
+
+    def __init__(self, model, params: Mapping | None) -> None:
+        params = dict(params or {})
+        names = list(model.joint_names)
+        d = _defaults()
+        section = params.get("esp", {}) or {}
+        if not isinstance(section, Mapping):
+            raise ValueError(f"esp: must be a mapping of {sorted(_PER_JOINT + tuple(_OPTIONS))}, got {section!r}")
+        unknown = set(section) - set(_PER_JOINT) - set(_OPTIONS)
+        if unknown:
+            raise ValueError(f"esp: unknown keys {sorted(unknown)}; known: {sorted(_PER_JOINT + tuple(_OPTIONS))}")
+        order = params.get("joints")
+        order = list(order) if order is not None else names
+        if sorted(order) != sorted(names) or len(order) != len(names):
+            raise ValueError(f"joints: {order} is not a permutation of the model's joints {names}")
+        for key in _PER_JOINT:
+            src, src_order = (section[key], order) if key in section else (d["esp"][key], d["joints"])
+            arr = _per_joint(key, src, src_order, names)
+            setattr(self, key, arr)
+        opt = {k: d["esp"].get(k) for k in _OPTIONS}
+        if "ramp_time" not in section and isinstance(params.get("gains"), Mapping) and "ramp_time" in params["gains"]:
+            opt["ramp_time"] = params["gains"]["ramp_time"]
+        opt.update({k: v for k, v in section.items() if k in _OPTIONS})
+        self.ramp_time = _number("ramp_time", opt["ramp_time"], lo=0.0)
+        self.ramp_from = _number("ramp_from", opt["ramp_from"], lo=0.0, hi=1.0)
+        self.filter_cutoff_hz = _number("filter_cutoff_hz", opt["filter_cutoff_hz"], lo=0.0, strict=True)
+        if opt["accel_source"] not in ("model", "filtered"):
+            raise ValueError(f"esp.accel_source is {opt['accel_source']!r}; must be {_OPTIONS['accel_source']}")
+        self.accel_source = opt["accel_source"]
+        for key in ("accel_damping", "jerk_damping"):
+            if not isinstance(opt[key], bool):
+                raise ValueError(f"esp.{key} is {opt[key]!r}; must be {_OPTIONS[key]}")
+            setattr(self, key, opt[key])
+
+
+def _number(key, v, lo=None, hi=None, strict=False) -> float:
+    try:
+        x = float(v)
+    except (TypeError, ValueError):
+        raise ValueError(f"esp.{key} is {v!r}; must be {_OPTIONS[key]}") from None
+    if isinstance(v, bool) or not math.isfinite(x) or (lo is not None and (x <= lo if strict else x < lo)) or (
+        hi is not None and x > hi
+    ):
+        raise ValueError(f"esp.{key} is {v!r}; must be {_OPTIONS[key]}")
+    return x
+
+
+def _per_joint(key, values, order, names) -> np.ndarray:
+    try:
+        arr = np.array(values, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise ValueError(f"esp.{key}: not a list of numbers: {values!r}") from None
+    if arr.shape != (len(order),):
+        raise ValueError(f"esp.{key}: {arr.size} values for {len(order)} joints {order}")
+    for j, v in zip(order, arr):
+        if not math.isfinite(v) or v <= 0.0:
+            raise ValueError(f"esp.{key} of {j} is {v}; must be finite and > 0")
+    return arr[[order.index(j) for j in names]]
+
+
+def _check_finite(what: str, x: np.ndarray, n: int, names) -> np.ndarray:
+    x = np.asarray(x, dtype=float)
+    if x.shape != (n,):
+        raise ValueError(f"{what}: shape {x.shape}, expected ({n},)")
+    if not np.all(np.isfinite(x)):
+        bad = [names[i] for i in np.flatnonzero(~np.isfinite(x))]
+        raise ValueError(f"{what}: non-finite value for joints {bad}")
+    return x
+
+
+@register("esp")
+class EspController(Controller):
+    """ESP tracking (module docstring). ``step`` returns the unclamped tau_m and a record of
+    n_E, n_E', n_E'', eta, eta', the q'' and q''' estimates, V and its balance terms, gains."""
+
+    name = "esp"
+
+    def __init__(self, model, params: Mapping | None = None) -> None:
+        self.model = model
+        self.n = model.n
+        self.cfg = EspConfig(model, params)
+        self.rb = RigidBodyRates(model)
+        self.K = np.asarray(model.sea.K, dtype=float)
+        self.J = np.asarray(model.sea.J, dtype=float)
+        self.Kinv = 1.0 / self.K
+        f = self.cfg.filter_cutoff_hz
+        self._f_acc = TustinDifferentiator.from_cutoff(self.n, f)
+        self._f_jerk = TustinDifferentiator.from_cutoff(self.n, f)
+        self._t0 = None
+        self._t_prev = None
+        self._tau_prev = None
+        self._pm, self._pd = model.model, model.model.createData()
+
+    # ------------------------------------------------------------------ gains
+    def gains_at(self, t: float):
+        """(s, K_P, K_D, D_q, K_P', D_q', D_q'') at time t on the bring-up ramp."""
+        c = self.cfg
+        if self._t0 is None or c.ramp_time <= 0.0:
+            s, ds, dds = 1.0, 0.0, 0.0
+        else:
+            s, ds, dds = _smoothstep((t - self._t0) / c.ramp_time)
+            ds /= c.ramp_time
+            dds /= c.ramp_time**2
+        f0 = c.ramp_from
+        w, dw, ddw = f0 + (1.0 - f0) * s, (1.0 - f0) * ds, (1.0 - f0) * dds
+        return s, c.K_P * w, c.K_D * w, c.D_q * w, c.K_P * dw, c.D_q * dw, c.D_q * ddw
+
+    # --------------------------------------------------------------- estimates
+    def _model_estimates(self, st: MeasuredState):
+        c = self.cfg
+        ddq = self.rb.link_acceleration(st.q, st.dq, st.theta, st.dtheta, damping=c.accel_damping)
+        tau_m = self._tau_prev if c.jerk_damping else None
+        d3q = self.rb.link_jerk(st.q, st.dq, ddq, st.theta, st.dtheta, tau_m=tau_m)
+        return ddq, d3q
+
+    def reset(self, t: float, state: MeasuredState) -> None:
+        st = self._checked(state)
+        self._t0 = float(t)
+        self._t_prev = float(t)
+        self._tau_prev = None
+        ddq, d3q = self._model_estimates(st)
+        self._f_acc.reset(st.dq, ddq)
+        self._f_jerk.reset(ddq, d3q)
+
+    def _checked(self, state: MeasuredState) -> MeasuredState:
+        names = self.model.joint_names
+        return MeasuredState(
+            *(_check_finite(f"state.{k}", getattr(state, k), self.n, names) for k in ("q", "dq", "theta", "dtheta")),
+            wrench=state.wrench,
+        )
+
+    # ------------------------------------------------------------------- step
+    def step(self, t: float, state: MeasuredState, ref: Reference) -> ControlOutput:
+        if self._t0 is None:
+            raise RuntimeError("esp: step() before reset()")
+        st = self._checked(state)
+        names = self.model.joint_names
+        qd, dqd, ddqd, d3qd, d4qd = (
+            _check_finite(f"ref.{k}", getattr(ref, k), self.n, names) for k in ("q", "dq", "ddq", "d3q", "d4q")
+        )
+        c = self.cfg
+        q, dq, th, dth = st.q, st.dq, st.theta, st.dtheta
+        dt = float(t) - self._t_prev
+        self._t_prev = float(t)
+
+        # link acceleration and jerk (model-based, or filtered differentiation of q')
+        if c.accel_source == "model":
+            ddq, d3q = self._model_estimates(st)
+        else:
+            ddq = self._f_acc.update(dq, dt).copy()
+            d3q = self._f_jerk.update(ddq, dt).copy()
+
+        s, K_P, K_D, D_q, dK_P, dD_q, ddD_q = self.gains_at(t)
+
+        # n_E = M q_d'' + C(q, q') q_d' + g - D_q (q' - q_d') and its time derivatives
+        F, dF, ddF = self.rb.mixed_dynamics_rates(q, dq, ddq, d3q, dqd, ddqd, d3qd, ddqd, d3qd, d4qd)
+        e1, e2, e3 = dq - dqd, ddq - ddqd, d3q - d3qd  # q~', q~'', q~'''
+        n_E = F - D_q * e1
+        dn_E = dF - dD_q * e1 - D_q * e2
+        ddn_E = ddF - ddD_q * e1 - 2.0 * dD_q * e2 - D_q * e3
+
+        q_t = q - qd
+        eta = th - qd - self.Kinv * n_E
+        deta = dth - dqd - self.Kinv * dn_E
+        tau_ff = n_E + self.J * (ddqd + self.Kinv * ddn_E)
+        tau_fb = -K_P * eta - K_D * deta
+        tau = tau_ff + tau_fb
+        self._tau_prev = tau
+
+        # storage function and its balance terms
+        ke = pin.computeKineticEnergy(self._pm, self._pd, q, e1)
+        de = eta - q_t
+        V = float(ke + 0.5 * (self.J @ deta**2) + 0.5 * (self.K @ de**2) + 0.5 * (K_P @ eta**2))
+        P_diss = float(D_q @ e1**2 + K_D @ deta**2)
+        P_ramp = float(0.5 * (dK_P @ eta**2))
+        record = {
+            "q_tilde": q_t,
+            "dq_tilde": e1,
+            "ddq_hat": ddq,
+            "d3q_hat": d3q,
+            "n_E": n_E,
+            "dn_E": dn_E,
+            "ddn_E": ddn_E,
+            "eta": eta,
+            "deta": deta,
+            "tau_ff": tau_ff,
+            "tau_fb": tau_fb,
+            "K_P": K_P,
+            "K_D": K_D,
+            "D_q": D_q,
+            "ramp": s,
+            "V": V,
+            "P_diss": P_diss,
+            "P_ramp": P_ramp,
+        }
+        return ControlOutput(tau, record)
