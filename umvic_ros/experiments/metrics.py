@@ -10,9 +10,11 @@ Keys (per joint objects are keyed by joint name, in the controller's ``joints`` 
     by stamp to ``~/q_d`` (which is stamped with the state the step used);
   - ``max_abs_torque_Nm``: max |applied motor torque| (``motor_states`` effort: after the
     controller's clamp and the simulator's);
-  - ``max_abs_torque_cmd_Nm``: max |the law's output before any clamp| (``~/tau_law`` when the
-    controller publishes it, see ``torque_cmd_source``);
-  - ``saturation_samples``: control steps with |law output| > tau_max (the clamp was active).
+  - ``max_abs_torque_cmd_Nm``: max |the law's output before any clamp| (``~/tau`` effort; see
+    ``torque_cmd_source``);
+  - ``saturation_samples``: recorded ``~/tau`` samples where the clamp to the torque limit
+    acted (``~/tau`` velocity flag; the signals may be decimated, ``signal_samples`` says how
+    many samples there are).
 
 * ``energy_store_clamps``, ``pss_power_delivered_frac``: last values of ``~/energy``
   (``store_clamps``; ``pss_delivered_frac`` = fraction of the requested shaping power p_sse that
@@ -73,23 +75,27 @@ def _last(series: JointStateSeries | None, name: str) -> float | None:
     return float(col[-1]) if len(col) else None
 
 
-def law_torque(run: Run) -> tuple[np.ndarray | None, str]:
-    """Return the law's torque (steps x joints, ``run.joints`` order) and where it came from.
+def law_torque(run: Run) -> tuple[np.ndarray | None, np.ndarray | None, np.ndarray | None, str]:
+    """Return the law's torque before any clamp, the clamp flags and their stamps.
 
-    ``~/tau_law`` (effort) when the controller publishes it; else the ``torque_command``
-    (after the node's clamp, so saturation is then counted as |tau| >= tau_max).
+    From ``~/tau`` (effort = the law's output, velocity = 1 where the clamp acted), arrays
+    (steps x joints) in ``run.joints`` order. Without that topic: the ``torque_command_stamped``
+    efforts (after the clamp; flags None) and a source naming the substitute.
+
+    Returns:
+        (tau, clamped, stamps, source)
+
     """
-    spec = getattr(T, 'SIG_TAU_LAW', None)
+    spec = getattr(T, 'SIG_TAU', None)
     series = run.joint_states(spec) if spec is not None else None
     if series is not None:
-        return series.effort[:, series.columns(run.joints)], run.topic(spec)
+        cols = series.columns(run.joints)
+        return series.effort[:, cols], series.velocity[:, cols] > 0.5, series.stamp, run.topic(spec)
     stamped = run.joint_states(T.TORQUE_COMMAND_STAMPED)
     if stamped is not None:
-        return stamped.effort[:, stamped.columns(run.joints)], run.topic(T.TORQUE_COMMAND_STAMPED) + ' (after clamp)'
-    cmd = run.arrays(T.TORQUE_COMMAND)
-    if cmd is not None:
-        return cmd.data, run.topic(T.TORQUE_COMMAND) + ' (after clamp)'
-    return None, 'none'
+        src = run.topic(T.TORQUE_COMMAND_STAMPED) + ' (after clamp)'
+        return stamped.effort[:, stamped.columns(run.joints)], None, stamped.stamp, src
+    return None, None, None, 'none'
 
 
 def compute_metrics(
@@ -125,16 +131,16 @@ def compute_metrics(
     applied = np.full(n, np.nan)
     if ms is not None:
         applied = np.nanmax(np.abs(ms.effort[:, ms.columns(joints)]), axis=0)
-    tau, tau_source = law_torque(run)
+    tau, clamped, _, tau_source = law_torque(run)
     tau_max = run.tau_max
     cmd_max = np.full(n, np.nan)
     saturated = np.zeros(n, dtype=int)
     if tau is not None and len(tau):
         cmd_max = np.nanmax(np.abs(tau), axis=0)
-        if tau_source.endswith('(after clamp)'):
+        if clamped is not None:
+            saturated = clamped.sum(axis=0)
+        else:  # only the clamped command is known: count the samples at the limit
             saturated = (np.abs(tau) >= tau_max * (1 - 1e-9)).sum(axis=0)
-        else:
-            saturated = (np.abs(tau) > tau_max).sum(axis=0)
 
     duration = None
     if js is not None and len(js):
@@ -169,6 +175,7 @@ def compute_metrics(
             for i, j in enumerate(joints)
         },
         'torque_cmd_source': tau_source,
+        'signal_samples': 0 if tau is None else len(tau),
         'energy_store_clamps': int(clamps) if clamps is not None else None,
         'pss_power_delivered_frac': _last(energy, 'pss_delivered_frac'),
         'trigger_events': int(events) if events is not None else None,

@@ -228,10 +228,9 @@ def fig_torques(run: Run) -> Figure | None:
     joints = run.joints
     tau_max = run.tau_max
     applied = run.joint_states(T.MOTOR_STATES)
-    law, source = law_torque(run)
-    law_t = None
-    if law is not None and not source.endswith("(after clamp)"):
-        law_t = run.joint_states(T.SIG_TAU_LAW).stamp  # type: ignore[attr-defined,union-attr]
+    law, clamped, law_t, source = law_torque(run)
+    if clamped is None:  # no unclamped law output recorded: only the command is drawn
+        law_t = None
     fig, axes = _panels(len(joints), f"Motor torques with limits +-tau_max  [{_run_label(run)}]")
     spans = _contact_spans(run)
     for i, (ax, j) in enumerate(zip(axes, joints)):
