@@ -191,8 +191,8 @@ class GainSchedule:
         joint_names: Sequence[str] | None = None,
         n: int | None = None,
         initial_scale: float = 1.0,
-        rest_velocity: float = 1e-3,
-        rest_error: float = 1e-3,
+        rest_velocity: float = 0.01,
+        rest_error: float = 2e-3,
     ) -> None:
         if n is None:
             n = len(joint_names) if joint_names is not None else np.asarray(
@@ -540,3 +540,78 @@ def contact_gain_set(nominal: GainSet, joint_index: Sequence[int], K_PJ_contact:
     out = nominal.copy()
     out.K_PJ[np.asarray(joint_index, dtype=int)] = np.asarray(K_PJ_contact, float)
     return out
+
+
+# ------------------------------------------------------------ config section
+@dataclass(frozen=True)
+class GainsConfig:
+    """The validated ``gains`` section (arrays in model order)."""
+
+    targets: GainSet
+    ramp_time: float
+    initial_scale: float
+    rest_velocity: float
+    rest_error: float
+
+    def __getattr__(self, k):  # cfg.gains.K_PM etc.
+        if k in GAIN_NAMES:
+            return getattr(self.targets, k)
+        raise AttributeError(k)
+
+    def make_schedule(self, joint_names: Sequence[str]) -> GainSchedule:
+        return GainSchedule(self.targets, self.ramp_time, joint_names=joint_names,
+                            initial_scale=self.initial_scale, rest_velocity=self.rest_velocity,
+                            rest_error=self.rest_error)
+
+
+def _register_section() -> None:
+    from umvic_ros.control.config import REQUIRED, Param, register_section
+
+    def build(v, ctx) -> GainsConfig:
+        return GainsConfig(GainSet(np.stack([v[k] for k in GAIN_NAMES])), v.ramp_time, v.initial_scale,
+                           v.rest_velocity, v.rest_error)
+
+    def check(cfg) -> list[str]:
+        """The gain conditions of the configured controller and mode, nominal and contact sets."""
+        ctrl = cfg.controller
+        if ctrl not in ("umvic", "umvic_full_model", "motor_pd"):
+            return []
+        conv = "full_model" if ctrl == "umvic_full_model" else str(getattr(cfg.section("umvic"), "conversion",
+                                                                           "simplified"))
+        link = ctrl != "motor_pd"
+        nominal = cfg.gains.targets
+        reports = [validate_gains(nominal, cfg.model, conversion=conv, label="nominal", link_terms=link)]
+        trig = cfg.section("trigger")
+        if link and getattr(trig, "enabled", False) and len(getattr(trig, "joints", ())):
+            idx = [cfg.joint_names.index(j) for j in trig.joints]
+            contact = contact_gain_set(nominal, idx, trig.K_PJ_contact)
+            reports.append(validate_gains(contact, cfg.model, conversion=conv, label="contact", link_terms=link))
+        cfg.reports["gains"] = reports
+        return [w for r in reports for w in r.warnings]
+
+    register_section(
+        "gains",
+        [
+            Param("K_PM", "per_joint", REQUIRED, "motor position gain (eq. 5, K_PM th_E)", "Nm/rad",
+                  lo=0.0, lo_open=True, hi=1e5),
+            Param("K_DM", "per_joint", REQUIRED, "motor damping gain (K_DM th_E')", "Nms/rad", lo=0.0, hi=1e4),
+            Param("K_PJ", "per_joint", REQUIRED, "link position gain (K_PJ q_ES)", "Nm/rad",
+                  lo=0.0, lo_open=True, hi=1e5),
+            Param("K_DJ", "per_joint", REQUIRED, "link damping gain (a_v1 K_DJ q_E')", "Nms/rad", lo=0.0, hi=1e4),
+            Param("ramp_time", "float", 2.0, "duration of every gain increase ramp (bring-up and restores)", "s",
+                  lo=0.0, lo_open=True, hi=600.0),
+            Param("initial_scale", "float", 0.1, "gains start at initial_scale * targets at bring-up and ramp in",
+                  lo=0.0, lo_open=True, hi=1.0),
+            Param("rest_velocity", "float", 0.01, "th_E' ~ 0 threshold (max over joints of |th_E'_i|) below "
+                  "which K_PM/K_PJ ramps are suspended (Theorem 2)", "rad/s", lo=0.0, hi=10.0),
+            Param("rest_error", "float", 2e-3, "a joint with |th_E_i|, |q_ES_i| <= rest_error may ramp at rest "
+                  "(V.C)", "rad", lo=0.0, hi=1.0),
+        ],
+        build=build,
+        check=check,
+        owner="control/gains.py",
+        description="UMVIC gains per joint and the gain rules (V.A-V.C)",
+    )
+
+
+_register_section()

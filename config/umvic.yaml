@@ -1,0 +1,69 @@
+# Parameters of the umvic_controller node (CONTRACTS section 1):
+#   ros2 run umvic_ros umvic_controller --ros-args --params-file config/umvic.yaml
+# Validated by umvic_ros.control.config.load_config (unknown keys, wrong types/lengths, NaN/inf,
+# out-of-range values and unsafe gain sets are refused with the dotted key and the reason).
+# Per-joint arrays are in the order of `joints`. Units: rad, s, Nm, Nm/rad, Nms/rad, J, N.
+# Write floats with a decimal point (2.0, not 2): ROS declares a parameter's type from the file.
+umvic_controller:
+  ros__parameters:
+    # order of torque_command and of every per-joint array below (a permutation of the model's joints)
+    joints: [left_s0, left_s1, left_e0, left_e1, left_w0, left_w1, left_w2]
+    # umvic | umvic_full_model (paper's Fig. 7 comparator) | motor_pd (ablation) | esp (baseline)
+    controller: umvic
+    gains:
+      # Motor position gain K_PM (eq. 5). The design note's example is 100 relative to K = 843;
+      # 200 / 40 stiffen the motor loop (motor-side resonance sqrt((K + K_PM)/J): 15.5 / 19.0 Hz).
+      K_PM: [200.0, 200.0, 200.0, 200.0, 40.0, 40.0, 40.0]
+      # Motor damping gain K_DM: damping ratio (D + K_DM) / (2 sqrt((K + K_PM) J)) ~ 0.5 (shoulder/elbow)
+      # and ~ 0.46 (wrist).
+      K_DM: [10.0, 10.0, 10.0, 10.0, 2.0, 2.0, 2.0]
+      # Link position gain K_PJ: inside the paper's sufficient band (29), 4 K K_PM > (K_PJ - K)^2,
+      # i.e. 22 < K_PJ < 1664 (K = 843, K_PM = 200) and 50 < K_PJ < 450 (K = 250, K_PM = 40).
+      K_PJ: [300.0, 300.0, 300.0, 300.0, 80.0, 80.0, 80.0]
+      # Link damping gain K_DJ (a_v1 K_DJ q_E'; its power is cancelled by the PSS, eq. 17).
+      K_DJ: [5.0, 5.0, 5.0, 5.0, 1.0, 1.0, 1.0]
+      ramp_time: 2.0          # s, every gain increase ramps (quintic smoothstep) over this time
+      initial_scale: 0.1      # at bring-up the gains start at 0.1 x the values above and ramp in
+      rest_velocity: 0.01     # rad/s, th_E' ~ 0 below this (max over joints): K_PM/K_PJ ramps suspend
+                              # (Theorem 2); ~5x the simulated 0.002 rad/s motor velocity noise
+      rest_error: 0.002       # rad, a joint with |th_E|, |q_ES| below this may ramp at rest (V.C)
+    umvic:
+      conversion: simplified  # simplified (9, 32, 33; a_v1 always, a_vs = 1) | switching | linear_c0 | full_model
+      pss_distribution: sign_l1   # paper (16) | min_norm | sign_l1 (max-norm optimal, design note)
+      p_d: [10.0, 10.0, 10.0, 10.0, 3.0, 3.0, 3.0]   # Nm, bound on |tau_PSS_i| (0.2 x the torque limits)
+      E_psi0: 0.0             # J, initial virtual energy store E_psi (part of the guarantee)
+    trajectory:
+      # The paper's Fig. 3 ("slow"): after homing, s1 and e1 track sinusoids and w1 ramps to a
+      # constant. |g_s1(q_d)| stays <= 40 Nm (checked at load and by the tests).
+      type: pattern           # pattern (per-joint hold | sinusoid | ramp) | waypoints
+      home: [0.0, 0.3, 0.0, 1.7, 0.0, 0.3, 0.0]      # rad, homing pose (C4 move from the measured pose)
+      home_time: 5.0          # s, duration of the homing move
+      settle_time: 2.0        # s, hold at home before the pattern starts
+      pattern: [hold, sinusoid, hold, sinusoid, hold, ramp, hold]
+      amplitude: [0.0, 0.2, 0.0, 0.3, 0.0, 0.0, 0.0]   # rad, sinusoid amplitudes
+      period: [10.0, 10.0, 10.0, 8.0, 10.0, 10.0, 10.0]  # s, sinusoid periods
+      phase: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]      # rad, sinusoid phases at the pattern start
+      fade_in: 2.0            # s, C4 envelope bringing the sinusoids in from zero amplitude
+      ramp_to: [0.0, 0.3, 0.0, 1.7, 0.0, 0.9, 0.0]   # rad, ramp targets (only the ramp joint w1 uses it)
+      ramp_duration: [4.0, 4.0, 4.0, 4.0, 4.0, 4.0, 4.0]   # s, ramp durations
+      limit_margin: 0.02      # rad, the reference stays this far inside the joint limits
+      gravity_budget: 40.0    # Nm, max |g(q_d)| on gravity_budget_joint (stretched out needs 53 Nm)
+      gravity_budget_joint: left_s1
+    trigger:
+      # contact trigger (section VI.C): K_PJ of these joints drops when the norm of the
+      # window-averaged force exceeds force_threshold; restored (ramped) after hold_time below
+      # hysteresis * force_threshold
+      enabled: true
+      joints: [left_e1, left_w1]
+      force_threshold: 8.0    # N
+      window: 60              # samples (the paper's 60-sample averaging filter)
+      hold_time: 0.5          # s
+      hysteresis: 0.8         # restore below 0.8 x force_threshold
+      K_PJ_contact: [50.0, 10.0]   # Nm/rad per trigger joint (e1, w1); validated as the contact gain set
+    torque_scale: 1.0         # factor on the commanded torque, [0, 1]
+    shadow: false             # true: compute and publish signals, send no torque command
+    loop:
+      mode: state_triggered   # state_triggered (one step per received state) | timed (own loop at rate_hz)
+      rate_hz: 2000.0         # Hz, timed loop rate
+      stale_timeout: 0.02     # s, state older than this triggers the safe behaviour
+    motor_state_source: motor_states   # motor_states topic, or spring_torque (th = q + tau_s / K)
