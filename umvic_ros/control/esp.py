@@ -156,14 +156,22 @@ def _per_joint(key, values, order, names) -> np.ndarray:
     return arr[[order.index(j) for j in names]]
 
 
-def _check_finite(what: str, x: np.ndarray, n: int, names) -> np.ndarray:
-    x = np.asarray(x, dtype=float)
-    if x.shape != (n,):
-        raise ValueError(f"{what}: shape {x.shape}, expected ({n},)")
-    if not np.all(np.isfinite(x)):
-        bad = [names[i] for i in np.flatnonzero(~np.isfinite(x))]
-        raise ValueError(f"{what}: non-finite value for joints {bad}")
-    return x
+def _check(what: str, arrays, keys, n: int, names) -> list:
+    """Arrays as float (n,), or ValueError naming the field and the non-finite joints."""
+    out = [np.asarray(x, dtype=float) for x in arrays]
+    for k, x in zip(keys, out):
+        if x.shape != (n,):
+            raise ValueError(f"{what}.{k}: shape {x.shape}, expected ({n},)")
+    if not np.isfinite(np.concatenate(out)).all():
+        for k, x in zip(keys, out):
+            if not np.isfinite(x).all():
+                bad = [names[i] for i in np.flatnonzero(~np.isfinite(x))]
+                raise ValueError(f"{what}.{k}: non-finite value for joints {bad}")
+    return out
+
+
+_STATE_KEYS = ("q", "dq", "theta", "dtheta")
+_REF_KEYS = ("q", "dq", "ddq", "d3q", "d4q")
 
 
 @register("esp")
@@ -221,21 +229,16 @@ class EspController(Controller):
         self._f_jerk.reset(ddq, d3q)
 
     def _checked(self, state: MeasuredState) -> MeasuredState:
-        names = self.model.joint_names
-        return MeasuredState(
-            *(_check_finite(f"state.{k}", getattr(state, k), self.n, names) for k in ("q", "dq", "theta", "dtheta")),
-            wrench=state.wrench,
-        )
+        arrays = _check("state", [getattr(state, k) for k in _STATE_KEYS], _STATE_KEYS, self.n, self.model.joint_names)
+        return MeasuredState(*arrays, wrench=state.wrench)
 
     # ------------------------------------------------------------------- step
     def step(self, t: float, state: MeasuredState, ref: Reference) -> ControlOutput:
         if self._t0 is None:
             raise RuntimeError("esp: step() before reset()")
         st = self._checked(state)
-        names = self.model.joint_names
-        qd, dqd, ddqd, d3qd, d4qd = (
-            _check_finite(f"ref.{k}", getattr(ref, k), self.n, names) for k in ("q", "dq", "ddq", "d3q", "d4q")
-        )
+        qd, dqd, ddqd, d3qd, d4qd = _check("ref", [getattr(ref, k) for k in _REF_KEYS], _REF_KEYS, self.n,
+                                           self.model.joint_names)
         c = self.cfg
         q, dq, th, dth = st.q, st.dq, st.theta, st.dtheta
         dt = float(t) - self._t_prev

@@ -18,6 +18,7 @@ API (all arrays 1-D float64, length n, model joint order)::
     # the same for the "Slotine-Li" form  F = M(q) a + C(q, q') w + g(q)  with its own a(t), w(t)
     # (ESP's n_E = F(q, q', w = q_d', a = q_d'') - D_q (q' - q_d')):
     F, dF, ddF = rb.mixed_dynamics_rates(q, dq, ddq, d3q, w, dw, ddw, a, da, dda)
+    g, dg, ddg = rb.gravity_rates(q, dq, ddq, d3q)
 
     # (b) link acceleration and jerk from the measured state through the model (tau_e = 0):
     ddq = rb.link_acceleration(q, dq, theta, dtheta)            # includes D (th' - q')
@@ -27,21 +28,22 @@ API (all arrays 1-D float64, length n, model joint order)::
     # (c) filtered (dirty) differentiation, n channels, preallocated:
     f = TustinDifferentiator(n, tau=1 / (2 pi 200));  f.reset(x0);  v = f.update(x, dt)
 
-Method for (a) (the "exact-ish" route of note sec. 2, improved):
-* ID and d/dt ID are exact (to rounding): d/dt ID = dID/dq q' + dID/dv q'' + M(q) q''' with the
-  analytic derivatives of pinocchio's ``computeRNEADerivatives``.
-* d2/dt2 ID is a central difference of that exact first derivative along the Taylor polynomial
-  of the trajectory (cubic in s for q, q', q''; exact for the second derivative at s = 0), step
-  ``h`` = ``RATE_STEP`` / rho, where rho = max(1, |q'|, |q''|^(1/2), |q'''|^(1/3), |q''''|^(1/4))
-  (inf norms, 1/s) is the trajectory's own time scale, so the step is scale invariant. Error
-  h^2/6 |d^4 ID/dt^4| (truncation) + eps |dID| / h (rounding). Measured on the 7-joint arm
-  (test/test_derivatives.py, against a high-order finite difference of ID along an analytic
-  trajectory and against a closed-form 2-link arm with exact Taylor arithmetic): d/dt ID to
-  ~1e-12 relative, d2/dt2 ID to ~1e-9 relative (the reference's floor), vs ~1e-7 / 1e-5 quoted
-  for the plain 3-point recipe of note sec. 2 item 3. Cost: 1 RNEA + 3 RNEA-derivative calls.
-* The mixed form F = M a + C(q, q') w + g uses the symmetry of pinocchio's Christoffel-based
-  C(q, v) w = C(q, w) v (checked in the tests): 4 (M a + C(q, v) w) = ID(q, v + w, 2 a) -
-  ID(q, v - w, -2 a), so F and its rates are two ID paths (above) plus gravity.
+Method for (a) (the Taylor-polynomial differences of note sec. 2 item 3, made high order):
+f(s) = ID(q(s), q'(s), q''(s)) along the Taylor polynomial of the trajectory at t (q(s) = q +
+s q' + ... + s^4/24 q''''; its derivatives are exact, so f'(0), f''(0) are the true rates) is
+sampled at 7 points s = -3h..3h and differentiated with the 6th-order central stencils. The step
+h = ``RATE_STEP`` / rho uses the trajectory's own time scale rho = max(1, |q'|, |q''|^(1/2),
+|q'''|^(1/3), |q''''|^(1/4)) (inf norms, 1/s), so it is scale invariant. Measured
+(test/test_derivatives.py): against a closed-form 2-link arm in exact Taylor ("jet")
+arithmetic, worst relative error 1.4e-11 (d/dt ID) and 2.3e-10 (d2/dt2 ID) over 200 random
+states; against an 8th-order difference in t along sinusoids on the 7-joint arm, at that
+reference's ~1e-9 floor. For comparison (same 2-link states): the 3-point recipe of note sec. 2
+(h = 1e-4 / 1e-3) gives 1.1e-6 / 2.9e-4, and an exact d/dt ID from pinocchio's
+``computeRNEADerivatives`` (dID/dq q' + dID/dv q'' + M q''') with a central difference of it for
+d2/dt2 gives 5e-15 / 4.2e-9 at 3x the cost (first implementation, replaced). Cost here: 7 RNEA.
+The mixed form F = M a + C(q, q') w + g uses the symmetry of pinocchio's Christoffel-based
+C(q, v) w = C(q, w) v (checked in the tests): 4 (M a + C(q, v) w) = ID(q, v + w, 2 a) -
+ID(q, v - w, -2 a), so each stencil point costs 2 RNEA + 1 gravity.
 
 Method for (b) (note sec. 2): with tau_J = K (th - q) + D (th' - q') and tau_e = 0,
 ``q'' = M^-1 [tau_J - C q' - g]`` = ABA(q, q', tau_J) (exact, static in the state). The jerk follows
@@ -60,12 +62,21 @@ import math
 import numpy as np
 import pinocchio as pin
 
-#: Relative step of the central difference for d2/dt2 (dimensionless; h = RATE_STEP / rho s).
-#: From an error-vs-step scan on the 7-joint arm (random sinusoids, 1-15 rad/s): the error of
-#: d2/dt2 ID relative to its size was 1.5e-7 at 2e-4, 4.6e-6 at 1e-3 (truncation ~ step^2) and
-#: reached the ~1e-9 floor of the reference (an 8th-order difference in t) for 3e-6 .. 1e-5;
-#: rounding (~1e-16 / step) shows below 1e-6.
-RATE_STEP = 1e-5
+#: Relative step of the 7-point stencil (dimensionless; h = RATE_STEP / rho seconds). Error scan
+#: against the closed-form 2-link arm (200 random states, |q'''| ~ 30, |q''''| ~ 200), worst
+#: relative error of (d/dt ID, d2/dt2 ID): 1e-3: 1.0e-11, 3.7e-8 (rounding ~ 1/step^2);
+#: 3e-3: 6.5e-12, 2.5e-9; 1e-2: 1.4e-11, 2.3e-10; 3e-2: 9.9e-9, 1.5e-8 (truncation ~ step^6).
+RATE_STEP = 1e-2
+
+#: 7-point central stencil: offsets, 1st and 2nd derivative weights (6th order)
+_OFF = np.array([-3.0, -2.0, -1.0, 0.0, 1.0, 2.0, 3.0])
+_CENTER = 3
+_C1 = np.array([-1.0, 9.0, -45.0, 0.0, 45.0, -9.0, 1.0]) / 60.0
+_C2 = np.array([2.0, -27.0, 270.0, -490.0, 270.0, -27.0, 2.0]) / 180.0
+_POW = np.arange(5)
+_FACT = np.array([1.0, 1.0, 2.0, 6.0, 24.0])
+#: time-scale exponents of (q', w, a, q'', w', a', q''', w'', a'') in mixed_dynamics_rates
+_MIXED_POW = 1.0 / np.array([1.0, 2.0, 3.0, 2.0, 3.0, 4.0, 3.0, 4.0, 5.0])
 
 
 def _inf(x: np.ndarray) -> float:
@@ -88,7 +99,7 @@ class RigidBodyRates:
     """Inverse dynamics and its time derivatives, link acceleration and jerk (see module doc).
 
     Holds preallocated pinocchio data for ``model`` (an ``ArmModel``); one instance per user
-    (thread). Gravity is the model's.
+    (thread). Gravity is the model's. Returned arrays are fresh.
     """
 
     def __init__(self, model, rate_step: float = RATE_STEP) -> None:
@@ -108,65 +119,56 @@ class RigidBodyRates:
         self.rate_step = float(rate_step)
         self._zero = np.zeros(self.n)
 
-    # ------------------------------------------------------------ building blocks
-    def _id_dot(self, q, v, a, dq, dv, da) -> np.ndarray:
-        """d/dt ID(q(t), v(t), a(t)) = dID/dq q' + dID/dv v' + M a' (exact)."""
-        dtau_dq, dtau_dv, M = pin.computeRNEADerivatives(self.pm, self.data, q, v, a)
-        # pinocchio fills only the upper triangle of M
-        M = np.triu(M) + np.triu(M, 1).T
-        return dtau_dq @ dq + dtau_dv @ dv + M @ da
+    # ------------------------------------------------------------ stencil machinery
+    def _taylor(self, h: float) -> np.ndarray:
+        """Rows [1, s, s^2/2, s^3/6, s^4/24] at the stencil points s = _OFF h."""
+        return (_OFF * h)[:, None] ** _POW / _FACT
 
-    def path_rates(self, q, dq, ddq, d3q, v, dv, ddv, d3v, a, da, dda, d3a):
-        """ID(q(t), v(t), a(t)) and its 1st/2nd time derivatives for independent paths q, v, a,
-        each given by its value and derivatives up to 3rd order at t (3rd order only sets the
-        Taylor polynomial used for the difference; the result does not depend on it beyond the
-        truncation error). ``v`` need not be q'.
-        """
-        tau = pin.rnea(self.pm, self.data, q, v, a).copy()
-        dtau = self._id_dot(q, v, a, dq, dv, da)
-        rho = max(time_scale(dq, ddq, d3q), time_scale(dv, ddv, d3v, order=1), time_scale(da, dda, d3a, order=2))
-        h = self.rate_step / rho
-        h2 = 0.5 * h * h
-        h3 = h * h * h / 6.0
-        # Taylor polynomial at +-h of each path and of its first derivative
-        fp = self._id_dot(
-            q + h * dq + h2 * ddq + h3 * d3q, v + h * dv + h2 * ddv + h3 * d3v, a + h * da + h2 * dda + h3 * d3a,
-            dq + h * ddq + h2 * d3q, dv + h * ddv + h2 * d3v, da + h * dda + h2 * d3a,
-        )
-        fm = self._id_dot(
-            q - h * dq + h2 * ddq - h3 * d3q, v - h * dv + h2 * ddv - h3 * d3v, a - h * da + h2 * dda - h3 * d3a,
-            dq - h * ddq + h2 * d3q, dv - h * ddv + h2 * d3v, da - h * dda + h2 * d3a,
-        )
-        ddtau = (fp - fm) / (2.0 * h)
-        return tau, dtau, ddtau
+    @staticmethod
+    def _finish(F: np.ndarray, h: float):
+        return F[_CENTER], (_C1 @ F) / h, (_C2 @ F) / (h * h)
 
     # ------------------------------------------------------------ (a) along a trajectory
     def inverse_dynamics_rates(self, q, dq, ddq, d3q, d4q):
         """(ID, d/dt ID, d2/dt2 ID) along a trajectory q(t) with derivatives up to order 4.
 
-        ID = M(q) q'' + C(q, q') q' + g(q). d/dt ID exact; d2/dt2 ID ~1e-9 relative (module doc).
+        ID = M(q) q'' + C(q, q') q' + g(q); rates ~1e-11 / 1e-10 relative (module doc).
         """
-        z = self._zero
-        return self.path_rates(q, dq, ddq, d3q, dq, ddq, d3q, d4q, ddq, d3q, d4q, z)
+        h = self.rate_step / time_scale(dq, ddq, d3q, d4q)
+        P = self._taylor(h)
+        X = np.stack((q, dq, ddq, d3q, d4q))
+        Qs, Vs, As = P @ X, P[:, :4] @ X[1:], P[:, :3] @ X[2:]
+        m, d = self.pm, self.data
+        return self._finish(np.array([pin.rnea(m, d, Qs[j], Vs[j], As[j]) for j in range(_OFF.size)]), h)
 
     def mixed_dynamics_rates(self, q, dq, ddq, d3q, w, dw, ddw, a, da, dda):
-        """F = M(q) a + C(q, q') w + g(q) and its 1st/2nd time derivatives along q(t) (up to q'''),
-        w(t) (up to w'') and a(t) (up to a''). Uses C(q, v) w = C(q, w) v (Christoffel C):
-        4 (M a + C(q, v) w) = ID(q, v + w, 2a) - ID(q, v - w, -2a); gravity cancels and is added
-        back with ``gravity_rates``.
+        """F = M(q) a + C(q, q') w + g(q) and its 1st/2nd time derivatives along q(t) (given up
+        to the 3rd derivative), w(t) and a(t) (up to the 2nd). Uses C(q, v) w = C(q, w) v:
+        4 (M a + C(q, v) w) = ID(q, v + w, 2a) - ID(q, v - w, -2a) (gravity cancels; added back).
         """
-        z = self._zero
-        p = self.path_rates(q, dq, ddq, d3q, dq + w, ddq + dw, d3q + ddw, z, 2 * a, 2 * da, 2 * dda, z)
-        m = self.path_rates(q, dq, ddq, d3q, dq - w, ddq - dw, d3q - ddw, z, -2 * a, -2 * da, -2 * dda, z)
-        g, gd, gdd = self.gravity_rates(q, dq, ddq, d3q)
-        return 0.25 * (p[0] - m[0]) + g, 0.25 * (p[1] - m[1]) + gd, 0.25 * (p[2] - m[2]) + gdd
+        n = self.n
+        X = np.stack((dq, w, a, ddq, dw, da, d3q, ddw, dda))  # rows: 1st, 2nd, 3rd Taylor terms
+        rho = max(1.0, float(np.max(np.abs(X).max(axis=1) ** _MIXED_POW)))
+        h = self.rate_step / rho
+        P = self._taylor(h)
+        Qs = q + P[:, 1:4] @ X[[0, 3, 6]]
+        Y = P[:, :3] @ X.reshape(3, 3 * n)  # the v = q', w and a paths at the stencil points
+        Vq, Vw, A2 = Y[:, :n], Y[:, n:2 * n], 2.0 * Y[:, 2 * n:]
+        Vp, Vm, Am = Vq + Vw, Vq - Vw, -A2
+        mdl, d = self.pm, self.data
+        rnea, grav = pin.rnea, pin.computeGeneralizedGravity  # both return fresh arrays
+        r = range(_OFF.size)
+        Fp = np.array([rnea(mdl, d, Qs[j], Vp[j], A2[j]) for j in r])
+        Fm = np.array([rnea(mdl, d, Qs[j], Vm[j], Am[j]) for j in r])
+        G = np.array([grav(mdl, d, Qs[j]) for j in r])
+        return self._finish(0.25 * (Fp - Fm) + G, h)
 
     def gravity_rates(self, q, dq, ddq, d3q):
-        """g, d/dt g, d2/dt2 g along q(t): the ID path with v = a = 0 (d/dt g exact, d2/dt2 g by
-        the difference above; ~1e-10 relative, vs ~1e-8 for ``ArmModel.gravity_rates``'s
-        difference of G)."""
-        z = self._zero
-        return self.path_rates(q, dq, ddq, d3q, z, z, z, z, z, z, z, z)
+        """g, d/dt g, d2/dt2 g along q(t) by the same stencil (cf. ``ArmModel.gravity_rates``)."""
+        h = self.rate_step / time_scale(dq, ddq, d3q)
+        Qs = self._taylor(h)[:, :4] @ np.stack((q, dq, ddq, d3q))
+        m, d = self.pm, self.data
+        return self._finish(np.array([pin.computeGeneralizedGravity(m, d, Qs[j]) for j in range(_OFF.size)]), h)
 
     # ------------------------------------------------------------ (b) from the measured state
     def joint_torque(self, q, dq, theta, dtheta) -> np.ndarray:
