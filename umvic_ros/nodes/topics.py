@@ -129,7 +129,7 @@ DIAGNOSTICS = TopicSpec("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", "
                         depth=10, doc="a few Hz; counts of rejected inputs, trigger window, loop stats")
 
 GAIN_NAMES = ("K_PM", "K_DM", "K_PJ", "K_DJ")
-#: ~/energy: V (eq. 13, when the law provides it; NaN-free: 0 if not), E_psi (the virtual store),
+#: ~/energy: V (eq. 13, when the law provides it; 0 if not), E_psi (the virtual store),
 #: p_ss (17), p_sse (38), p_sl (41), delivered = cumulative fraction of p_sse delivered by tau_PSS,
 #: store_clamps = count of energy-store clamps
 ENERGY_NAMES = ("V", "E_psi", "p_ss", "p_sse", "p_sl", "pss_delivered_frac", "store_clamps")

@@ -1,0 +1,55 @@
+"""Helpers for the node tests: messages from a plant state, a per-process ROS domain, processes."""
+
+from __future__ import annotations
+
+import numpy as np
+from geometry_msgs.msg import WrenchStamped
+from sensor_msgs.msg import JointState
+
+from umvic_ros.nodes.conversions import fill_joint_state, set_stamp_ns, wrench_fill
+
+JOINTS = ("left_s0", "left_s1", "left_e0", "left_e1", "left_w0", "left_w1", "left_w2")
+HOME = np.array([0.0, 0.3, 0.0, 1.7, 0.0, 0.3, 0.0])
+
+
+def short_params(base: dict, **over) -> dict:
+    """config/umvic.yaml with a short trajectory (homing 1 s, settle 0.5 s, then the pattern)."""
+    import copy
+
+    p = copy.deepcopy(base)
+    p["trajectory"].update({"home_time": 1.0, "settle_time": 0.5, "fade_in": 0.5})
+    p.setdefault("loop", {})["stale_timeout"] = 5.0
+    for k, v in over.items():
+        d = p
+        parts = k.split(".")
+        for part in parts[:-1]:
+            d = d.setdefault(part, {})
+        d[parts[-1]] = v
+    return p
+
+
+def state_msgs(stamp_ns, x, K, wrench=None, names=JOINTS, order=None, extra=None):
+    """(joint_states, motor_states, wrench) messages of plant state x (model order)."""
+    idx = np.arange(len(JOINTS)) if order is None else np.asarray(order)
+    nm = [names[i] for i in idx]
+    q, dq, th, dth = x.q[idx], x.dq[idx], x.theta[idx], x.dtheta[idx]
+    tau_s = (K * (x.theta - x.q))[idx]
+    if extra:
+        nm = nm + list(extra)
+        pad = [0.123] * len(extra)
+        q, dq, th, dth, tau_s = (np.r_[a, pad] for a in (q, dq, th, dth, tau_s))
+    js, ms, ws = JointState(), JointState(), WrenchStamped()
+    for m in (js, ms, ws):
+        set_stamp_ns(m.header.stamp, stamp_ns)
+    fill_joint_state(js, nm, q, dq, tau_s)
+    fill_joint_state(ms, nm, th, dth, np.zeros(len(nm)))
+    wrench_fill(ws, np.zeros(6) if wrench is None else wrench)
+    return js, ms, ws
+
+
+def feed(loop, js, ms, ws, recv_ns=0):
+    """Deliver one state set; returns the Output of the state-triggered step."""
+    outs = [loop.on_joint_state(js, recv_ns), loop.on_motor_state(ms, recv_ns), loop.on_wrench(ws, recv_ns)]
+    outs = [o for o in outs if o is not None]
+    assert len(outs) <= 1
+    return outs[0] if outs else None

@@ -1,0 +1,241 @@
+"""The controller node's logic (ControlLoop) fed with real messages, without a ROS graph:
+equality with the core, joint matching, input guards, safe behaviour, trigger, parameter updates.
+The same path runs inside the node (its subscription callbacks call these methods)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from nodes_support import HOME, JOINTS, feed, short_params, state_msgs
+from plant import SpongPlant
+from umvic_ros.control.config import load_config
+from umvic_ros.control.interface import make_controller
+from umvic_ros.control.trajectory import make_trajectory
+from umvic_ros.model import ArmModel
+from umvic_ros.nodes.controller_node import HOLD, RUN, TERMINAL, ControlLoop, default_params
+
+DT_NS = 500_000
+OFFSET = np.array([0.05, -0.05, 0.05, 0.1, 0.05, 0.1, 0.05])
+
+
+@pytest.fixture(scope="module")
+def model():
+    return ArmModel()
+
+
+@pytest.fixture(scope="module")
+def base():
+    return default_params()
+
+
+def closed_loop(model, params, steps, order=None, extra=None, x0=None, hook=None):
+    lp = ControlLoop(model, params)
+    pl = SpongPlant(model, dt=5e-4, substeps=1)
+    x = pl.at_rest(HOME + OFFSET) if x0 is None else x0
+    K = np.asarray(model.sea.K)
+    outs, states = [], []
+    for k in range(steps):
+        js, ms, ws = state_msgs(k * DT_NS, x, K, order=order, extra=extra)
+        if hook is not None:
+            js, ms, ws = hook(k, js, ms, ws)
+        o = feed(lp, js, ms, ws)
+        states.append(x)
+        outs.append(o)
+        tau = np.empty(model.n)
+        tau[lp.cfg.cmd_from_model] = o.tau  # command (joints) order -> model order
+        x = pl.step(x, tau)
+    return lp, outs, states
+
+
+def test_published_torque_equals_the_core_output(model, base):
+    params = short_params(base)
+    lp, outs, states = closed_loop(model, params, 1200)
+    # the core, driven directly with the same states and times
+    cfg = load_config(params, model)
+    core = make_controller("umvic", model, params)
+    x0 = states[0].measured()
+    core.reset(0.0, x0)
+    traj = make_trajectory(cfg, x0.q, 0.0)
+    lim = np.asarray(model.sea.tau_max)
+    worst = 0.0
+    for k, (o, x) in enumerate(zip(outs, states)):
+        t = k * 5e-4
+        s = x.measured()
+        s.wrench = np.zeros(6)
+        tau = core.step(t, s, traj.sample(t)).tau
+        law = o.signals["tau"][2]
+        worst = max(worst, float(np.abs(law - tau).max()))
+        # the command is the clamp of the law (no rate limiting happened, checked below)
+        np.testing.assert_allclose(o.tau, np.clip(tau, -lim, lim), rtol=0, atol=1e-9)
+    assert worst <= 1e-9
+    assert lp.rate_limited == 0 and lp.counts == {}
+
+
+def test_permuted_and_extra_joint_names_give_the_same_torques(model, base):
+    params = short_params(base)
+    _, ref, _ = closed_loop(model, params, 300)
+    perm = [6, 2, 0, 5, 1, 3, 4]
+    _, o1, _ = closed_loop(model, params, 300, order=perm)
+    _, o2, _ = closed_loop(model, params, 300, order=perm, extra=["right_s0", "head_pan", "torso_t0"])
+    for a, b, c in zip(ref, o1, o2):
+        assert np.array_equal(a.tau, b.tau) and np.array_equal(a.tau, c.tau)
+
+
+def test_command_order_follows_the_joints_parameter(model, base):
+    order = list(reversed(JOINTS))
+    params = short_params(base)
+    p2 = short_params(base, joints=order)
+    for key in ("K_PM", "K_DM", "K_PJ", "K_DJ"):
+        p2["gains"][key] = list(reversed(base["gains"][key]))
+    for key in ("home", "pattern", "amplitude", "period", "phase", "ramp_to", "ramp_duration"):
+        p2["trajectory"][key] = list(reversed(params["trajectory"][key]))
+    p2["umvic"]["p_d"] = list(reversed(base["umvic"]["p_d"]))
+    _, a, _ = closed_loop(model, params, 400)
+    _, b, _ = closed_loop(model, p2, 400)
+    assert max(float(np.abs(x.tau - y.tau[::-1]).max()) for x, y in zip(a, b)) < 1e-9
+    assert max(float(np.abs(x.tau).max()) for x in a) > 1.0
+
+
+def test_invalid_state_holds_gravity_then_terminal_then_recovers(model, base):
+    params = short_params(base, **{"safety.hold_time": 0.05, "safety.recovery_samples": 10})
+    bad = range(400, 600)  # 0.1 s of NaN positions, from t = 0.2 s
+
+    def hook(k, js, ms, ws):
+        if k in bad:
+            js.position = [math.nan] + list(js.position[1:])
+        return js, ms, ws
+
+    lp, outs, states = closed_loop(model, params, 800, hook=hook)
+    lim = np.asarray(model.sea.tau_max)
+    for o in outs:
+        assert np.all(np.isfinite(o.tau)) and np.all(np.abs(o.tau) <= lim + 1e-12)
+    assert lp.counts["joint_states.nonfinite"] == 200
+    g_last = model.gravity(states[399].q)
+    # within the hold: g(q_last) (reached through the rate limit in a few steps)
+    np.testing.assert_allclose(outs[420].tau, g_last, atol=1e-9)
+    # hold_time 0.05 s = 100 samples after the first bad one, then down to zero at the rate limit
+    # (50000 Nm/s: 25 Nm per sample)
+    assert np.all(outs[400 + 103].tau == 0.0) and np.any(outs[400 + 99].tau != 0.0)
+    assert np.all(outs[599].tau == 0.0)
+    # recovery: after 10 valid samples the law runs again (restarted from the measured pose)
+    assert lp.counts["safety.holds"] == 1 and lp.counts["safety.terminal"] == 1
+    assert lp.counts["safety.recoveries"] == 1
+    assert lp.state == RUN
+    assert np.any(outs[620].tau != 0.0)
+
+
+@pytest.mark.parametrize("field, value, kind", [
+    ("position", 3.5, "state.position_out_of_limits"),   # left_s0 limit is about +-1.7 rad
+    ("velocity", 50.0, "state.velocity_out_of_limits"),
+    ("effort", 120.0, "state.deflection_too_large"),      # 120/843 rad > 1.5 x 50/843
+])
+def test_range_guards(model, base, field, value, kind):
+    params = short_params(base)
+
+    def hook(k, js, ms, ws):
+        if k == 50:
+            a = list(getattr(js, field))
+            a[0] = value
+            setattr(js, field, a)
+            if field == "effort":  # keep motor_states consistent with the deflection
+                p = list(ms.position)
+                p[0] = js.position[0] + value / 843.0
+                ms.position = p
+        return js, ms, ws
+
+    lp, outs, _ = closed_loop(model, params, 60, hook=hook)
+    assert lp.counts.get(kind) == 1 and lp.counts["state.invalid"] == 1
+    assert lp.state == HOLD
+
+
+def test_stamp_backwards_and_names_are_counted(model, base):
+    lp = ControlLoop(model, short_params(base))
+    pl = SpongPlant(model, dt=5e-4, substeps=1)
+    x = pl.at_rest(HOME)
+    K = np.asarray(model.sea.K)
+    assert feed(lp, *state_msgs(10 * DT_NS, x, K)) is not None
+    assert feed(lp, *state_msgs(9 * DT_NS, x, K)) is None          # older: all three dropped
+    assert lp.counts["joint_states.stamp_backwards"] == 1
+    js, ms, ws = state_msgs(11 * DT_NS, x, K)
+    js.name = list(js.name[:-1]) + ["left_e1"]                     # w2 missing, e1 twice
+    o = feed(lp, js, ms, ws)
+    assert lp.counts["joint_states.duplicate_joint"] == 1 and lp.state == HOLD
+    assert np.all(np.isfinite(o.tau))
+
+
+def test_stale_state_reaches_hold_then_terminal_on_wall_time(model, base):
+    params = short_params(base, **{"loop.stale_timeout": 0.01, "safety.hold_time": 0.05})
+    lp, outs, states = closed_loop(model, params, 100)
+    recv = 0  # the closed loop delivered everything at wall time 0
+    assert lp.watchdog(0, recv + 5_000_000) is None                # 5 ms: fresh
+    o = lp.watchdog(0, recv + 12_000_000)                          # 12 ms: stale
+    assert lp.state == HOLD and o is not None and not o.stamped
+    g = model.gravity(states[-1].q)
+    o = lp.watchdog(0, recv + 40_000_000)
+    np.testing.assert_allclose(o.tau, g, atol=1e-9)                 # rate limit reached g(q_last)
+    assert lp.state == HOLD
+    o = lp.watchdog(0, recv + 63_000_000)                          # hold 0.05 s elapsed
+    assert lp.state == TERMINAL
+    o = lp.watchdog(0, recv + 100_000_000)
+    assert np.all(o.tau == 0.0)
+
+
+def test_terminal_stop_publishes_nothing(model, base):
+    params = short_params(base, **{"safety.hold_time": 0.0, "safety.terminal_action": "stop"})
+
+    def hook(k, js, ms, ws):
+        if k >= 20:
+            ms.velocity = [math.inf] * 7
+        return js, ms, ws
+
+    lp, outs, _ = closed_loop(model, params, 40, hook=hook)
+    assert outs[19].publish and not outs[25].publish
+    assert lp.counts["motor_states.nonfinite"] == 20
+
+
+def test_trigger_drops_and_restores_K_PJ(model, base):
+    params = short_params(base, **{"trigger.hold_time": 0.1, "gains.ramp_time": 0.2})
+    push = range(1500, 1700)  # 0.1 s of 20 N along x from t = 0.75 s (bring-up ramp done)
+    lp = ControlLoop(model, params)
+    pl = SpongPlant(model, dt=5e-4, substeps=1)
+    x = pl.at_rest(HOME)
+    K = np.asarray(model.sea.K)
+    kpj = []
+    for k in range(3000):
+        w = np.array([20.0, 0, 0, 0, 0, 0]) if k in push else np.zeros(6)
+        o = feed(lp, *state_msgs(k * DT_NS, x, K, wrench=w))
+        kpj.append(o.signals["gains"][2][0].copy())
+        x = pl.step(x, o.tau)
+    kpj = np.array(kpj)
+    e1, w1 = JOINTS.index("left_e1"), JOINTS.index("left_w1")
+    assert lp.trigger.events == 1
+    # fired once the 60-sample mean passed 8 N: 25 samples into the push (20 * 25/60 = 8.33 > 8)
+    assert kpj[1499, e1] == pytest.approx(300.0) and kpj[1499, w1] == pytest.approx(80.0)
+    fire = 1500 + int(np.argmax(kpj[1500:, e1] < 299.0))
+    assert fire in (1500 + 24, 1500 + 25)  # the step that consumed the sample, or the next
+    assert kpj[fire + 1, e1] == pytest.approx(50.0) and kpj[fire + 1, w1] == pytest.approx(10.0)
+    assert kpj[fire + 1, 0] == pytest.approx(300.0)   # s0 untouched
+    # restore: mean below 6.4 N after the push ends (+~41 samples), hold 0.1 s, then a ramp up
+    assert kpj[2999, e1] == pytest.approx(300.0, abs=1e-6) and kpj[2999, w1] == pytest.approx(80.0, abs=1e-6)
+    rising = 1500 + np.flatnonzero(np.diff(kpj[1500:, e1]) > 0)
+    # mean under 6.4 N ~41 samples after the push, + hold 0.1 s = 200 samples, then a ramp
+    assert rising[0] >= 1700 + 41 + 200 - 2 and rising.size > 100
+    assert np.all(kpj[fire + 1:rising[0] + 1, e1] == pytest.approx(50.0))
+
+
+def test_parameter_updates_refused_with_reason_and_valid_one_ramps(model, base):
+    params = short_params(base)
+    lp, _, _ = closed_loop(model, params, 10)
+    r = lp.try_update({"gains.K_PJ": [300.0, 300.0, 300.0, 300.0, 80.0, -1.0, 80.0]})
+    assert r is not None and "K_PJ" in r and "left_w1" in r
+    r = lp.try_update({"gains.K_PM": [200.0] * 6})
+    assert r is not None and "7 joints" in r
+    r = lp.try_update({"controller": "esp"})
+    assert r is not None and "read-only" in r
+    r = lp.try_update({"torque_scale": 1.5})
+    assert r is not None and "torque_scale" in r
+    assert lp.try_update({"gains.K_PJ": [250.0, 250.0, 250.0, 250.0, 70.0, 70.0, 70.0]}) is None
+    assert lp.cfg.gains["K_PJ"][0] == 250.0 and lp.trigger.K_PJ_nominal[0] == 250.0
+    assert lp.try_update({"torque_scale": 0.5}) is None
+    assert lp.cfg["torque_scale"] == 0.5
