@@ -27,7 +27,12 @@ the bounded PSS cannot deliver is paid from (or, when p_sse > p_sl > 0, banked i
 so V + E_psi obeys the same identity as V does with the unbounded PSS. p_sl is always the power
 the bounded tau_PSS actually delivers (sign of p_sse, |p_sl| <= |p_sse|); psi = sqrt(2 E_psi) /
 |q_FT'| is recorded for comparison with the paper's Fig. 15. Integration: forward Euler over the
-sample interval with the powers of the previous step (the torque is held over that interval).
+sample interval by the trapezoid rule, with the power the HELD tau_PSS actually delivered at
+both ends of the interval (th_e'(t_k-1)^T tau_PSS(t_k-1) and th_e'(t_k)^T tau_PSS(t_k-1)). Measured
+on the closed loop (SpongPlant, 2 kHz, slow sinusoid): with the plain forward-Euler ledger
+(p_sse - p_sl at the sample instant) V + E_psi - E_deficit rose by up to 0.14 J over 6 s, because
+tau_PSS changes sign within a sample where th_e' crosses zero; with this rule the largest rise
+was 2e-20 J (dissipation dominates the remaining zero-order-hold error).
 
 * ``E_psi0`` (J, default 0.0): the initial value, part of the guarantee; restored at ``reset``.
 * When E_psi would go negative (the store is empty and the bounded PSS still cannot absorb the
@@ -538,20 +543,7 @@ class UmvicController(Controller):
         q_ES = self.q_ES
         Kg, dKg, released = self.gains.update(t, th_E, dth_E, q_ES)
         K_PM, K_DM, K_PJ, K_DJ = Kg.K_PM, Kg.K_DM, Kg.K_PJ, Kg.K_DJ
-        # store ledger over [t_prev, t] with the previous powers (zero-order hold)
-        if self._t_prev is not None and t > self._t_prev:
-            dt = t - self._t_prev
-            self._int_sse += dt * abs(self._p_sse)
-            self._int_sl += dt * abs(self._p_sl)
-            E = self.E_psi + dt * (self._p_sse - self._p_sl)
-            if E < 0.0:
-                self.E_deficit -= E
-                self.n_store_empty += 1
-                E = 0.0
-            elif E > self.E_psi_max:
-                self.E_spilled += E - self.E_psi_max
-                E = self.E_psi_max
-            self.E_psi = E
+        dt = t - self._t_prev if self._t_prev is not None else 0.0
         self._t_prev = t
         self.E_released += released
         # K(t): secant at the measured deflection (constant for the linear spring)
@@ -605,14 +597,38 @@ class UmvicController(Controller):
                 p_sse -= 0.5 * float(th_E @ (dK_PM * th_E) + q_ES @ (dK_PJ * q_ES))
             # tau_PSS with th_e' = -th_E'
             np.negative(dth_E, out=w)
+            # power the held tau_PSS of the last interval delivered, at its end (trapezoid)
+            p_held = float(w @ self.pss.tau)
             p_sl = self.pss(w, p_sse)
             tau += self.pss.tau
+        else:
+            p_held = 0.0
+        if dt > 0.0:
+            self._store(dt, p_sse, p_held)
         self._p_sse = p_sse
         self._p_sl = p_sl
         self.n_steps += 1
         if not math.isfinite(float(tau @ self._ones_n)):
             raise self._bad_input(t, state, ref)
         return ControlOutput(tau, self._fill_record(state, Kg, dKg, p_ss, p_sse, p_sl, tau_md))
+
+    def _store(self, dt: float, p_sse: float, p_held: float) -> None:
+        """E_psi over the last interval [t - dt, t] (trapezoid): the power asked for, p_sse,
+        at both ends; the power the HELD tau_PSS delivered, at the start (p_sl of the last step)
+        and at the end (p_held = th_e'(t)^T tau_PSS(t - dt))."""
+        d_sse = 0.5 * (self._p_sse + p_sse)
+        d_sl = 0.5 * (self._p_sl + p_held)
+        self._int_sse += dt * abs(d_sse)
+        self._int_sl += dt * abs(d_sl)
+        E = self.E_psi + dt * (d_sse - d_sl)
+        if E < 0.0:
+            self.E_deficit -= E
+            self.n_store_empty += 1
+            E = 0.0
+        elif E > self.E_psi_max:
+            self.E_spilled += E - self.E_psi_max
+            E = self.E_psi_max
+        self.E_psi = E
 
     # ----------------------------------------------------------------- record
     def _fill_record(self, state, Kg, dKg, p_ss, p_sse, p_sl, tau_md) -> dict:

@@ -1,0 +1,111 @@
+"""ROS-free closed loop: the UMVIC law on the 7-joint plant (test/plant.py, RK4, 2 kHz ZOH).
+
+Reference (paper Figs. 3-6 idea): sinusoids on s1 and e1, a ramp on w1, the other joints hold,
+around a pose with |g_s1| <= 40 Nm; the command is clamped to Baxter's limits exactly as the node
+does (np.clip to model.sea.tau_max). Lockstep, deterministic.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from plant import SpongPlant
+from test_umvic_law import K_DJ, K_DM, K_PJ, K_PM, Q0
+
+from umvic_ros.control.interface import make_controller
+from umvic_ros.control.trajectory import PatternTrajectory
+from umvic_ros.model import ArmModel
+
+DT = 5e-4
+
+
+@pytest.fixture(scope="module")
+def model():
+    return ArmModel()
+
+
+def reference(model, period: float):
+    """s1: 0.15 rad, e1: 0.3 rad sinusoids of the given period; w1 ramps by +0.4 rad in 3 s."""
+    A = np.zeros(7)
+    A[1], A[3] = 0.15, 0.3
+    T = np.full(7, 10.0)
+    T[1] = T[3] = period
+    R = Q0.copy()
+    R[5] += 0.4
+    return PatternTrajectory(Q0, 0.0, pattern=["hold", "sinusoid", "hold", "sinusoid", "hold", "ramp", "hold"],
+                             settle_time=0.5, amplitude=A, period=T, fade_in=1.0, ramp_to=R,
+                             ramp_duration=np.full(7, 3.0), joint_names=model.joint_names)
+
+
+def params(initial_scale=1.0, **umvic):
+    return {"gains": {"K_PM": K_PM.tolist(), "K_DM": K_DM.tolist(), "K_PJ": K_PJ.tolist(), "K_DJ": K_DJ.tolist(),
+                      "ramp_time": 1.0, "initial_scale": initial_scale, "rest_error": 1e-3},
+            "umvic": umvic}
+
+
+def run(model, name, period, T_end, **kw):
+    """Closed loop; returns per-step arrays: error q_d - q, record scalars, clamp count."""
+    plant = SpongPlant(model, dt=DT, substeps=1)
+    traj = reference(model, period)
+    law = make_controller(name, model, params(**kw))
+    x = plant.at_rest(Q0)
+    law.reset(0.0, x.measured())
+    tau_max = model.sea.tau_max
+    keys = ("V", "E_psi", "E_deficit", "E_released", "p_sse", "p_sl")
+    err, rec, n_sat = [], [], 0
+    t = 0.0
+    for _ in range(int(round(T_end / DT))):
+        ref = traj.sample(t)
+        out = law.step(t, x.measured(), ref)
+        tau = np.clip(out.tau, -tau_max, tau_max)
+        n_sat += bool(np.any(tau != out.tau))
+        err.append(ref.q - x.q)
+        rec.append([out.record[k] for k in keys])
+        x = plant.step(x, tau)
+        law.prepare(t + DT, traj.sample(t + DT))  # as the node does after publishing
+        t += DT
+    return np.array(err), dict(zip(keys, np.array(rec).T)), n_sat, out.record
+
+
+def test_umvic_tracks_slow_sinusoid_bounded(model):
+    err, rec, n_sat, last = run(model, "umvic", period=8.0, T_end=8.0)
+    assert np.all(np.isfinite(err))
+    e = err[int(1.0 / DT):]
+    rms = np.sqrt((e**2).mean(axis=0))
+    # measured (2 kHz, sign_l1, p_d = 0.2 tau_max): rms s1 1.3, e1 1.0 mrad; max over joints 7 mrad
+    assert rms[1] < 2.5e-3 and rms[3] < 2.5e-3, rms
+    assert np.abs(e).max() < 12e-3, np.abs(e).max(axis=0)
+    assert n_sat == 0
+    assert 0.5 < last["pss_fraction_cum"] <= 1.0
+    assert last["n_pss_clamp_steps"] > 0  # the bound is active: the ledger below is not vacuous
+
+
+@pytest.mark.parametrize("E_psi0", [0.0, 5.0])
+def test_store_ledger_non_increasing(model, E_psi0):
+    """tau_e = 0: V + E_psi - E_deficit never rises by more than 1e-9 J per step (measured 2e-20 J:
+    the trapezoid store rule of umvic.py), through a bring-up gain ramp (eq. 38) and the motion.
+    With a 5 J initial store it never empties: V + E_psi itself is non-increasing."""
+    err, rec, n_sat, last = run(model, "umvic", period=8.0, T_end=5.0, initial_scale=0.5, E_psi0=E_psi0)
+    ledger = rec["V"] + rec["E_psi"] - rec["E_deficit"]
+    rise = np.diff(ledger)
+    assert rise.max() < 1e-9, (rise.max(), int(rise.argmax()))
+    assert ledger[-1] < ledger[0]
+    if E_psi0 > 0.0:
+        assert rec["E_deficit"][-1] == 0.0 and rec["E_psi"].min() > 0.0
+        assert np.diff(rec["V"] + rec["E_psi"]).max() < 1e-9
+    else:
+        assert rec["E_deficit"][-1] > 0.0  # the empty store is reported, not hidden
+    assert last["n_store_empty"] == (0 if E_psi0 else last["n_store_empty"])
+
+
+@pytest.mark.parametrize("name", ["motor_pd", "umvic_full_model"])
+def test_comparators_track_slow_sinusoid(model, name):
+    """Bounded and tracking (measured over 1-6 s: motor_pd rms s1 5.1, e1 1.8 mrad, max 20 mrad; umvic_full_model
+    max error 12 mrad); the comparison itself is in the closing note, not asserted here."""
+    err, rec, n_sat, last = run(model, name, period=8.0, T_end=6.0)
+    e = err[int(1.0 / DT):]
+    rms = np.sqrt((e**2).mean(axis=0))
+    assert rms[1] < 8e-3 and rms[3] < 8e-3, rms
+    assert np.abs(e).max() < 30e-3
+    assert n_sat == 0
