@@ -1,0 +1,242 @@
+"""The MuJoCo series-elastic arm (umvic_ros.sim): Spong's reduced model, limits, determinism,
+export. Each test states the behaviour it pins down and fails if that behaviour breaks."""
+
+import hashlib
+import subprocess
+import sys
+
+import mujoco
+import numpy as np
+import pytest
+
+from umvic_ros.model import ArmModel
+from umvic_ros.paths import config_path
+from umvic_ros.sim import SeaArmSim, WorldError
+from umvic_ros.sim.export import export_mjcf
+from umvic_ros.sim.export import main as export_main
+
+
+@pytest.fixture(scope="module")
+def arm():
+    return ArmModel()
+
+
+@pytest.fixture(scope="module")
+def sim(arm):
+    return SeaArmSim("free", model=arm)
+
+
+def random_states(arm, n, seed):
+    rng = np.random.default_rng(seed)
+    for _ in range(n):
+        q = rng.uniform(arm.q_min, arm.q_max)
+        yield q, q + rng.normal(0, 0.05, arm.n), rng.normal(0, 1.0, arm.n), rng.normal(0, 1.0, arm.n)
+
+
+def set_state(sim, q, th, dq, dth):
+    d, ix = sim.d, sim.ix
+    d.qpos[ix.q_adr], d.qpos[ix.th_adr], d.qvel[ix.v_adr], d.qvel[ix.vth_adr] = q, th, dq, dth
+    mujoco.mj_forward(sim.m, d)
+
+
+def test_spring_torque_is_K_deflection_plus_D_deflection_rate(arm, sim):
+    """Link side gets tau_s = K (th - q) + D (th' - q'), the rotor -tau_s (1e-9 Nm)."""
+    K, D = arm.sea.K, arm.sea.D
+    for q, th, dq, dth in random_states(arm, 50, seed=0):
+        set_state(sim, q, th, dq, dth)
+        tau_s = K * (th - q) + D * (dth - dq)
+        np.testing.assert_allclose(sim.d.qfrc_passive[sim.ix.v_adr], tau_s, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(sim.d.qfrc_passive[sim.ix.vth_adr], -tau_s, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(sim.truth()["tau_s"], tau_s, rtol=0, atol=1e-9)
+    # the sensor reads the deflection torque K (th - q) only (noise-free world section)
+    s = SeaArmSim("free", model=arm, overrides={"sensors": {"quantisation": {"q": 0.0, "theta": 0.0},
+                                                            "noise": {"dq": 0.0, "dtheta": 0.0, "tau_s": 0.0}}})
+    set_state(s, q, th, dq, dth)
+    np.testing.assert_allclose(s.sensors().tau_s, K * (th - q), rtol=0, atol=1e-12)
+
+
+def test_cubic_spring_option(arm):
+    k3 = np.array([1e4, 2e4, 0, 0, 500.0, 0, 0])
+    s = SeaArmSim("free", model=arm, overrides={"plant": {"spring_cubic": k3.tolist()}})
+    for q, th, dq, dth in random_states(arm, 10, seed=1):
+        set_state(s, q, th, dq, dth)
+        dl = th - q
+        tau_s = arm.sea.K * dl + k3 * dl**3 + arm.sea.D * (dth - dq)
+        np.testing.assert_allclose(s.d.qfrc_passive[s.ix.v_adr], tau_s, rtol=0, atol=1e-9)
+
+
+def test_mass_matrix_link_block_is_pinocchio_rotor_block_is_diag_J(arm, sim):
+    M = np.zeros((sim.m.nv, sim.m.nv))
+    ix = sim.ix
+    for q, th, _, _ in random_states(arm, 50, seed=2):
+        set_state(sim, q, th, np.zeros(7), np.zeros(7))
+        mujoco.mj_fullM(sim.m, sim.d, M)
+        Mp = arm.mass_matrix(q)
+        assert np.abs(M[np.ix_(ix.v_adr, ix.v_adr)] - Mp).max() <= 1e-9 * np.abs(Mp).max()
+        np.testing.assert_allclose(M[np.ix_(ix.vth_adr, ix.vth_adr)], np.diag(arm.sea.J), rtol=0, atol=1e-12)
+        assert np.abs(M[np.ix_(ix.v_adr, ix.vth_adr)]).max() == 0.0  # no motor-link inertial coupling
+
+
+def test_gravity_at_rest_equals_model_and_equilibrium_holds(arm):
+    """MuJoCo's gravity at rest is the model's g(q); reset() is a true static equilibrium
+    (commanding tau_m = g(q0) keeps the arm still to 1e-9 rad for 0.5 s)."""
+    s = SeaArmSim("free", model=arm)
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        q0 = rng.uniform(0.8 * arm.q_min, 0.8 * arm.q_max)
+        s.reset(q0)
+        g = arm.gravity(q0)
+        np.testing.assert_allclose(s.d.qfrc_bias[s.ix.v_adr], g, rtol=0, atol=1e-9 * max(1, np.abs(g).max()))
+        tau = g
+        if np.any(np.abs(tau) > s.tau_max):
+            continue
+        for _ in range(1000):
+            s.step(tau)
+        t = s.truth()
+        assert np.abs(t["q"] - q0).max() < 1e-9
+        assert np.abs(t["dq"]).max() < 1e-8
+
+
+def test_energy_is_conserved_without_damping_gravity_and_actuation(arm):
+    """D = 0, no gravity, no motor torque: total energy (link + rotor kinetic + spring) over
+    10 s: secular drift < 1 % (mean of the last vs the first second) and every sample
+    within 2 % (semi-implicit Euler's bounded first-order oscillation, ~omega dt / 2).
+    Joint limits off: their constraint would dissipate (it is not what is tested)."""
+    s = SeaArmSim("free", model=arm, perturbation={"D": 0.0},
+                  overrides={"physics": {"gravity": [0.0, 0.0, 0.0], "joint_limits": False}})
+    q0 = s.world.start_pose
+    rng = np.random.default_rng(4)
+    set_state(s, q0, q0 + rng.normal(0, 0.01, 7), rng.normal(0, 0.2, 7), rng.normal(0, 0.2, 7))
+    E = []
+    for k in range(20000):
+        if k % 50 == 0:
+            E.append(s.truth()["energy"])
+        s.step(np.zeros(7))
+    E = np.array(E)
+    E0 = E[0]
+    assert E0 > 0.1
+    assert np.abs(s.truth()["q"] - q0).max() > 0.1  # it really moved
+    per_s = len(E) // 10
+    drift = abs(E[-per_s:].mean() - E[:per_s].mean()) / E0
+    assert drift < 0.01, drift
+    assert np.abs(E - E0).max() / E0 < 0.02
+
+
+def test_energy_test_would_see_damping(arm):
+    """The same run with the nominal D loses energy: the conservation test is not vacuous."""
+    s = SeaArmSim("free", model=arm, overrides={"physics": {"gravity": [0.0, 0.0, 0.0]}})
+    q0 = s.world.start_pose
+    rng = np.random.default_rng(4)
+    set_state(s, q0, q0 + rng.normal(0, 0.01, 7), rng.normal(0, 0.2, 7), rng.normal(0, 0.2, 7))
+    E0 = s.truth()["energy"]
+    for _ in range(4000):
+        s.step(np.zeros(7))
+    assert s.truth()["energy"] < 0.9 * E0
+
+
+def test_commands_beyond_limits_are_clamped_and_counted(arm):
+    s = SeaArmSim("free", model=arm)
+    cmd = np.array([60.0, -50.0, 10.0, -75.0, 15.5, -20.0, 1.0])
+    s.step(cmd)
+    s.step(cmd)
+    np.testing.assert_array_equal(s.truth()["tau_m_applied"], [50, -50, 10, -50, 15, -15, 1])
+    np.testing.assert_array_equal(s.d.ctrl[s.ix.act_id], [50, -50, 10, -50, 15, -15, 1])
+    np.testing.assert_array_equal(s.clamp_count, [2, 0, 0, 2, 2, 2, 0])  # |tau| == limit is not clamped
+    np.testing.assert_array_equal(s.truth()["tau_m_requested"], cmd)
+    with pytest.raises(ValueError, match="left_e1"):
+        s.step([0, 0, 0, np.nan, 0, 0, 0])
+    with pytest.raises(ValueError, match="7 values"):
+        s.step(np.zeros(6))
+    np.testing.assert_array_equal(s.clamp_count, [2, 0, 0, 2, 2, 2, 0])  # rejected commands change nothing
+
+
+def run_pattern(sim, n=400):
+    out = []
+    for k in range(n):
+        s = sim.sensors()
+        out.append(np.concatenate([s.q, s.dq, s.theta, s.dtheta, s.tau_s, s.wrench]))
+        tau = sim.model.gravity(s.q) + 3.0 * np.sin(0.01 * k * np.arange(1, 8)) - 2.0 * s.dtheta
+        sim.step(tau)
+    return np.array(out), sim.d.qpos.copy(), sim.d.qvel.copy()
+
+
+def test_same_seed_same_commands_bit_identical(arm):
+    a = run_pattern(SeaArmSim("phri", seed=7, model=arm))
+    b = run_pattern(SeaArmSim("phri", seed=7, model=arm))
+    for x, y in zip(a, b):
+        assert np.array_equal(x, y)
+    c = run_pattern(SeaArmSim("phri", seed=8, model=arm))
+    assert not np.array_equal(a[0], c[0])  # the noise really depends on the seed
+    # reset() restarts the same random stream
+    s = SeaArmSim("phri", seed=7, model=arm)
+    run_pattern(s, 50)
+    s.reset()
+    assert np.array_equal(run_pattern(s)[0], a[0])
+
+
+def test_world_hash_is_sha256_of_the_file(arm):
+    s = SeaArmSim("bar", model=arm)
+    assert s.world_hash == hashlib.sha256(config_path("worlds", "bar.yaml").read_bytes()).hexdigest()
+
+
+def test_bad_world_input_is_named(arm):
+    with pytest.raises(WorldError, match="physics.substep"):
+        SeaArmSim("free", model=arm, overrides={"physics": {"substep": 3}})
+    with pytest.raises(WorldError, match="no world file"):
+        SeaArmSim("nowhere", model=arm)
+    with pytest.raises(WorldError, match="left_e1"):
+        SeaArmSim("free", model=arm, overrides={"start_pose": {"left_e1": 3.0}})
+    with pytest.raises(ValueError, match="perturbation.K"):
+        SeaArmSim("free", model=arm, perturbation={"K": -1.0})
+
+
+def test_perturbation_changes_the_plant_only(arm):
+    s = SeaArmSim("free", model=arm, perturbation={"K": 0.8, "J": {"left_w1": 2.0},
+                                                   "payload": {"mass": 1.0, "com": [0, 0, 0.05]},
+                                                   "friction": {"viscous": 0.7}})
+    np.testing.assert_allclose(s.m.tendon_stiffness[s.ix.tendon_id], 0.8 * arm.sea.K)
+    M = np.zeros((s.m.nv, s.m.nv))
+    mujoco.mj_fullM(s.m, s.d, M)
+    assert M[s.ix.vth_adr[5], s.ix.vth_adr[5]] == pytest.approx(2 * arm.sea.J[5], abs=1e-12)
+    np.testing.assert_allclose(s.m.dof_damping[s.ix.v_adr], 0.7)
+    q0 = s.world.start_pose
+    g_plant = s.d.qfrc_bias[s.ix.v_adr]
+    assert np.abs(g_plant - arm.gravity(q0)).max() > 0.5  # the payload weighs on the plant ...
+    np.testing.assert_allclose(0.8 * arm.sea.K * (s.truth()["theta"] - q0), g_plant, atol=1e-9)
+    np.testing.assert_allclose(s.model.sea.K, arm.sea.K)  # ... not on the controller's model
+
+
+def test_export_mjcf_loads_in_plain_mujoco_with_same_dynamics(arm, tmp_path):
+    path = tmp_path / "bb.xml"
+    assert export_main(["--export-mjcf", str(path), "--world", "bar_button"]) == 0
+    m = mujoco.MjModel.from_xml_path(str(path))
+    s = SeaArmSim("bar_button", model=arm)
+    m0 = s.m
+    for field in ("dof_armature", "tendon_stiffness", "tendon_damping", "tendon_lengthspring", "wrap_prm",
+                  "actuator_ctrlrange", "actuator_gainprm", "actuator_trnid", "jnt_range", "dof_damping",
+                  "dof_frictionloss", "body_mass", "body_inertia", "jnt_stiffness", "qpos_spring"):
+        np.testing.assert_array_equal(getattr(m, field), getattr(m0, field), err_msg=field)
+    assert m.opt.timestep == m0.opt.timestep and m.opt.integrator == m0.opt.integrator
+    d = mujoco.MjData(m)
+    d.qpos[:], d.qvel[:] = s.d.qpos, s.d.qvel
+    rng = np.random.default_rng(5)
+    for _ in range(200):
+        tau = rng.uniform(-60, 60, 7)  # beyond the limits too: the file's ctrlrange clamps
+        d.ctrl[:] = tau
+        mujoco.mj_step(m, d, s.substeps)
+        s.step(tau)
+    np.testing.assert_allclose(d.qpos, s.d.qpos, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(d.qvel, s.d.qvel, rtol=0, atol=1e-9)
+
+
+def test_export_cli_module(tmp_path):
+    out = tmp_path / "free.xml"
+    r = subprocess.run([sys.executable, "-m", "umvic_ros.sim.export", "--export-mjcf", str(out)],
+                       capture_output=True, text=True, check=True)
+    assert "wrote" in r.stdout
+    assert mujoco.MjModel.from_xml_path(str(out)).nu == 7
+
+
+def test_sim_does_not_import_rclpy():
+    code = "import sys, umvic_ros.sim, umvic_ros.sim.export, umvic_ros.sim.probe; assert 'rclpy' not in sys.modules"
+    subprocess.run([sys.executable, "-c", code], check=True)

@@ -1,0 +1,322 @@
+"""``SeaArmSim``: the stepping API of the simulated series-elastic arm (CONTRACTS section 3).
+
+    sim = SeaArmSim(world="bar", seed=0, control_dt=5e-4, perturbation=None, overrides=None)
+    sim.reset(q0=None)       # static equilibrium at q0 (default: the world's start_pose)
+    s = sim.sensors()        # Sensors(time, q, dq, theta, dtheta, tau_s, wrench)
+    sim.step(tau_m)          # motor torques (model joint order) held for one control_dt
+    sim.events()             # contact, bar_passed, button_pressed, ... (from MuJoCo state only)
+    sim.truth()              # evaluation only: true contact forces, energies, applied torques
+    sim.world_hash           # sha256 of the world file
+    sim.tare_wrench()
+
+No rclpy. Deterministic: MuJoCo is stepped single-threaded and all noise comes from one
+``numpy.random.default_rng(seed)``, so the same seed and commands give bit-identical
+trajectories.
+
+Integrator and step (measured, see umvic_ros/sim/bench.py and test/test_sim.py): the highest
+natural frequency of the linearised arm + springs + rotors is ~700 rad/s (111 Hz, the w2
+wrist-roll mode, light wrist against K = 250 Nm/rad). ``implicitfast`` (semi-implicit Euler
+with implicit damping) at 0.25 ms = 2 physics steps per 0.5 ms control period gives
+omega dt = 0.17 (stable far beyond; contact solref 5 ms >> dt), energy drift 0.19 % over 10 s
+with D = 0 (oscillation of the energy 1.4 %, first order in dt, not a drift), at ~6 us per
+physics step. RK4 at 0.5 ms loses ~1 % in 10 s and costs 3x; 4 substeps halve the energy
+oscillation at twice the cost. Worlds may change ``physics.substeps``/``integrator``.
+"""
+
+from __future__ import annotations
+
+from typing import Mapping
+
+import mujoco
+import numpy as np
+
+from umvic_ros.model import ArmModel
+from umvic_ros.sim import perturbation as _pert
+from umvic_ros.sim.builder import ModelIndex, PlantParams, build_arm_spec
+from umvic_ros.sim.sensors import Sensors, SensorModel, WrenchSolver
+from umvic_ros.sim.worlds import World, add_world_objects, load_world, person_position
+
+#: link bodies moved by the seven joints (the targets of perturbation.link_mass as a number)
+LINK_BODIES = ("left_upper_shoulder", "left_lower_shoulder", "left_upper_elbow", "left_lower_elbow",
+               "left_upper_forearm", "left_lower_forearm", "left_wrist", "left_hand")
+
+
+class SeaArmSim:
+    """MuJoCo series-elastic arm in a world. See the module docstring."""
+
+    def __init__(self, world: str | Mapping = "free", seed: int = 0, control_dt: float = 5e-4,
+                 perturbation: Mapping | None = None, overrides: Mapping | None = None,
+                 model: ArmModel | None = None):
+        if not (np.isfinite(control_dt) and control_dt > 0):
+            raise ValueError(f"control_dt must be > 0, got {control_dt}")
+        self.model = model if model is not None else ArmModel()  # the NOMINAL model
+        self.world: World = load_world(world, self.model, overrides)
+        self.world_hash = self.world.hash
+        self.control_dt = float(control_dt)
+        self.seed = seed
+        wd = self.world.data
+        pert = dict(wd["perturbation"] or {})
+        pert.update(perturbation or {})
+        self.perturbation = pert
+        self.params: PlantParams = _pert.apply(PlantParams.from_model(self.model), pert, wd["plant"], LINK_BODIES)
+        ph = wd["physics"]
+        self.substeps = int(ph["substeps"])
+        self.spec = build_arm_spec(self.params, timestep=self.control_dt / self.substeps,
+                                   integrator=str(ph["integrator"]), gravity=ph["gravity"])
+        add_world_objects(self.spec, self.world)
+        self.m = self.spec.compile()
+        if not ph["joint_limits"]:
+            self.m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_LIMIT)
+        self.d = mujoco.MjData(self.m)
+        self.ix = ModelIndex.of(self.m, self.model.joint_names)
+        self.n = self.model.n
+        self.joint_names = tuple(self.model.joint_names)
+        self.tau_max = self.params.tau_max.copy()
+        self._cubic = self.params.nonlinear_spring
+        self._arm_body = np.zeros(self.m.nbody, bool)
+        self._arm_body[self.ix.arm_body_ids] = True
+        self._hand_body = np.zeros(self.m.nbody, bool)
+        self._hand_body[self.ix.hand_body_ids] = True
+        self._obj_of_geom = {}
+        for obj in ("bar", "button_cap", "button_housing", "person_hand"):
+            bid = mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_BODY, obj)
+            if bid >= 0:
+                for g in range(self.m.ngeom):
+                    if self.m.geom_bodyid[g] == bid:
+                        self._obj_of_geom[g] = obj.replace("_cap", "").replace("_housing", "").replace("_hand", "")
+        self._button_qadr = None
+        if "button" in self.world.resolved:
+            jid = mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_JOINT, "button_slide")
+            self._button_qadr = int(self.m.jnt_qposadr[jid])
+            bt = self.world.resolved["button"]
+            self._latch_at = bt["travel"] - float(wd["button"]["latch_tolerance"])
+        self._wrist_body = mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_BODY, "left_wrist")
+        self._mocap = None
+        if "person" in self.world.resolved:
+            self._mocap = int(self.m.body_mocapid[mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_BODY, "person_hand")])
+        self._sensor_cfg = wd["sensors"]
+        self._wrench_source = wd["sensors"]["wrench_source"]
+        self._wrench_frame = self.model.frame_id(wd["sensors"]["wrench_frame"])
+        self._hand_id = mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_BODY, wd["sensors"]["wrench_frame"])
+        self._wrench_solve = WrenchSolver(float(wd["sensors"]["wrench_dls_damping"]))
+        self._cforce = np.zeros(6)
+        self.reset()
+
+    # ------------------------------------------------------------------ state
+    @property
+    def time(self) -> float:
+        return float(self.d.time)
+
+    def reset(self, q0: np.ndarray | None = None, seed: int | None = None) -> None:
+        """Static equilibrium at link pose q0: springs deflected to hold gravity, all at rest.
+
+        th solves K d + k3 d^3 = g_plant(q) - tau_assist(q) per joint (Newton), with the TRUE
+        plant's gravity (payload and mass perturbations included). Counters, latches, noise
+        RNG (re-seeded with ``seed`` or the constructor's) and the tare are reset too.
+        """
+        m, d, ix = self.m, self.d, self.ix
+        q = np.array(self.world.start_pose if q0 is None else q0, float).reshape(-1)
+        if q.shape != (self.n,) or not np.all(np.isfinite(q)):
+            raise ValueError(f"reset: q0 must be {self.n} finite values, got {q0!r}")
+        mujoco.mj_resetData(m, d)
+        d.qpos[ix.q_adr] = q
+        d.qpos[ix.th_adr] = q
+        if self._mocap is not None:
+            d.mocap_pos[self._mocap] = person_position(self.world, 0.0)
+        mujoco.mj_forward(m, d)
+        need = d.qfrc_bias[ix.v_adr] - d.qfrc_passive[ix.v_adr]  # spring torque that holds q
+        K, k3 = self.params.K, self.params.spring_cubic
+        delta = need / K
+        for _ in range(30):
+            r = K * delta + k3 * delta**3 - need
+            delta = delta - r / (K + 3 * k3 * delta**2)
+        d.qpos[ix.th_adr] = q + delta
+        mujoco.mj_forward(m, d)
+        self.rng = np.random.default_rng(self.seed if seed is None else seed)
+        self.sensor_model = SensorModel(self._sensor_cfg, self.rng, self.n)
+        self.tau_applied = np.zeros(self.n)
+        self.tau_requested = np.zeros(self.n)
+        self.clamp_count = np.zeros(self.n, dtype=np.int64)  # steps with |tau| > tau_max, per joint
+        self.steps = 0
+        self._tare = np.zeros(6)
+        self._events = {"contact": False}
+        for obj in sorted(set(self._obj_of_geom.values())):
+            self._events[f"contact_{obj}"] = False
+        if "bar" in self.world.resolved:
+            self._events["bar_passed"] = False
+        if self._button_qadr is not None:
+            self._events["button_pressed"] = False
+        self.first_contact_time = None
+        self.peak_contact_force = 0.0
+        self._update_events()
+
+    # ------------------------------------------------------------------- step
+    def step(self, tau_m) -> None:
+        """Hold motor torques tau_m (model order, Nm) for one control_dt, clamped to +-tau_max.
+
+        Non-finite or wrongly sized commands raise ValueError (nothing is applied).
+        ``clamp_count[i]`` counts the steps in which joint i's command was clamped.
+        """
+        tau = np.asarray(tau_m, dtype=float).reshape(-1)
+        if tau.shape != (self.n,):
+            raise ValueError(f"step: tau_m must have {self.n} values, got {tau.shape}")
+        if not np.all(np.isfinite(tau)):
+            bad = [self.joint_names[i] for i in np.flatnonzero(~np.isfinite(tau))]
+            raise ValueError(f"step: non-finite motor torque for {bad}: {tau.tolist()}")
+        over = np.abs(tau) > self.tau_max
+        self.clamp_count += over
+        self.tau_requested = tau.copy()
+        self.tau_applied = np.clip(tau, -self.tau_max, self.tau_max)
+        self.d.ctrl[self.ix.act_id] = self.tau_applied
+        if self._mocap is not None:
+            # mocap target at the middle of the period (piecewise constant at control rate)
+            self.d.mocap_pos[self._mocap] = person_position(self.world, self.d.time + 0.5 * self.control_dt)
+        mujoco.mj_step(self.m, self.d, self.substeps)
+        self.steps += 1
+        self._update_events()
+
+    # ----------------------------------------------------------------- events
+    def _contacts(self):
+        """(object name, arm body id, force on the arm in world axes (3,), world position) per contact."""
+        m, d = self.m, self.d
+        out = []
+        for i in range(d.ncon):
+            c = d.contact[i]
+            g1, g2 = int(c.geom[0]), int(c.geom[1])
+            b1, b2 = m.geom_bodyid[g1], m.geom_bodyid[g2]
+            if self._arm_body[b1] and not self._arm_body[b2]:
+                arm_b, obj_g, sign = b1, g2, -1.0  # contact force acts from geom1 on geom2? see below
+            elif self._arm_body[b2] and not self._arm_body[b1]:
+                arm_b, obj_g, sign = b2, g1, 1.0
+            else:
+                continue
+            mujoco.mj_contactForce(m, d, i, self._cforce)
+            # mj_contactForce: force in the contact frame, the force geom1 exerts on geom2...
+            # (frame rows: normal pointing from geom1 to geom2); as a world vector:
+            f = c.frame.reshape(3, 3).T @ self._cforce[:3]
+            out.append((self._obj_of_geom.get(obj_g, "world"), int(arm_b), sign * f, c.pos.copy()))
+        return out
+
+    def _update_events(self) -> None:
+        ev = self._events
+        cons = self._contacts() if self.d.ncon else []
+        ev["contact"] = bool(cons)
+        for k in ev:
+            if k.startswith("contact_"):
+                ev[k] = False
+        if cons:
+            ftot = np.zeros(3)
+            for obj, _, f, _ in cons:
+                ev[f"contact_{obj}"] = True
+                ftot += f
+            self.peak_contact_force = max(self.peak_contact_force, float(np.linalg.norm(ftot)))
+            if self.first_contact_time is None:
+                self.first_contact_time = self.time
+        if "bar_passed" in ev and not ev["bar_passed"]:
+            ev["bar_passed"] = self.world.bar_passed(self.d.xpos[self._wrist_body])
+        if "button_pressed" in ev and not ev["button_pressed"]:
+            ev["button_pressed"] = bool(self.d.qpos[self._button_qadr] >= self._latch_at)
+
+    def events(self) -> dict:
+        """World events from MuJoCo state only (a copy). ``bar_passed`` (left_wrist origin
+        beyond the bar, ``World.bar_passed``) and ``button_pressed`` (cap bottomed out) latch; ``contact`` and
+        ``contact_<object>`` are the current state."""
+        ev = dict(self._events)
+        ev["first_contact_time"] = self.first_contact_time
+        return ev
+
+    # ---------------------------------------------------------------- sensing
+    def _true_signals(self):
+        d, ix = self.d, self.ix
+        q, dq = d.qpos[ix.q_adr].copy(), d.qvel[ix.v_adr].copy()
+        th, dth = d.qpos[ix.th_adr].copy(), d.qvel[ix.vth_adr].copy()
+        return q, dq, th, dth
+
+    def _deflection_torque(self, q, th):
+        dl = th - q
+        if self._cubic:
+            return self.params.K * dl + self.params.spring_cubic * dl**3
+        return self.params.K * dl
+
+    def _raw_wrench(self, q, tau_s) -> np.ndarray:
+        if self._wrench_source == "joint_torque_estimate":
+            tau_e = self.model.gravity(q) - tau_s
+            J = self.model.frame_jacobian(q, self._wrench_frame)
+            return self._wrench_solve(J, tau_e)
+        return self.hand_wrench_true()
+
+    def sensors(self) -> Sensors:
+        """Measured signals (noise + quantisation of the world's ``sensors`` section)."""
+        d, ix, n = self.d, self.ix, self.n
+        x = np.empty(5 * n)
+        x[:n] = d.qpos[ix.q_adr]
+        x[n:2 * n] = d.qvel[ix.v_adr]
+        x[2 * n:3 * n] = d.qpos[ix.th_adr]
+        x[3 * n:4 * n] = d.qvel[ix.vth_adr]
+        x[4 * n:] = self._deflection_torque(x[:n], x[2 * n:3 * n])
+        x = self.sensor_model.state(x)
+        qm, tau_s = x[:n], x[4 * n:]
+        w = self.sensor_model.wrench(self._raw_wrench(qm, tau_s) - self._tare)
+        return Sensors(self.time, qm, x[n:2 * n], x[2 * n:3 * n], x[3 * n:4 * n], tau_s, w)
+
+    def tare_wrench(self) -> np.ndarray:
+        """Zero the wrench at the present state (noise-free, i.e. as if averaged); returns it."""
+        q, _, th, _ = self._true_signals()
+        self._tare = self._raw_wrench(q, self._deflection_torque(q, th))
+        return self._tare.copy()
+
+    def hand_wrench_true(self) -> np.ndarray:
+        """True contact wrench on the hand body (force, torque about its origin; base axes)."""
+        o = self.d.xpos[self._hand_id]
+        w = np.zeros(6)
+        for _, b, f, p in (self._contacts() if self.d.ncon else []):
+            if self._hand_body[b]:
+                w[:3] += f
+                w[3:] += np.cross(p - o, f)
+        return w
+
+    # ------------------------------------------------------------------ truth
+    def truth(self) -> dict:
+        """Evaluation-only signals (never for a controller)."""
+        m, d, ix = self.m, self.d, self.ix
+        q, dq, th, dth = self._true_signals()
+        cons = self._contacts() if d.ncon else []
+        per_obj: dict[str, np.ndarray] = {}
+        ftot = np.zeros(3)
+        for obj, _, f, _ in cons:
+            per_obj[obj] = per_obj.get(obj, np.zeros(3)) + f
+            ftot += f
+        M = np.zeros((m.nv, m.nv))
+        mujoco.mj_fullM(m, d, M)
+        Ml = M[np.ix_(ix.v_adr, ix.v_adr)]
+        T_link = 0.5 * float(dq @ Ml @ dq)
+        T_motor = 0.5 * float(self.params.J @ dth**2)
+        dl = th - q
+        V_spring = float(np.sum(0.5 * self.params.K * dl**2 + 0.25 * self.params.spring_cubic * dl**4))
+        arm = ix.arm_body_ids
+        V_grav = -float(np.sum(m.body_mass[arm] * (d.xipos[arm] @ m.opt.gravity)))
+        return {
+            "time": self.time,
+            "q": q, "dq": dq, "theta": th, "dtheta": dth,
+            "tau_s": self._deflection_torque(q, th) + self.params.D * (dth - dq),
+            "tau_m_requested": self.tau_requested.copy(),
+            "tau_m_applied": self.tau_applied.copy(),
+            "clamp_count": self.clamp_count.copy(),
+            "contact_force": ftot,
+            "contact_force_norm": float(np.linalg.norm(ftot)),
+            "contact_forces": per_obj,
+            "hand_wrench": self.hand_wrench_true(),
+            "peak_contact_force": self.peak_contact_force,
+            "button_position": (float(d.qpos[self._button_qadr]) if self._button_qadr is not None else None),
+            "T_link": T_link, "T_motor": T_motor, "V_spring": V_spring, "V_gravity": V_grav,
+            "energy": T_link + T_motor + V_spring + V_grav,
+        }
+
+    def describe(self) -> dict:
+        """World geometry as resolved by the placement rules (for reports), plus plant facts."""
+        res = {k: {kk: (vv.tolist() if isinstance(vv, np.ndarray) else vv) for kk, vv in v.items()}
+               for k, v in self.world.resolved.items()}
+        return {"world": self.world.name, "world_hash": self.world_hash, "objects": res,
+                "timestep": self.m.opt.timestep, "substeps": self.substeps,
+                "integrator": mujoco.mjtIntegrator(self.m.opt.integrator).name,
+                "start_pose": self.world.start_pose.tolist()}
