@@ -63,7 +63,9 @@ umvic_controller:
     torque_scale: 1.0         # factor on the commanded torque, [0, 1]
     shadow: false             # true: compute and publish signals, send no torque command
     loop:
-      mode: state_triggered   # state_triggered (one step per received state) | timed (own loop at rate_hz)
-      rate_hz: 2000.0         # Hz, timed loop rate
-      stale_timeout: 0.02     # s, state older than this triggers the safe behaviour
+      # the loop, safety sections: schema and meaning in umvic_ros/nodes/params.py (nodes owner)
+      mode: state_triggered   # state_triggered (one step per received state) | timer (own loop at rate_hz)
+      rate_hz: 2000.0         # Hz, timer loop rate
+      stale_timeout: 0.0      # s, state older than this is stale (safe behaviour); 0 = automatic
+                              # (stale_periods x the measured state period)
     motor_state_source: motor_states   # motor_states topic, or spring_torque (th = q + tau_s / K)

@@ -119,7 +119,14 @@ class GainSet:
         return out
 
     def copy(self) -> "GainSet":
+        """A writable copy."""
         return GainSet(self.array.copy())
+
+    def freeze(self) -> "GainSet":
+        """Make the array and its views read-only (returns self)."""
+        for a in (self.array, self.K_PM, self.K_DM, self.K_PJ, self.K_DJ):
+            a.setflags(write=False)
+        return self
 
     def as_dict(self) -> dict[str, np.ndarray]:
         """Copies, keyed by gain name."""
@@ -568,8 +575,8 @@ def _register_section() -> None:
     from umvic_ros.control.config import REQUIRED, Param, register_section
 
     def build(v, ctx) -> GainsConfig:
-        return GainsConfig(GainSet(np.stack([v[k] for k in GAIN_NAMES])), v.ramp_time, v.initial_scale,
-                           v.rest_velocity, v.rest_error)
+        targets = GainSet(np.stack([v[k] for k in GAIN_NAMES])).freeze()  # (GainSchedule copies it)
+        return GainsConfig(targets, v.ramp_time, v.initial_scale, v.rest_velocity, v.rest_error)
 
     def check(cfg) -> list[str]:
         """The gain conditions of the configured controller and mode, nominal and contact sets."""
