@@ -50,34 +50,27 @@ class TrajectoryError(ValueError):
 
 
 # --------------------------------------------------------- 9th-order smoothstep
-_H = np.zeros((5, 10))  # row k: coefficients (in x^0..x^9) of d^k h / dx^k
-_H[0, 5:] = [126.0, -420.0, 540.0, -315.0, 70.0]
-for _k in range(1, 5):
-    _H[_k, :-1] = _H[_k - 1, 1:] * np.arange(1, 10)
-_POW = np.arange(10)
+def _h9(x: float) -> tuple[float, float, float, float, float]:
+    """(h, h', h'', h^(3), h^(4)) of the 9th-order smoothstep at x (clamped to [0, 1]), in the
+    factored forms (u = x (1 - x), u' = 1 - 2x): h' = 630 u^4, h'' = 2520 u^3 u',
+    h^(3) = 2520 u^2 (3 u'^2 - 2 u), h^(4) = 15120 u u' (u'^2 - 3 u). Plain floats (hot path)."""
+    if x <= 0.0:
+        return 0.0, 0.0, 0.0, 0.0, 0.0
+    if x >= 1.0:
+        return 1.0, 0.0, 0.0, 0.0, 0.0
+    u = x - x * x
+    up = 1.0 - 2.0 * x
+    u2 = u * u
+    x2 = x * x
+    h0 = x2 * x2 * x * (126.0 + x * (-420.0 + x * (540.0 + x * (-315.0 + 70.0 * x))))
+    return h0, 630.0 * u2 * u2, 2520.0 * u2 * u * up, 2520.0 * u2 * (3.0 * up * up - 2.0 * u), \
+        15120.0 * u * up * (up * up - 3.0 * u)
 
 
 def smoothstep9(x: float) -> np.ndarray:
-    """[h, h', h'', h''', h''''] at x, clamped to [0, 1] (derivatives zero outside)."""
-    if x <= 0.0:
-        return np.zeros(5)
-    if x >= 1.0:
-        return np.array([1.0, 0.0, 0.0, 0.0, 0.0])
-    return _H @ (x ** _POW)
-
-
-def smoothstep9_many(x: np.ndarray) -> np.ndarray:
-    """(5, m): derivatives of h at each x (clamped)."""
-    xc = np.clip(x, 0.0, 1.0)
-    out = _H @ (xc[None, :] ** _POW[:, None])
-    out[1:, (x <= 0.0) | (x >= 1.0)] = 0.0
-    return out
-
-
-_BINOM = np.array([[math.comb(k, j) for j in range(5)] for k in range(5)], dtype=float)
-# Leibniz: d^k (e s) = sum_j C(k, j) e^(j) s^(k-j); as L @ S with L[k, i] = C(k, k-i) e_{k-i}
-_LJ = np.array([[k - i if i <= k else 0 for i in range(5)] for k in range(5)])
-_LC = np.array([[math.comb(k, k - i) if i <= k else 0 for i in range(5)] for k in range(5)], dtype=float)
+    """[h, h', h'', h^(3), h^(4)] at x, clamped to [0, 1] (derivatives zero outside), where
+    h(x) = 126 x^5 - 420 x^6 + 540 x^7 - 315 x^8 + 70 x^9."""
+    return np.array(_h9(float(x)))
 
 
 # ------------------------------------------------------------------- base class
@@ -187,21 +180,20 @@ class PatternTrajectory(Trajectory):
         self.amplitude, self.period, self.phase = A, T, ph
         self.ramp_to = R if R is not None else self.home.copy()
         self.ramp_duration = Tr
-        # precomputed per-sinusoid-joint factors: W[k] = A w^k, and phase shifts
-        w = 2.0 * np.pi / T[self.sj]
-        self._w = w
-        self._ph = ph[self.sj]
-        self._W = A[self.sj][None, :] * w[None, :] ** np.arange(5)[:, None]
-        self._S = np.empty((5, self.sj.size))
+        # per-joint constants for the plain-float hot path
+        self._sins = [(int(i), float(A[i]), 2.0 * math.pi / float(T[i]), float(ph[i])) for i in self.sj]
         self._delta_home = self.home - self.q0
-        self._delta_r = self.ramp_to[self.rj] - self.home[self.rj]
         self._Tr = Tr[self.rj]
-        self._Tr_pows = self._Tr[None, :] ** -np.arange(5)[:, None]  # (5, m)
+        self._ramps = [(int(i), float(self.ramp_to[i] - self.home[i]), float(Tr[i])) for i in self.rj]
         self._ramp_end = float(self._Tr.max()) if self.rj.size else 0.0
-        self._home_scale = self.home_time ** -np.arange(5.0) if self.has_home else None
-        self._fade_scale = self.fade_in ** -np.arange(5.0)
+        self._home_scale = (self.home_time ** -np.arange(5.0))[:, None] if self.has_home else None
+        self._hbuf = np.zeros((5, 1))
         self._steady = self.home.copy()  # position after all ramps are done
         self._steady[self.rj] = self.ramp_to[self.rj]
+        self._rest_home = np.zeros((5, n))
+        self._rest_home[0] = self.home
+        self._rest_steady = np.zeros((5, n))
+        self._rest_steady[0] = self._steady
         periods = T[self.sj]
         scales = [self.fade_in] + ([self.home_time] if self.has_home else []) + list(self._Tr) + list(periods)
         self.time_scale = float(min(scales))
@@ -216,36 +208,55 @@ class PatternTrajectory(Trajectory):
                 D[:] = 0.0
                 D[0] = self.q0
                 return
-            h = smoothstep9(tau / self.home_time) * self._home_scale
-            np.multiply.outer(h, self._delta_home, out=D)
+            hb = self._hbuf
+            hb[:, 0] = _h9(tau / self.home_time)
+            hb *= self._home_scale
+            np.multiply(hb, self._delta_home, out=D)
             D[0] += self.q0
             return
-        D[1:] = 0.0
         u = tau - self.t_pattern
         if u <= 0.0:
-            D[0] = self.home
+            D[:] = self._rest_home
             return
-        if self.rj.size and u < self._ramp_end:
-            D[0] = self.home
-            hx = smoothstep9_many(u / self._Tr) * self._Tr_pows  # (5, m)
-            D[:, self.rj] += hx * self._delta_r
-        else:
-            D[0] = self._steady
-        if self.sj.size:
-            th = self._w * u + self._ph
-            S = self._S
-            s, c = np.sin(th), np.cos(th)
-            S[0] = s
-            S[1] = c
-            S[2] = -s
-            S[3] = -c
-            S[4] = s
-            S *= self._W
-            if u < self.fade_in:
-                e = smoothstep9(u / self.fade_in) * self._fade_scale
-                D[:, self.sj] += (_LC * e[_LJ]) @ S
-            else:
-                D[:, self.sj] += S
+        ramping = u < self._ramp_end
+        D[:] = self._rest_home if ramping else self._rest_steady
+        if ramping:  # per ramp joint, plain floats (few joints: cheaper than small-array numpy)
+            for i, dq, T in self._ramps:
+                h0, h1, h2, h3, h4 = _h9(u / T)
+                iT = 1.0 / T
+                D[0, i] += dq * h0
+                D[1, i] = dq * h1 * iT
+                D[2, i] = dq * h2 * iT * iT
+                D[3, i] = dq * h3 * iT * iT * iT
+                D[4, i] = dq * h4 * iT * iT * iT * iT
+        if self._sins:
+            fading = u < self.fade_in
+            if fading:
+                f = 1.0 / self.fade_in
+                e0, e1, e2, e3, e4 = _h9(u * f)
+                e1 *= f
+                e2 *= f * f
+                e3 *= f * f * f
+                e4 *= f * f * f * f
+            for i, A, w, ph in self._sins:
+                th = w * u + ph
+                sn, cs = math.sin(th), math.cos(th)
+                Aw = A * w
+                Aw2 = Aw * w
+                Aw3 = Aw2 * w
+                s0, s1, s2, s3, s4 = A * sn, Aw * cs, -Aw2 * sn, -Aw3 * cs, Aw3 * w * sn
+                if fading:  # Leibniz: (e s)^(k) = sum_j C(k, j) e^(j) s^(k - j)
+                    D[0, i] += e0 * s0
+                    D[1, i] = e0 * s1 + e1 * s0
+                    D[2, i] = e0 * s2 + 2.0 * e1 * s1 + e2 * s0
+                    D[3, i] = e0 * s3 + 3.0 * (e1 * s2 + e2 * s1) + e3 * s0
+                    D[4, i] = e0 * s4 + 4.0 * (e1 * s3 + e3 * s1) + 6.0 * e2 * s2 + e4 * s0
+                else:
+                    D[0, i] += s0
+                    D[1, i] = s1
+                    D[2, i] = s2
+                    D[3, i] = s3
+                    D[4, i] = s4
 
     def extra_poses(self) -> np.ndarray:
         """The box the sinusoids sweep (5 levels per sinusoid joint, ramps at their end)."""
@@ -296,6 +307,7 @@ class WaypointTrajectory(Trajectory):
         self._dur = np.diff(self.times)
         self._scale = self._dur[:, None] ** -np.arange(5.0)[None, :]
         self._delta = np.diff(self.points, axis=0)
+        self._hbuf = np.zeros((5, 1))
         self.time_scale = float(self._dur.min())
         self.check_horizon = float(T[-1]) + 0.1 * self.time_scale
         self.homing_end = float(self.times[1])
@@ -311,8 +323,10 @@ class WaypointTrajectory(Trajectory):
             D[0] = self.points[-1]
             return
         k = int(np.searchsorted(self.times, tau, side="right")) - 1
-        h = smoothstep9((tau - self.times[k]) / self._dur[k]) * self._scale[k]
-        np.multiply.outer(h, self._delta[k], out=D)
+        hb = self._hbuf
+        hb[:, 0] = _h9((tau - self.times[k]) / self._dur[k])
+        hb *= self._scale[k][:, None]
+        np.multiply(hb, self._delta[k], out=D)
         D[0] += self.points[k]
 
     def position_bounds(self) -> tuple[np.ndarray, np.ndarray]:

@@ -1,0 +1,278 @@
+"""``umvic_bench step``: time one control step of every registered controller.
+
+What is timed is the code path the controller node calls per state (nodes/controller_node.py
+``_step``): ``out = controller.step(t, state, ref)``, whose record (every intermediate signal)
+is part of the step. Controllers that offer ``prepare(t, ref)`` (the reference-only part,
+computable ahead of the state) are timed twice: ``step_us`` with ``prepare`` already done
+outside the timed region (the state-to-torque latency) and ``step_incl_prepare_us`` with
+``prepare`` + ``step`` timed together (the compute per cycle). ``trajectory_sample_us`` times
+``Trajectory.sample``, which the node calls before ``step``.
+
+States: replayed from a closed-loop run of the ``umvic`` controller (default parameters
+config/umvic.yaml) on the MuJoCo simulator (``umvic_ros.sim.SeaArmSim``, world ``free``, its
+sensor noise), recorded from ``record_from`` (default: the start of the trajectory's pattern,
+after homing and settling, i.e. during tracking) for ``n_steps`` steps at 2 kHz. Every
+controller sees the same states and references. ``--save-states`` / ``--states`` write/read
+them as .npz so a machine without MuJoCo (a robot PC) can replay a recording.
+
+Timing: ``time.perf_counter_ns`` around each call, garbage collector disabled during the timed
+loop (collected before), one untimed warm-up pass of up to 200 steps after a ``reset``.
+"""
+
+from __future__ import annotations
+
+import gc
+import json
+import os
+import platform
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Mapping, Sequence
+
+import numpy as np
+import yaml
+
+from umvic_ros.control.interface import MeasuredState, Reference, controller_names, make_controller
+from umvic_ros.paths import config_path
+
+DT = 5e-4
+
+
+@dataclass
+class Replay:
+    """Recorded closed-loop samples (model order): t (N,), state (N, 4, n) = q, dq, th, dth,
+    wrench (N, 6), ref (N, 5, n) = q_d .. q_d''''."""
+
+    t: np.ndarray
+    state: np.ndarray
+    wrench: np.ndarray
+    ref: np.ndarray
+    source: str
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+    def states(self) -> list[MeasuredState]:
+        return [MeasuredState(s[0], s[1], s[2], s[3], w) for s, w in zip(self.state, self.wrench)]
+
+    def refs(self) -> list[Reference]:
+        return [Reference(*r) for r in self.ref]
+
+    def save(self, path: str | Path) -> None:
+        np.savez_compressed(path, t=self.t, state=self.state, wrench=self.wrench, ref=self.ref,
+                            source=np.array(self.source))
+
+    @classmethod
+    def load(cls, path: str | Path) -> "Replay":
+        d = np.load(path)
+        return cls(d["t"], d["state"], d["wrench"], d["ref"], str(d["source"]))
+
+
+def default_params(path: str | Path | None = None) -> dict:
+    """The ``ros__parameters`` mapping of a controller parameter file (default config/umvic.yaml)."""
+    data = yaml.safe_load(Path(path or config_path("umvic.yaml")).read_text())
+    return data["umvic_controller"]["ros__parameters"] if "umvic_controller" in data else data
+
+
+def record_closed_loop(model, params: Mapping, n_steps: int, record_from: float | None = None,
+                       controller: str = "umvic", world: str = "free", seed: int = 0) -> Replay:
+    """Run ``controller`` on the simulator from its start pose with the configured trajectory and
+    record ``n_steps`` samples from ``record_from`` (s; default the pattern start)."""
+    from umvic_ros.control.config import load_config
+    from umvic_ros.control.trajectory import make_trajectory
+    from umvic_ros.sim import SeaArmSim  # MuJoCo: bench/dev machines only
+
+    cfg = load_config(params, model)
+    sim = SeaArmSim(world=world, seed=seed, control_dt=DT)
+    sim.reset()
+    s = sim.sensors()
+    traj = make_trajectory(cfg, s.q.copy(), s.time)
+    if record_from is None:
+        record_from = float(getattr(traj, "t_pattern", 0.0))
+    ctrl = make_controller(controller, model, params)
+    state = s.measured_state()
+    ctrl.reset(s.time, state)
+    tau_max = np.asarray(model.sea.tau_max, float)
+    n = model.n
+    T, S, W, R = [], [], [], []
+    while len(T) < n_steps:
+        t = s.time
+        ref = traj.sample(t)
+        if t >= record_from - 1e-12:
+            T.append(t)
+            S.append(np.array([state.q, state.dq, state.theta, state.dtheta]))
+            W.append(np.zeros(6) if state.wrench is None else np.array(state.wrench, float))
+            R.append(np.array([ref.q, ref.dq, ref.ddq, ref.d3q, ref.d4q]))
+        out = ctrl.step(t, state, ref)
+        sim.step(np.clip(out.tau, -tau_max, tau_max))
+        s = sim.sensors()
+        state = s.measured_state()
+    return Replay(np.array(T), np.array(S).reshape(-1, 4, n), np.array(W).reshape(-1, 6),
+                  np.array(R).reshape(-1, 5, n),
+                  f"closed loop: {controller} on SeaArmSim(world={world!r}, seed={seed}), "
+                  f"t = {T[0]:.4f} .. {T[-1]:.4f} s, dt = {DT}")
+
+
+def _stats(ns: np.ndarray) -> dict:
+    us = ns / 1e3
+    return {"p50": float(np.percentile(us, 50)), "p99": float(np.percentile(us, 99)), "max": float(us.max()),
+            "mean": float(us.mean())}
+
+
+def _timed_pass(ctrl, ts, states, refs, prepare: str) -> np.ndarray:
+    """prepare: "none" | "outside" (prepare untimed before step) | "inside" (timed with step)."""
+    n = len(ts)
+    out = np.empty(n, dtype=np.int64)
+    clock = time.perf_counter_ns
+    step = ctrl.step
+    prep = getattr(ctrl, "prepare", None)
+    ctrl.reset(float(ts[0]), states[0])
+    gc.collect()
+    was = gc.isenabled()
+    gc.disable()
+    try:
+        for k in range(n):
+            t = float(ts[k])
+            if prepare == "outside":
+                prep(t, refs[k])
+                t0 = clock()
+                step(t, states[k], refs[k])
+                out[k] = clock() - t0
+            elif prepare == "inside":
+                t0 = clock()
+                prep(t, refs[k])
+                step(t, states[k], refs[k])
+                out[k] = clock() - t0
+            else:
+                t0 = clock()
+                step(t, states[k], refs[k])
+                out[k] = clock() - t0
+    finally:
+        if was:
+            gc.enable()
+    return out
+
+
+def time_controller(name: str, model, params: Mapping, replay: Replay, warmup: int = 200) -> dict:
+    """Per-step timings of one controller on the replay (see the module docstring)."""
+    ctrl = make_controller(name, model, params)
+    ts, states, refs = replay.t, replay.states(), replay.refs()
+    has_prepare = callable(getattr(ctrl, "prepare", None))
+    w = min(warmup, len(ts))
+    _timed_pass(ctrl, ts[:w], states[:w], refs[:w], "none")  # warm-up
+    res: dict = {}
+    if has_prepare:
+        res["step_us"] = _stats(_timed_pass(ctrl, ts, states, refs, "outside"))
+        res["step_incl_prepare_us"] = _stats(_timed_pass(ctrl, ts, states, refs, "inside"))
+    else:
+        res["step_us"] = _stats(_timed_pass(ctrl, ts, states, refs, "none"))
+    res["step_without_prepare_us"] = _stats(_timed_pass(ctrl, ts, states, refs, "none")) if has_prepare else None
+    if res["step_without_prepare_us"] is None:
+        del res["step_without_prepare_us"]
+    res["n_steps"] = len(ts)
+    res["has_prepare"] = has_prepare
+    return res
+
+
+def time_trajectory(model, params: Mapping, replay: Replay) -> dict:
+    from umvic_ros.control.config import load_config
+    from umvic_ros.control.trajectory import make_trajectory
+
+    traj = make_trajectory(load_config(params, model), replay.state[0, 0], 0.0, check=False)
+    ts = replay.t - replay.t[0] + getattr(traj, "t_pattern", 0.0)
+    out = np.empty(len(ts), dtype=np.int64)
+    clock = time.perf_counter_ns
+    gc.collect()
+    gc.disable()
+    try:
+        for k, t in enumerate(ts):
+            t0 = clock()
+            traj.sample(float(t))
+            out[k] = clock() - t0
+    finally:
+        gc.enable()
+    return _stats(out)
+
+
+def run_step_bench(model, params: Mapping, n_steps: int = 4000, controllers: Sequence[str] | None = None,
+                   replay: Replay | None = None, record_from: float | None = None) -> dict:
+    """The ``umvic_bench step`` result (JSON-ready)."""
+    names = list(controllers) if controllers else controller_names()
+    if replay is None:
+        replay = record_closed_loop(model, params, n_steps, record_from)
+    result: dict = {"controllers": {}}
+    for name in names:
+        try:
+            result["controllers"][name] = time_controller(name, model, params, replay)
+        except Exception as e:  # a controller that cannot run on these parameters: say so
+            result["controllers"][name] = {"error": f"{type(e).__name__}: {e}"}
+    result["trajectory_sample_us"] = time_trajectory(model, params, replay)
+    result["n_joints"] = model.n
+    result["n_steps"] = len(replay)
+    result["states"] = replay.source
+    result["timer"] = "time.perf_counter_ns per call; gc disabled during timed passes; 200-step warm-up"
+    result["machine"] = {"python": sys.version.split()[0], "numpy": np.__version__, "platform": platform.platform(),
+                         "cpu_count": os.cpu_count(),
+                         "load_avg_1min": os.getloadavg()[0] if hasattr(os, "getloadavg") else None}
+    return result
+
+
+def format_table(result: dict) -> str:
+    lines = [f"umvic_bench step: n = {result['n_joints']} joints, {result['n_steps']} steps; states: {result['states']}",
+             f"{'controller':<18} {'what':<22} {'p50 us':>8} {'p99 us':>8} {'max us':>8}"]
+    for name, r in result["controllers"].items():
+        if "error" in r:
+            lines.append(f"{name:<18} ERROR {r['error']}")
+            continue
+        for key in ("step_us", "step_incl_prepare_us", "step_without_prepare_us"):
+            if key in r:
+                s = r[key]
+                lines.append(f"{name:<18} {key:<22} {s['p50']:8.1f} {s['p99']:8.1f} {s['max']:8.1f}")
+    s = result["trajectory_sample_us"]
+    lines.append(f"{'trajectory':<18} {'sample':<22} {s['p50']:8.1f} {s['p99']:8.1f} {s['max']:8.1f}")
+    return "\n".join(lines)
+
+
+def main(args) -> int:
+    from umvic_ros.model import ArmModel
+
+    model = ArmModel()
+    params = default_params(args.params)
+    replay = Replay.load(args.states) if args.states else None
+    if replay is None:
+        try:
+            replay = record_closed_loop(model, params, args.n_steps, args.record_from)
+        except ImportError as e:
+            print(f"umvic_bench step: cannot record closed-loop states without the simulator ({e}); "
+                  "pass --states FILE.npz recorded with --save-states on a machine that has MuJoCo",
+                  file=sys.stderr)
+            return 2
+    elif args.n_steps and args.n_steps < len(replay):
+        replay = Replay(replay.t[:args.n_steps], replay.state[:args.n_steps], replay.wrench[:args.n_steps],
+                        replay.ref[:args.n_steps], replay.source)
+    if args.save_states:
+        replay.save(args.save_states)
+    ctrls = [c for c in args.controllers.split(",") if c] if args.controllers else None
+    result = run_step_bench(model, params, len(replay), ctrls, replay=replay)
+    print(format_table(result))
+    text = json.dumps(result, indent=2)
+    print(text)
+    if args.json:
+        Path(args.json).write_text(text + "\n")
+    bad = [n for n, r in result["controllers"].items() if "error" in r]
+    return 1 if bad else 0
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("step", help="time one control step of every registered controller on replayed states")
+    p.add_argument("--json", metavar="FILE", help="also write the result here")
+    p.add_argument("--n-steps", type=int, default=4000, help="replayed steps (2 kHz samples; default 4000)")
+    p.add_argument("--params", metavar="YAML", help="controller parameter file (default config/umvic.yaml)")
+    p.add_argument("--controllers", metavar="A,B", help="comma-separated subset (default: all registered)")
+    p.add_argument("--record-from", type=float, default=None, metavar="S",
+                   help="start of the recorded window in the closed loop (default: the pattern start)")
+    p.add_argument("--states", metavar="NPZ", help="replay these states instead of recording (see --save-states)")
+    p.add_argument("--save-states", metavar="NPZ", help="write the replayed states")
+    p.set_defaults(func=main)
