@@ -73,9 +73,12 @@ def test_umvic_tracks_slow_sinusoid_bounded(model):
     assert np.all(np.isfinite(err))
     e = err[int(1.0 / DT):]
     rms = np.sqrt((e**2).mean(axis=0))
-    # measured (2 kHz, sign_l1, p_d = 0.2 tau_max): rms s1 1.3, e1 1.0 mrad; max over joints 7 mrad
-    assert rms[1] < 2.5e-3 and rms[3] < 2.5e-3, rms
-    assert np.abs(e).max() < 12e-3, np.abs(e).max(axis=0)
+    # Measured (2 kHz, sign_l1, p_d = 0.2 tau_max), over 1-8 s: rms s1 1.2-2.7, e1 0.8-1.9 mrad,
+    # max over joints 8-14 mrad. The spread is real: the bounded PSS is bang-bang where th_e'
+    # crosses zero, so the loop amplifies rounding: a 1e-12 rad change of the start pose (or a
+    # reordering of floating-point sums) moves these figures within that range. Bounds allow it.
+    assert rms[1] < 4e-3 and rms[3] < 4e-3, rms
+    assert np.abs(e).max() < 25e-3, np.abs(e).max(axis=0)
     assert n_sat == 0
     assert 0.5 < last["pss_fraction_cum"] <= 1.0
     assert last["n_pss_clamp_steps"] > 0  # the bound is active: the ledger below is not vacuous

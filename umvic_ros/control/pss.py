@@ -140,7 +140,8 @@ class PssDistribution:
             self.clamped_last = True
             tau *= s
             return s * S
-        self.clamped_last = False
-        self.clamped[:] = False
+        if self.clamped_last:
+            self.clamped_last = False
+            self.clamped[:] = False
         tau *= s
         return p

@@ -157,14 +157,14 @@ class _ReferenceConversion:
         self.J = np.asarray(model.sea.J, dtype=float)
         self.D = np.asarray(model.sea.D, dtype=float)
         self.K = np.asarray(model.sea.K, dtype=float)
-        self.theta_d = np.zeros(n)
-        self.dtheta_d = np.zeros(n)
+        # rows th_d, th_d', q_d, q_d' (the law subtracts the measured [th, th', q, q'] in one call)
+        self.Dref = np.full((4, n), np.nan)
+        self.theta_d, self.dtheta_d = self.Dref[0], self.Dref[1]
         self.ddtheta_d = np.zeros(n)
         self.tau_md_ref = np.zeros(n)
         self._t: float | None = None
         self._ref: Reference | None = None
-        self._q = np.full(n, np.nan)
-        self._dq = np.full(n, np.nan)
+        self._q, self._dq = self.Dref[2], self.Dref[3]
         self._ddq = np.full(n, np.nan)
         self.n_prepared_hits = 0
         self.n_computed = 0
@@ -318,14 +318,14 @@ def _vec(v, n, key, order):
     return a[order] if order is not None else a
 
 
-def _joint_order(params: Mapping, model):
-    joints = params.get("joints")
-    if joints is None:
-        return None
-    joints = list(joints)
-    if sorted(joints) != sorted(model.joint_names):
-        raise UmvicConfigError(f"joints: {joints} is not a permutation of the model joints {list(model.joint_names)}")
-    return np.array([joints.index(j) for j in model.joint_names])
+class UmvicOptions(dict):
+    """The validated ``umvic`` section: a dict with attribute access (``opts.conversion``)."""
+
+    def __getattr__(self, k):
+        try:
+            return self[k]
+        except KeyError:
+            raise AttributeError(k) from None
 
 
 def parse_umvic_options(section: Mapping | None, model, order=None) -> dict:
@@ -363,7 +363,7 @@ def parse_umvic_options(section: Mapping | None, model, order=None) -> dict:
         if np.any(~np.isfinite(K3)) or np.any(K3 < 0):
             raise UmvicConfigError(f"umvic.spring.K3: {K3.tolist()}; must be finite and >= 0 (hardening)")
         o["spring"] = CubicSpring(model.sea.K, K3)
-    return o
+    return UmvicOptions(o)
 
 
 # ============================================================================= gains
@@ -387,6 +387,16 @@ class _FixedGains:
         return self.gains, self.rates, 0.0
 
 
+def _options_and_gains(params: Mapping, model):
+    """(umvic options, GainSchedule) from the parameters (see ``UmvicController``)."""
+    if "joints" in params or any(isinstance(k, str) and k.startswith("umvic_controller") for k in params):
+        from umvic_ros.control.config import load_config
+
+        cfg = load_config(params, model)
+        return cfg.section("umvic"), cfg.section("gains").make_schedule(model.joint_names)
+    return parse_umvic_options(params.get("umvic"), model), _make_schedule(params, model, None)
+
+
 def _make_schedule(params: Mapping, model, order):
     from umvic_ros.control.gains import GAIN_NAMES, GainSchedule
 
@@ -405,12 +415,22 @@ class UmvicController(Controller):
     """UMVIC (eq. 5 with 8, 16-18, 38 and the E_psi store); see the module docstring.
 
     ``UmvicController(model, params, *, gains=None, link_terms=True, pss=True, conversion=None)``:
-    params is the ``ros__parameters`` mapping (``gains``, ``umvic``, ``joints``); ``gains`` an
-    object with the ``GainSchedule`` interface overriding params' gains (tests).
+    params is the ``ros__parameters`` mapping. With a ``joints`` key it is validated as a whole by
+    ``control.config.load_config`` (the node's file); without one (unit tests, benchmarks) only
+    ``gains`` (model order, ``GainSchedule`` keywords) and ``umvic`` are read. ``gains=`` injects an
+    object with the ``GainSchedule`` interface (tests).
 
     The step path the node calls: ``step(t, state, ref)`` then, right after publishing,
     ``prepare(t_next, ref_next)`` (optional: without it ``step`` computes th_d itself; both paths
-    give identical results).
+    give identical results, test_umvic_law.py).
+
+    Implementation (speed, n = 7): the measured [th, th', q, q'] are copied into the rows of one
+    (4, n) array, the errors E = [th_E, th_E', q_ES, q_E'] are one subtraction from the prepared
+    [th_d, th_d', q_d, q_d'], and the products needed by eq. (5), p_ss (17) and V (13) are three
+    element-wise products into one (12, n) array P = [C_E * E; K * E; C_X * X] reduced by one
+    (3, 12) matrix product: row 0 the feedback torque, row 1 the bracket of p_ss's th_E' term, row
+    2 the spring + damper torque K (th - q) + D th'. Record arrays are views of persistent buffers
+    (keys fixed at construction); only scalars are written per step.
     """
 
     name = "umvic"
@@ -423,8 +443,7 @@ class UmvicController(Controller):
         params = params or {}
         self.model = model
         n = self.n = model.n
-        order = _joint_order(params, model)
-        opt = parse_umvic_options(params.get("umvic"), model, order)
+        opt, schedule = _options_and_gains(params, model)
         self.link_terms = self._link_terms if link_terms is None else bool(link_terms)
         self.use_pss = (self._pss if pss is None else bool(pss)) and self.link_terms
         conv = conversion or self._conversion or opt["conversion"]
@@ -432,7 +451,8 @@ class UmvicController(Controller):
         self.spring = opt["spring"]
         self.conversion = _make_conversion(conv, model, self.spring)
         self.conversion_name = conv
-        self.gains = gains if gains is not None else _make_schedule(params, model, order)
+        self.gains = gains if gains is not None else schedule
+        self._rates_always = not hasattr(self.gains, "ramping")
         self._validate_gains()
         self.pss = PssDistribution(opt["pss_distribution"], opt["p_d"], opt["eps_dtheta"])
         self.log_energy = opt["log_energy"]
@@ -442,19 +462,36 @@ class UmvicController(Controller):
         self.J = np.asarray(sea.J, float)
         self.D = np.asarray(sea.D, float)
         self.K0 = np.asarray(sea.K, float)
-        self.Kt = self.K0.copy()  # K(t): secant at the measured deflection (nonlinear spring)
         self._pm = model.model
         self._gdata = self._pm.createData()
         self._vdata = self._pm.createData()
         self._shape = (n,)
-        z = lambda: np.zeros(n)  # noqa: E731
-        self.theta_E, self.dtheta_E, self.q_E, self.dq_E = z(), z(), z(), z()
-        self.tau, self.tau_md, self._w1, self._w2, self._delta = z(), z(), z(), z(), z()
-        self.q_ES = self.q_E  # a_vs = 1 in the reference-only conversions
-        self.dq_ES = self.dq_E
+        # X = [th, th', q, q'], E = [th_E, th_E', q_ES, q_E'] (views below)
+        self._X = np.zeros((4, n))
+        self._E = np.zeros((4, n))
+        self.theta_E, self.dtheta_E, self.q_ES, self.dq_E = self._E
+        self.q_E = self.q_ES  # a_vs = 1: q_ES = q_E (a separate buffer when a_vs can drop)
+        # P = [C_E * E; K * E; C_X * X]; C_E = [K, 0, -K, -D], C_X = [K, D, -K, 0]
+        self._P = np.zeros((12, n))
+        self._CE = np.array([self.K0, np.zeros(n), -self.K0, -self.D])
+        self._CX = np.array([self.K0, self.D, -self.K0, np.zeros(n)])
+        self.Kt = self._CE[0]  # K(t) (secant at the measured deflection; constant if linear)
+        lt = 1.0 if self.link_terms else 0.0
+        self._Wm = np.zeros((3, 12))
+        self._Wm[0, 4:8] = [1.0, 1.0, lt, lt]  # K_PM th_E + K_DM th_E' + K_PJ q_ES + a_v1 K_DJ q_E'
+        self._Wm[1, 0:4] = 1.0  # K th_E - K q_E - D q_E' ...
+        self._Wm[1, 6:8] = 1.0  # ... + K_PJ q_ES + K_DJ q_E'
+        self._Wm[2, 8:12] = 1.0  # K (th - q) + D th'
+        self._R = np.zeros((3, n))
+        self.tau = np.zeros(n)
+        self.tau_md = np.zeros(n)
+        self._w = np.zeros(n)
         self._ones_n = np.ones(n)
+        self._Jd = np.zeros(n)
         self.record: dict = {}
+        self._rec_gains = self._rec_rates = None
         self.reset_state()
+        self._init_record()
 
     # ------------------------------------------------------------------ setup
     def _validate_gains(self):
@@ -478,7 +515,6 @@ class UmvicController(Controller):
         self._t_prev: float | None = None
         self.conversion.reset()
         self.pss.reset()
-        self.pss.tau[:] = 0.0
 
     def reset(self, t: float, state: MeasuredState) -> None:
         """Restart at t: E_psi = E_psi0, counters cleared, gains ramp in (GainSchedule.reset)."""
@@ -488,26 +524,25 @@ class UmvicController(Controller):
         self._t_prev = float(t)
 
     def set_gain_targets(self, targets: Mapping[str, np.ndarray], t: float | None = None) -> None:
-        """Decreases apply at the next step, increases ramp (GainSchedule); validated first."""
-        from umvic_ros.control.gains import GainSet, validate_gains
+        """Decreases apply at the next step, increases ramp (GainSchedule); the resulting set is
+        validated first (as a contact set: K_PJ = 0 allowed)."""
+        from umvic_ros.control.gains import GAIN_NAMES, GainSet, validate_gains
 
         if not hasattr(self.gains, "targets"):
             return self.gains.set_targets(targets, t)
         new = self.gains.targets.copy()
-        names = ("K_PM", "K_DM", "K_PJ", "K_DJ")
         for k, v in targets.items():
-            if k not in names:
-                raise KeyError(f"{self.name}: unknown gain {k!r}; known: {list(names)}")
-            new.array[names.index(k)] = np.asarray(v, float)
+            if k not in GAIN_NAMES:
+                raise KeyError(f"{self.name}: unknown gain {k!r}; known: {list(GAIN_NAMES)}")
+            new.array[GAIN_NAMES.index(k)] = np.asarray(v, float)
         validate_gains(GainSet(new.array), self.model, conversion=self.conversion_name,
                        label="contact", link_terms=self.link_terms)
         self.gains.set_targets(targets, t)
 
     def prepare(self, t: float, ref: Reference) -> None:
         """Compute th_d, th_d', th_d'' and tau_MD's reference part for (t, ref) ahead of
-        ``step(t, ..., ref)`` (off the critical path). No effect for state-dependent modes."""
-        if not self.conversion.state_dependent:
-            self.conversion.evaluate(t, ref)
+        ``step(t, ..., ref)`` (off the critical path)."""
+        self.conversion.evaluate(t, ref)
 
     # ------------------------------------------------------------------- step
     def _check_state(self, s: MeasuredState) -> None:
@@ -531,86 +566,71 @@ class UmvicController(Controller):
 
     def step(self, t: float, state: MeasuredState, ref: Reference) -> ControlOutput:
         q, dq, th, dth = state.q, state.dq, state.theta, state.dtheta
-        if q.shape != self._shape or dq.shape != self._shape or th.shape != self._shape or dth.shape != self._shape:
+        sh = self._shape
+        if q.shape != sh or dq.shape != sh or th.shape != sh or dth.shape != sh:
             self._check_state(state)
         conv = self.conversion
         conv.evaluate(t, ref)
-        th_E, dth_E, q_E, dq_E = self.theta_E, self.dtheta_E, self.q_E, self.dq_E
-        np.subtract(conv.theta_d, th, out=th_E)
-        np.subtract(conv.dtheta_d, dth, out=dth_E)
-        np.subtract(ref.q, q, out=q_E)
-        np.subtract(ref.dq, dq, out=dq_E)
-        q_ES = self.q_ES
+        X, E, P = self._X, self._E, self._P
+        X[0] = th
+        X[1] = dth
+        X[2] = q
+        X[3] = dq
+        np.subtract(conv.Dref, X, out=E)
+        th_E, dth_E, q_ES, dq_E = E
         Kg, dKg, released = self.gains.update(t, th_E, dth_E, q_ES)
-        K_PM, K_DM, K_PJ, K_DJ = Kg.K_PM, Kg.K_DM, Kg.K_PJ, Kg.K_DJ
         dt = t - self._t_prev if self._t_prev is not None else 0.0
         self._t_prev = t
-        self.E_released += released
-        # K(t): secant at the measured deflection (constant for the linear spring)
-        Kt = self.Kt
-        delta = self._delta
-        if self.spring.nonlinear:
-            np.subtract(th, q, out=delta)
-            self.spring.secant(delta, out=Kt)
-            np.subtract(conv.theta_d, ref.q, out=self._w1)
-            np.multiply(Kt, self._w1, out=self.tau_md)
-            self.tau_md += conv.tau_md_ref
+        if released:
+            self.E_released += released
+        if self.spring.nonlinear:  # K(t) = f(delta)/delta at the measured deflection
+            self._secant_update(th, q, conv)
             tau_md = self.tau_md
         else:
             tau_md = conv.tau_md_ref
-        # eq. (5)
-        tau = self.tau
-        np.multiply(K_PM, th_E, out=tau)
-        w = self._w1
-        np.multiply(K_DM, dth_E, out=w)
-        tau += w
-        tau += tau_md
+        # P = [C_E * E; K * E; C_X * X]; R = W P: feedback torque, p_ss bracket, spring + damper
+        np.multiply(self._CE, E, out=P[0:4])
+        np.multiply(Kg.array, E, out=P[4:8])
+        np.multiply(self._CX, X, out=P[8:12])
+        R = np.matmul(self._Wm, P, out=self._R)
+        tau = np.add(R[0], tau_md, out=self.tau)
         p_ss = p_sse = p_sl = 0.0
-        if self.link_terms:
-            np.multiply(K_PJ, q_ES, out=w)
-            tau += w
-            np.multiply(K_DJ, dq_E, out=w)
-            tau += w
         if self.use_pss:
             g = pin.computeGeneralizedGravity(self._pm, self._gdata, q)
-            # p_ss (17): q'^T (g - D th' - K (th - q)) + th_E'^T (K th_E + K_PJ q_ES + (K_DJ - D) q_E' - K q_E)
-            #            - q_ES'^T K_PJ q_ES
-            np.subtract(th, q, out=delta)
-            w2 = self._w2
-            np.multiply(Kt, delta, out=w2)
-            np.multiply(self.D, dth, out=w)
-            w2 += w
-            np.subtract(g, w2, out=w2)
-            p_ss = float(dq @ w2)
-            np.subtract(th_E, q_E, out=w2)
-            w2 *= Kt
-            np.subtract(K_DJ, self.D, out=w)
-            w *= dq_E
-            w2 += w
-            np.multiply(K_PJ, q_ES, out=w)
-            w2 += w
-            p_ss += float(dth_E @ w2) - float(self.dq_ES @ w)
-            # (38)
-            dK_PM, dK_PJ = dKg.K_PM, dKg.K_PJ
+            # (17): q'^T (g - K (th - q) - D th') + th_E'^T (K th_E - K q_E + K_PJ q_ES + (K_DJ - D) q_E')
+            #       - q_ES'^T K_PJ q_ES
+            np.subtract(g, R[2], out=self._w)
+            p_ss = float(dq @ self._w) + float(dth_E @ R[1]) - float(dq_E @ P[6])
             p_sse = p_ss
-            if dK_PM.any() or dK_PJ.any():
-                p_sse -= 0.5 * float(th_E @ (dK_PM * th_E) + q_ES @ (dK_PJ * q_ES))
-            # tau_PSS with th_e' = -th_E'
-            np.negative(dth_E, out=w)
-            # power the held tau_PSS of the last interval delivered, at its end (trapezoid)
-            p_held = float(w @ self.pss.tau)
-            p_sl = self.pss(w, p_sse)
-            tau += self.pss.tau
-        else:
-            p_held = 0.0
-        if dt > 0.0:
-            self._store(dt, p_sse, p_held)
+            if self._rates_always or self.gains.ramping:  # (38); K' = 0 unless a ramp runs
+                dK = dKg.array
+                p_sse -= 0.5 * float(th_E @ (dK[0] * th_E) + q_ES @ (dK[2] * q_ES))
+            # th_e' = -th_E': the power the held tau_PSS of the last interval delivers at its end
+            pss = self.pss
+            p_held = -float(dth_E @ pss.tau)
+            # every distribution is odd: tau_PSS(th_e', p) = tau_PSS(-th_E', p) = tau_PSS(th_E', -p)
+            p_sl = -pss(dth_E, -p_sse)
+            tau += pss.tau
+            if dt > 0.0:
+                self._store(dt, p_sse, p_held)
         self._p_sse = p_sse
         self._p_sl = p_sl
         self.n_steps += 1
         if not math.isfinite(float(tau @ self._ones_n)):
             raise self._bad_input(t, state, ref)
-        return ControlOutput(tau, self._fill_record(state, Kg, dKg, p_ss, p_sse, p_sl, tau_md))
+        return ControlOutput(tau, self._fill_record(state, Kg, dKg, p_ss, p_sse, p_sl))
+
+    def _secant_update(self, th, q, conv) -> None:
+        Kt = self.Kt
+        w = self._w
+        np.subtract(th, q, out=w)
+        self.spring.secant(w, out=Kt)
+        self._CE[2] = -Kt
+        self._CX[0] = Kt
+        self._CX[2] = -Kt
+        np.subtract(conv.theta_d, conv.Dref[2], out=w)
+        np.multiply(Kt, w, out=self.tau_md)
+        self.tau_md += conv.tau_md_ref
 
     def _store(self, dt: float, p_sse: float, p_held: float) -> None:
         """E_psi over the last interval [t - dt, t] (trapezoid): the power asked for, p_sse,
@@ -631,29 +651,21 @@ class UmvicController(Controller):
         self.E_psi = E
 
     # ----------------------------------------------------------------- record
-    def _fill_record(self, state, Kg, dKg, p_ss, p_sse, p_sl, tau_md) -> dict:
-        r = self.record
+    def _init_record(self) -> None:
         conv = self.conversion
-        r["theta_d"] = conv.theta_d
-        r["dtheta_d"] = conv.dtheta_d
-        r["ddtheta_d"] = conv.ddtheta_d
-        r["theta_E"] = self.theta_E
-        r["dtheta_E"] = self.dtheta_E
-        r["q_E"] = self.q_E
-        r["dq_E"] = self.dq_E
-        r["q_ES"] = self.q_ES
-        r["tau_md"] = tau_md
-        r["tau_pss"] = self.pss.tau
-        r["K_t"] = self.Kt
-        r["K_PM"] = Kg.K_PM
-        r["K_DM"] = Kg.K_DM
-        r["K_PJ"] = Kg.K_PJ
-        r["K_DJ"] = Kg.K_DJ
-        r["dK_PM"] = dKg.K_PM
-        r["dK_PJ"] = dKg.K_PJ
-        r["a_v0"] = 0.0
-        r["a_v1"] = 1.0
-        r["a_vs"] = 1.0
+        r = self.record
+        r.update(theta_d=conv.theta_d, dtheta_d=conv.dtheta_d, ddtheta_d=conv.ddtheta_d,
+                 theta_E=self.theta_E, dtheta_E=self.dtheta_E, q_E=self.q_E, dq_E=self.dq_E, q_ES=self.q_ES,
+                 tau_md=self.tau_md if self.spring.nonlinear else conv.tau_md_ref, tau_pss=self.pss.tau,
+                 K_t=self.Kt, n_pss_clamp=self.pss.n_clamp, a_v0=0.0, a_v1=1.0, a_vs=1.0)
+        self._fill_record(None, self.gains.gains, self.gains.rates, 0.0, 0.0, 0.0)
+
+    def _fill_record(self, state, Kg, dKg, p_ss, p_sse, p_sl) -> dict:
+        r = self.record
+        if Kg is not self._rec_gains or dKg is not self._rec_rates:  # persistent views otherwise
+            self._rec_gains, self._rec_rates = Kg, dKg
+            r["K_PM"], r["K_DM"], r["K_PJ"], r["K_DJ"] = Kg.K_PM, Kg.K_DM, Kg.K_PJ, Kg.K_DJ
+            r["dK_PM"], r["dK_PJ"] = dKg.K_PM, dKg.K_PJ
         r["p_ss"] = p_ss
         r["p_sse"] = p_sse
         r["p_sl"] = p_sl
@@ -664,27 +676,31 @@ class UmvicController(Controller):
         r["E_spilled"] = self.E_spilled
         r["E_released"] = self.E_released
         r["n_store_empty"] = self.n_store_empty
-        r["n_pss_clamp"] = self.pss.n_clamp
         r["n_pss_clamp_steps"] = self.pss.n_clamp_calls
         r["pss_clamped"] = self.pss.clamped_last
         if self.log_energy:
-            V = self.lyapunov(state, Kg)
+            if state is None:
+                V = psi = 0.0
+            else:
+                V = self.lyapunov(state)
+                v2 = float(state.dq @ state.dq) + float(self.dtheta_E @ self.dtheta_E)
+                psi = math.sqrt(2.0 * self.E_psi / v2) if v2 > 0.0 else (0.0 if self.E_psi == 0.0 else math.inf)
             r["V"] = V
             r["V_plus_E_psi"] = V + self.E_psi
-            v2 = float(state.dq @ state.dq + self.dtheta_E @ self.dtheta_E)
-            r["psi"] = math.sqrt(2.0 * self.E_psi / v2) if v2 > 0.0 else (0.0 if self.E_psi == 0.0 else math.inf)
+            r["psi"] = psi
         return r
 
-    def lyapunov(self, state: MeasuredState, Kg=None) -> float:
-        """V of eq. (13) at the current errors (M(q) evaluated HERE only, for the record):
+    def lyapunov(self, state: MeasuredState) -> float:
+        """V of eq. (13) at the errors of the last step (M(q) evaluated HERE only, for the record):
         0.5 q'^T M q' + 0.5 th_e'^T J th_e' + 0.5 th_E^T K_PM th_E + 0.5 q_ES^T K_PJ q_ES
-        (the K_PJ term only with link terms)."""
-        Kg = Kg if Kg is not None else self.gains.gains
+        (the K_PJ term only with link terms). Uses P = K * E of the last step."""
         ke = pin.computeKineticEnergy(self._pm, self._vdata, state.q, state.dq)
-        d, e = self.dtheta_E, self.theta_E
-        V = ke + 0.5 * float(d @ (self.J * d) + e @ (Kg.K_PM * e))
+        P = self._P
+        d = self.dtheta_E
+        np.multiply(self.J, d, out=self._Jd)
+        V = ke + 0.5 * (float(d @ self._Jd) + float(self.theta_E @ P[4]))
         if self.link_terms:
-            V += 0.5 * float(self.q_ES @ (Kg.K_PJ * self.q_ES))
+            V += 0.5 * float(self.q_ES @ P[6])
         return V
 
 
@@ -712,3 +728,35 @@ class UmvicFullModel(UmvicController):
 
     name = "umvic_full_model"
     _conversion = "full_model"
+
+
+# ==================================================================== config section
+def _register_section() -> None:
+    from umvic_ros.control.config import Param, register_section
+
+    register_section(
+        "umvic",
+        [
+            Param("conversion", "str", "simplified", "link-to-motor conversion: simplified (9, 32, 33; a_v1 always, "
+                  "a_vs = 1) | full_model (the umvic_full_model controller) | switching | linear_c0",
+                  choices=CONVERSIONS),
+            Param("pss_distribution", "str", "sign_l1", "how p_sse is spread over the joints: paper (16) | "
+                  "min_norm | sign_l1 (max-norm optimal, weighted by p_d)", choices=DISTRIBUTIONS),
+            Param("p_d", "per_joint", [], "bound on |tau_PSS_i| (empty: 0.2 tau_max)", "Nm", lo=0.0, lo_open=True,
+                  allow_empty=True),
+            Param("E_psi0", "float", 0.0, "initial virtual energy store E_psi (restored at reset)", "J", lo=0.0),
+            Param("E_psi_max", "float", math.inf, "upper bound of E_psi (power beyond it is dropped)", "J", lo=0.0),
+            Param("eps_dtheta", "float", EPS_DTHETA, "numerical zero of |th_e'_i| for the PSS", "rad/s", lo=0.0),
+            Param("log_energy", "bool", True, "evaluate V (eq. 13, with M(q)) and psi for the record"),
+            Param("spring.type", "str", "cubic", "nonlinear spring model (omit the spring section for the "
+                  "SEA file's linear K)", choices=("cubic",)),
+            Param("spring.K3", "per_joint", [], "cubic coefficient, f = K delta + K3 delta^3", "Nm/rad^3", lo=0.0,
+                  allow_empty=True),
+        ],
+        parse=lambda nested, ctx: parse_umvic_options(nested, ctx.model, ctx.from_param),
+        owner="control/umvic.py",
+        description="UMVIC law options (eqs. 5, 9, 16-18, 32-33, 38, 41-42)",
+    )
+
+
+_register_section()
