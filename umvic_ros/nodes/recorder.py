@@ -1,0 +1,277 @@
+"""``umvic_recorder``: record the umvic_ros topics into a rosbag2 bag (MCAP, rosbags library).
+
+    python -m umvic_ros.nodes.recorder --out run/bag --mode lockstep --meta '{"experiment": "x"}'
+
+Subscribes (raw: no deserialization in Python) to every topic of
+:mod:`umvic_ros.nodes.topics` (``ALL_TOPICS``, names resolved for the controller node name),
+with the QoS the topic has in ``--mode`` (``topics.qos_profile``), and writes each message as
+received through :class:`umvic_ros.bags.BagWriter` (which checks that rosbags can read it back
+and re-serializes with the typestore when Fast-CDR padded an empty float64 array).
+The offered QoS per topic goes to the bag's metadata, ``--meta`` (JSON object) to its
+``custom_data``.
+
+Loss accounting, without trusting anyone: every DDS sample carries its writer's publication
+sequence number (1, 2, ...). Per topic the recorder keeps the highest number seen:
+``published_seq`` (what the writer had sent up to the last sample that arrived),
+``recorded`` = what was written, ``lost`` = published_seq - recorded (samples dropped by
+best-effort transport, overwritten in a KEEP_LAST queue, or sent before the recorder had
+matched the writer). Only samples sent after the last received one are invisible here; the
+runner compares with the publishers' own counts. rmw_fastrtps gives no writer id with the
+sample, so topics with several publishers (``/diagnostics``) get no such count. The statistics go to the bag (``custom_data['recorder']``) and, with ``--stats``, to
+a JSON file.
+
+Stopping: SIGINT or SIGTERM (or ``--duration`` seconds of sim time on ``/clock``, or
+``--idle-timeout`` wall seconds without any message once recording started) ends
+subscription intake after a drain: the recorder keeps taking messages until none arrived for
+``--drain`` s (default 0.5), then closes the bag. Exit code 0 when the bag was closed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import json
+import os
+import signal
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Sequence
+
+from umvic_ros.bags import BagWriter, from_ros_message
+from umvic_ros.nodes import topics as T
+
+NODE_NAME = "umvic_recorder"
+
+
+class TopicStats:
+    """Per topic counters (see the module docstring for their meaning)."""
+
+    __slots__ = ("received", "recorded", "repaired", "seq_max", "seq_min", "first_ns", "last_ns")
+
+    def __init__(self) -> None:
+        self.received = 0
+        self.recorded = 0
+        self.repaired = 0
+        self.seq_max: dict[int, int] = {}
+        self.seq_min: dict[int, int] = {}
+        self.first_ns = 0
+        self.last_ns = 0
+
+    def as_dict(self) -> dict:
+        published = self.seq_max.get(0)
+        return {
+            "received": self.received,
+            "recorded": self.recorded,
+            "repaired": self.repaired,
+            "published_seq": published,
+            "first_seq": self.seq_min.get(0),
+            "lost": None if published is None else max(0, published - self.recorded),
+        }
+
+
+class Recorder:
+    """Takes raw samples from subscriptions and writes them to a bag in a writer thread.
+
+    Args:
+        node: an rclpy Node to create the subscriptions on.
+        out: bag directory to create.
+        mode: ``lockstep`` or ``realtime`` (the topics' QoS, see ``topics.qos_fields``).
+        specs: topics to record.
+        controller_node: name of the controller node (resolves ``~/`` names).
+        meta: custom_data of the bag.
+    """
+
+    def __init__(self, node, out: Path, mode: str, specs: Sequence[T.TopicSpec] = T.ALL_TOPICS,
+                 controller_node: str = "umvic_controller", meta: dict | None = None):
+        from rclpy.serialization import deserialize_message
+
+        self.node = node
+        self.mode = mode
+        self.meta = dict(meta or {})
+        self.meta.setdefault("mode", mode)
+        self.meta.setdefault("controller_node", controller_node)
+        self.bag = BagWriter(out, custom_data=self.meta)
+        self.bag.open()
+        self.queue: collections.deque = collections.deque()
+        self.stats: dict[str, TopicStats] = {}
+        self._repair = {}
+        self._wake = threading.Event()
+        self._closing = threading.Event()
+        self.last_rx = 0.0          # monotonic time of the last sample
+        self.clock_ns = -1          # latest /clock (sim time)
+        self.error: BaseException | None = None
+        self.subs = []
+        for spec in specs:
+            name = spec.resolved(controller_node)
+            cls = T.msg_class(spec)
+            self.bag.add_topic(name, spec.type_name, T.qos_fields(spec, mode))
+            self.stats[name] = TopicStats()
+
+            def repair(raw, cls=cls, type_name=spec.type_name):
+                return from_ros_message(deserialize_message(raw, cls), type_name)
+
+            self._repair[name] = repair
+            self.subs.append(node.create_subscription(
+                cls, name, self._callback(name, name == T.CLOCK.name, "," not in spec.publisher), T.qos_profile(spec, mode), raw=True))
+        self.writer = threading.Thread(target=self._write_loop, name="bag_writer", daemon=True)
+        self.writer.start()
+
+    def _callback(self, topic: str, is_clock: bool, single: bool):
+        stats = self.stats[topic]
+        queue = self.queue
+        wake = self._wake
+
+        def cb(data: bytes, info: dict):
+            now = time.monotonic()
+            self.last_rx = now
+            t_ns = info.get("received_timestamp") or time.time_ns()
+            stats.received += 1
+            seq = info.get("publication_sequence_number") if single else None
+            if seq:
+                if seq > stats.seq_max.get(0, 0):
+                    stats.seq_max[0] = seq
+                if 0 not in stats.seq_min:
+                    stats.seq_min[0] = seq
+            if is_clock and len(data) >= 12:
+                sec = int.from_bytes(data[4:8], "little", signed=True)
+                nsec = int.from_bytes(data[8:12], "little")
+                self.clock_ns = sec * 1_000_000_000 + nsec
+            queue.append((topic, t_ns, data))
+            wake.set()
+
+        return cb
+
+    def _write_loop(self) -> None:
+        queue = self.queue
+        try:
+            while True:
+                if not queue:
+                    if self._closing.is_set():
+                        return
+                    self._wake.wait(0.05)
+                    self._wake.clear()
+                    continue
+                topic, t_ns, data = queue.popleft()
+                stats = self.stats[topic]
+                before = self.bag.repaired[topic]
+                self.bag.write_cdr(topic, t_ns, data, repair=self._repair[topic])
+                stats.recorded += 1
+                stats.repaired += self.bag.repaired[topic] - before
+        except BaseException as e:  # noqa: BLE001 - reported by close()
+            self.error = e
+
+    def summary(self) -> dict:
+        return {name: st.as_dict() for name, st in self.stats.items()}
+
+    def close(self) -> dict:
+        """Stop the subscriptions, write what is queued, close the bag; return the stats."""
+        for sub in self.subs:
+            self.node.destroy_subscription(sub)
+        self.subs = []
+        self._closing.set()
+        self._wake.set()
+        self.writer.join()
+        summary = self.summary()
+        self.bag.set_custom_data("recorder", summary)
+        self.bag.close()
+        if self.error is not None:
+            raise RuntimeError(f"{NODE_NAME}: writing the bag failed: {self.error}") from self.error
+        return summary
+
+
+def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
+    ap = argparse.ArgumentParser(prog=NODE_NAME, description=__doc__.split("\n\n")[0])
+    ap.add_argument("--out", required=True, help="bag directory to create")
+    ap.add_argument("--mode", choices=T.MODES, default=T.LOCKSTEP)
+    ap.add_argument("--meta", default="{}", help="JSON object stored in the bag's custom_data")
+    ap.add_argument("--controller-node", default="umvic_controller")
+    ap.add_argument("--duration", type=float, default=0.0,
+                    help="stop once /clock has advanced this many seconds (0: no limit)")
+    ap.add_argument("--idle-timeout", type=float, default=0.0,
+                    help="stop after this many wall seconds without a message, once one arrived (0: never)")
+    ap.add_argument("--drain", type=float, default=0.5, help="quiet time (s) that ends the drain at stop")
+    ap.add_argument("--stats", help="write the per-topic statistics to this JSON file")
+    ap.add_argument("--ready-file", help="touch this file once the subscriptions exist")
+    return ap.parse_args(argv)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = parse_args(sys.argv[1:] if argv is None else argv)
+    try:
+        meta = json.loads(args.meta)
+        if not isinstance(meta, dict):
+            raise ValueError("not a JSON object")
+    except ValueError as e:
+        print(f"{NODE_NAME}: --meta: {e}", file=sys.stderr)
+        return 2
+    import rclpy
+    from rclpy.node import Node
+    from rclpy.signals import SignalHandlerOptions
+
+    stop = threading.Event()
+    reason = {"why": ""}
+
+    def on_signal(signum, frame):  # noqa: ARG001
+        reason["why"] = reason["why"] or signal.Signals(signum).name
+        stop.set()
+
+    rclpy.init(args=["--ros-args"], signal_handler_options=SignalHandlerOptions.NO)
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    node = Node(NODE_NAME)
+    try:
+        from rclpy.executors import SingleThreadedExecutor
+
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        spinning = threading.Event()
+        spinning.set()
+
+        def spin():
+            while spinning.is_set():
+                executor.spin_once(timeout_sec=0.05)
+
+        try:
+            rec = Recorder(node, Path(args.out), args.mode, controller_node=args.controller_node, meta=meta)
+        except ValueError as e:
+            print(f"{NODE_NAME}: {e}", file=sys.stderr)
+            return 2
+        spinner = threading.Thread(target=spin, name="executor", daemon=True)
+        spinner.start()
+        if args.ready_file:
+            Path(args.ready_file).write_text(str(os.getpid()))
+        clock0 = None
+        while not stop.is_set():
+            time.sleep(0.02)
+            if rec.error is not None:
+                reason["why"] = "write error"
+                break
+            if args.duration > 0 and rec.clock_ns >= 0:
+                clock0 = rec.clock_ns if clock0 is None else clock0
+                if rec.clock_ns - clock0 >= args.duration * 1e9:
+                    reason["why"] = "duration"
+                    break
+            if args.idle_timeout > 0 and rec.last_rx and time.monotonic() - rec.last_rx > args.idle_timeout:
+                reason["why"] = "idle"
+                break
+        # drain: keep taking until quiet
+        while rec.last_rx and time.monotonic() - rec.last_rx < args.drain:
+            time.sleep(0.02)
+        spinning.clear()
+        spinner.join()
+        summary = rec.close()
+        executor.remove_node(node)
+        if args.stats:
+            Path(args.stats).write_text(json.dumps({"stop": reason["why"], "topics": summary}, indent=1))
+        total = sum(s["recorded"] for s in summary.values())
+        print(f"{NODE_NAME}: {total} messages in {args.out} (stop: {reason['why']})", flush=True)
+        return 0
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    sys.exit(main())
