@@ -9,9 +9,11 @@
 #     force, latched `button_pressed` within 0.5 mm of bottoming out.
 #   press force RULE (the only number chosen from a run, and that run is the FIXED-GAIN probe,
 #     never a controller under test): with the cap made rigid, the probe (motor PD + gravity
-#     compensation, umvic_ros/sim/probe.py) pushes the hand into it; F_lo / F_hi = the true
-#     contact force at the instant the sensed 60-sample-averaged wrench norm first exceeds the
-#     sensitive / less sensitive trigger threshold of `probe.trigger_thresholds_N`;
+#     compensation, umvic_ros/sim/probe.py) pushes the hand into it quasi-statically; F_lo / F_hi
+#     = the true contact force (through the same 60-sample average) at the instant the norm of
+#     the sensed 60-sample-averaged force crosses the sensitive / less sensitive trigger
+#     threshold of `probe.trigger_thresholds_N` for good (stays above afterwards); the impact
+#     transient at first touch is reported separately (`impact_sensed_peak_N`);
 #     press_force = (F_lo + F_hi) / 2, rounded to 0.5 N. Figures of the run that fixed it are in
 #     `probe.measured` (reproduce: python -m umvic_ros.sim.probe bar_button).
 #     The thresholds are those of the IC2 (very sensitive) and IC3 (less sensitive) triggers;
@@ -22,7 +24,7 @@ description: The bar plus a spring-loaded emergency button beyond it, at the end
 rule: bar as in world bar; button at the end of the nominal path; press force midway between the true forces at which a fixed-gain probe's sensed averaged wrench crosses the IC2 and IC3 trigger thresholds.
 start_pose: {left_s0: 0.0, left_s1: 0.9, left_e0: 0.0, left_e1: 0.8, left_w0: 0.0, left_w1: 0.0, left_w2: 0.0}
 placement_path:
-  to: {left_s1: 0.75, left_e1: 0.1}
+  to: {left_s1: 0.6, left_e1: 0.5}
 physics: {substeps: 2, integrator: implicitfast, gravity: [0.0, 0.0, -9.81]}
 contact: {solref: [0.005, 1.0], solimp: [0.95, 0.99, 0.001, 0.5, 2.0], friction: [0.3, 0.005, 0.0001], condim: 3}
 sensors:
@@ -35,23 +37,26 @@ bar:
   contact_fraction: 0.5
   point_on_hand: 0.85
 button:
-  pose: {left_s1: 0.75, left_e1: 0.1}
+  pose: {left_s1: 0.6, left_e1: 0.5}
   radius: 0.03
   travel: 0.008
   overtravel: 0.03
-  press_force: 7.0           # N, by the rule above (probe: F_lo 2.03 N, F_hi 12.29 N -> 7.16 -> 7.0)
+  press_force: 8.0           # N, by the rule above (probe: F_lo 3.99 N, F_hi 11.99 N -> 7.99 -> 8.0)
   preload_fraction: 0.5
   latch_tolerance: 0.0005
   mass: 0.02
-  damping: 0.5
+  damping: 6.0              # Ns/m: critical for the cap (2 sqrt(k m)): latching depends on force, not on ringing
   housing: {depth: 0.04, half_width: 0.05}
   probe:
     trigger_thresholds_N: [4.0, 12.0]
-    approach_fraction: 0.75   # probe starts at rest at this fraction of the nominal path (no contact)
+    approach_fraction: 0.85   # probe starts at rest at this fraction of the nominal path (past the bar, no contact)
     push_fraction: 1.25       # and pushes quasi-statically to this fraction (beyond button.pose)
-    duration: 6.0             # s, quintic time law (tip speed < 5 cm/s: no impact transient)
+    duration: 12.0            # s, quintic time law (peak hand speed ~3.5 cm/s: quasi-static)
     hold: 1.0                 # s
-    measured:                 # python -m umvic_ros.sim.probe bar_button (seed 0), 2026-12-12
-      true_force_at_threshold_N: [2.026, 12.289]
-      max_true_force_N: 18.902
-      press_force_rule_N: 7.0
+    measured:                 # python -m umvic_ros.sim.probe bar_button (seed 0, rigid cap), 2026-12-12
+      true_force_at_threshold_N: [3.99, 11.99]
+      sustained_crossing_time_s: [4.4805, 5.8705]
+      impact_sensed_peak_N: 2.142   # first touch (3.6555 s): below both thresholds
+      max_true_force_N: 17.33
+      press_force_rule_N: 8.0
+      compliant_probe_presses: true # the same probe on the real button latches `pressed` (max 16.97 N)

@@ -19,7 +19,7 @@ description: A simulated person's hand pushes the forearm up twice (t = 5 s and 
 rule: person's soft hand against the mid-forearm (the side it moves towards going down) at 40 % of the nominal path, retracted 15 cm, pushing 2 cm beyond touching during scripted windows.
 start_pose: {left_s0: 0.0, left_s1: 0.9, left_e0: 0.0, left_e1: 0.8, left_w0: 0.0, left_w1: 0.0, left_w2: 0.0}
 placement_path:
-  to: {left_s1: 0.75, left_e1: 0.1}
+  to: {left_s1: 0.6, left_e1: 0.5}
 physics: {substeps: 2, integrator: implicitfast, gravity: [0.0, 0.0, -9.81]}
 contact: {solref: [0.005, 1.0], solimp: [0.95, 0.99, 0.001, 0.5, 2.0], friction: [0.3, 0.005, 0.0001], condim: 3}
 sensors:

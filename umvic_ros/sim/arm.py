@@ -265,6 +265,13 @@ class SeaArmSim:
         self._tare = self._raw_wrench(q, self._deflection_torque(q, th))
         return self._tare.copy()
 
+    def contact_force(self) -> np.ndarray:
+        """True total contact force on the arm from the world (N, base axes); evaluation only."""
+        f = np.zeros(3)
+        for _, _, fc, _ in (self._contacts() if self.d.ncon else []):
+            f += fc
+        return f
+
     def hand_wrench_true(self) -> np.ndarray:
         """True contact wrench on the hand body (force, torque about its origin; base axes)."""
         o = self.d.xpos[self._hand_id]

@@ -25,7 +25,8 @@ from umvic_ros.sim.arm import SeaArmSim
 
 PROBE_KP = np.array([400.0, 400.0, 400.0, 400.0, 150.0, 150.0, 150.0])  # Nm/rad, on th_d - th
 PROBE_KD = np.array([15.0, 15.0, 15.0, 15.0, 3.0, 3.0, 3.0])  # Nms/rad, on th'
-AVERAGE_WINDOW = 60  # samples, the paper's wrench averaging filter (section VI.C)
+IMPACT_WINDOW = 0.3  # s after first touch reported as the impact transient
+AVERAGE_WINDOW = 60  # samples: the trigger's signal is the norm of the 60-sample averaged force (VI.C)
 
 
 def quintic(s: float) -> float:
@@ -47,21 +48,24 @@ class Probe:
         """Drive along q_of_t(t) for ``duration`` s; record sensed and true signals."""
         sim = self.sim
         n = int(round(duration / sim.control_dt))
-        buf = np.zeros(AVERAGE_WINDOW)
-        rec = {k: [] for k in ("t", "q", "sensed_force_avg", "true_force", "events")}
+        buf = np.zeros((AVERAGE_WINDOW, 3))
+        tbuf = np.zeros((AVERAGE_WINDOW, 3))
+        rec = {k: [] for k in ("t", "q", "sensed_force_avg", "true_force", "true_force_avg", "events")}
         for k in range(n):
             s = sim.sensors()
-            buf[k % AVERAGE_WINDOW] = np.linalg.norm(s.wrench[:3])
+            buf[k % AVERAGE_WINDOW] = s.wrench[:3]
+            tbuf[k % AVERAGE_WINDOW] = sim.contact_force()
             tau = self.torque(q_of_t(s.time), s.theta, s.dtheta)
             sim.step(tau)
             if k % record_every == 0:
-                tr = sim.truth()
                 rec["t"].append(sim.time)
-                rec["q"].append(tr["q"])
-                rec["sensed_force_avg"].append(buf.mean() if k >= AVERAGE_WINDOW else buf[: k + 1].mean())
-                rec["true_force"].append(tr["contact_force_norm"])
+                rec["q"].append(sim.d.qpos[sim.ix.q_adr].copy())
+                m = min(k + 1, AVERAGE_WINDOW)
+                rec["sensed_force_avg"].append(float(np.linalg.norm(buf[:m].mean(axis=0))))  # norm of the average
+                rec["true_force_avg"].append(float(np.linalg.norm(tbuf[:m].mean(axis=0))))  # same filter
+                rec["true_force"].append(float(np.linalg.norm(tbuf[k % AVERAGE_WINDOW])))
                 rec["events"].append(sim.events())
-        for key in ("t", "q", "sensed_force_avg", "true_force"):
+        for key in ("t", "q", "sensed_force_avg", "true_force", "true_force_avg"):
             rec[key] = np.array(rec[key])
         return rec
 
@@ -73,7 +77,9 @@ def button_probe(world="bar_button", seed=0, rigid=True) -> dict:
     ``push_fraction`` (> 1: beyond button.pose, so the force keeps rising) in ``duration`` s
     (quintic), then ``hold`` s. With ``rigid`` the cap cannot be pressed (press force x 1000)
     so the contact force rises through both thresholds. Returns, for each trigger threshold,
-    the true contact force when the sensed 60-sample average first exceeds it.
+    the true contact force (through the same 60-sample average, so both see the same window)
+    where the sensed 60-sample average crosses it for good (the quasi-static push: after that
+    instant it stays above), and, separately, the impact transient at first touch.
     """
     import yaml
 
@@ -89,16 +95,29 @@ def button_probe(world="bar_button", seed=0, rigid=True) -> dict:
     T, hold = float(rules["duration"]), float(rules["hold"])
     sim.reset(w.path(f0))
     sim.tare_wrench()
-    rec = Probe(sim).run(lambda t: w.path(f0 + quintic(t / T) * (f1 - f0)), T + hold)
+    every = 10
+    rec = Probe(sim).run(lambda t: w.path(f0 + quintic(t / T) * (f1 - f0)), T + hold, record_every=every)
     out = {"thresholds_N": [float(x) for x in rules["trigger_thresholds_N"]],
            "true_force_at_threshold_N": [],
            "max_true_force_N": round(float(rec["true_force"].max()), 3),
            "final_true_force_N": round(float(rec["true_force"][-1]), 3),
            "final_sensed_avg_N": round(float(rec["sensed_force_avg"][-1]), 3),
            "button_pressed": bool(rec["events"][-1].get("button_pressed"))}
+    sens, true = rec["sensed_force_avg"], rec["true_force_avg"]
+    on = np.flatnonzero(rec["true_force"] > 0.0)
+    out["first_contact_time_s"] = round(float(rec["t"][on[0]]), 4) if on.size else None
+    # the impact transient at first touch (joint-torque estimate: link deceleration M q'' and
+    # the excited wrist modes look like force): what a trigger sees at the instant of contact
+    first = slice(on[0], on[0] + int(round(IMPACT_WINDOW / (every * sim.control_dt)))) if on.size else slice(0, 0)
+    out["impact_sensed_peak_N"] = round(float(sens[first].max()), 3) if on.size else None
+    out["impact_true_avg_peak_N"] = round(float(true[first].max()), 3) if on.size else None
+    out["sustained_crossing_time_s"] = []
     for thr in out["thresholds_N"]:
-        idx = np.flatnonzero(rec["sensed_force_avg"] > thr)
-        out["true_force_at_threshold_N"].append(round(float(rec["true_force"][idx[0]]), 3) if idx.size else None)
+        below = np.flatnonzero(sens <= thr)
+        i = int(below[-1]) + 1 if below.size else 0  # from here on the sensed average stays above thr
+        ok = i < len(sens)
+        out["true_force_at_threshold_N"].append(round(float(true[i]), 3) if ok else None)
+        out["sustained_crossing_time_s"].append(round(float(rec["t"][i]), 4) if ok else None)
     lo, hi = out["true_force_at_threshold_N"]
     out["press_force_rule_N"] = (round(0.5 * (lo + hi) * 2.0) / 2.0) if lo is not None and hi is not None else None
     return out

@@ -79,7 +79,13 @@ DEFAULTS: dict[str, Any] = {
     "sensors": {
         "wrench_source": "joint_torque_estimate",  # or hand_ft
         "wrench_frame": "left_hand",
-        "wrench_dls_damping": 1e-3,  # damped least squares lambda^2 of the J^T inversion
+        # damped least squares lambda^2 of the J^T inversion. The hand Jacobian's smallest
+        # singular value is 0.04-0.1 on the worlds' nominal path (0.01 with the elbow nearly
+        # straight); measured at a button press pose (sv_min 0.02): lambda^2 = 1e-3 biased the
+        # static force by 5 %, 1e-4 by 1.5 %, 1e-5 by 0.2 %, while the per-sample force noise
+        # per 0.05 Nm of joint-torque noise grew from 0.5 to 1.2 to 1.4 N (and impact
+        # transients of the wrist torques are amplified alike). 1e-4 is the compromise.
+        "wrench_dls_damping": 1e-4,
         "noise": {"q": 0.0, "dq": 0.0, "theta": 0.0, "dtheta": 0.0, "tau_s": 0.0,
                   "force": 0.0, "torque": 0.0},
         "quantisation": {"q": 0.0, "dq": 0.0, "theta": 0.0, "dtheta": 0.0, "tau_s": 0.0,
