@@ -31,6 +31,15 @@ def model():
     return ArmModel()
 
 
+@pytest.fixture(params=["floats", "arrays"], autouse=False)
+def ramp_path(request, monkeypatch):
+    """Both implementations of the ramp hot path (plain floats for few ramps, numpy for many)."""
+    import umvic_ros.control.gains as G
+
+    monkeypatch.setattr(G, "FEW_RAMPS", 32 if request.param == "floats" else 0)
+    return request.param
+
+
 def _moving():
     return np.zeros(N), np.full(N, 0.05), np.zeros(N)  # th_E, th_E', q_ES
 
@@ -46,7 +55,7 @@ def _run(s, t0, t1, th_E, dth_E, q_ES):
 
 
 # ------------------------------------------------------------------ schedule
-def test_bring_up_ramp_reaches_targets_with_consistent_rate():
+def test_bring_up_ramp_reaches_targets_with_consistent_rate(ramp_path):
     s = GainSchedule(NOMINAL, ramp_time=2.0, n=N, initial_scale=0.1)
     s.reset(0.0)
     ts, K, R = _run(s, 0.0, 2.5, *_moving())
@@ -77,7 +86,7 @@ def test_idle_path_returns_the_same_buffers_with_zero_rates():
     assert np.allclose(K2.K_PJ, NOMINAL["K_PJ"])
 
 
-def test_increase_suspended_while_motor_error_rate_is_zero():
+def test_increase_suspended_while_motor_error_rate_is_zero(ramp_path):
     """Theorem 2: K' = 0 while th_E' ~ 0, unless also th_E ~ q_ES ~ 0 on that joint (V.C)."""
     s = GainSchedule(NOMINAL, 2.0, n=N, rest_velocity=1e-3, rest_error=1e-3)
     s.update(0.0, *_moving())
@@ -102,7 +111,7 @@ def test_increase_suspended_while_motor_error_rate_is_zero():
     assert not s.suspended[DM].any() and not s.suspended[DJ].any()
 
 
-def test_decrease_is_abrupt_and_releases_the_stored_energy():
+def test_decrease_is_abrupt_and_releases_the_stored_energy(ramp_path):
     s = GainSchedule(NOMINAL, 2.0, n=N)
     s.update(0.0, *_moving())
     th_E = np.linspace(0.01, 0.07, N)
@@ -123,7 +132,7 @@ def test_decrease_is_abrupt_and_releases_the_stored_energy():
     assert V(np.array(NOMINAL["K_PM"]), np.array(NOMINAL["K_PJ"])) - V(new_PM, new_PJ) == pytest.approx(released)
 
 
-def test_retarget_mid_ramp_and_decrease_during_ramp():
+def test_retarget_mid_ramp_and_decrease_during_ramp(ramp_path):
     s = GainSchedule(NOMINAL, 1.0, n=N, initial_scale=0.5)
     s.reset(0.0)
     _run(s, 0.0, 0.5, *_moving())

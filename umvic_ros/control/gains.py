@@ -74,6 +74,8 @@ GAIN_NAMES: tuple[str, ...] = ("K_PM", "K_DM", "K_PJ", "K_DJ")
 PM, DM, PJ, DJ = 0, 1, 2, 3
 #: the gains that appear in V (13); their rates enter p_sse (38), their decreases release energy
 STIFFNESS_GAINS: tuple[str, ...] = ("K_PM", "K_PJ")
+#: at most this many active ramps are advanced with plain floats, more with numpy arrays
+FEW_RAMPS = 32  # (measured: as fast as numpy for all 28 gains of the 7-joint arm, 4x faster for 2)
 
 #: conversions (the umvic.conversion option) and which equilibrium / band check applies
 HOLD_EQUILIBRIUM_MODES = ("simplified", "full_model")
@@ -227,6 +229,7 @@ class GainSchedule:
         self.suspended = np.zeros((4, n), dtype=bool)
         self._K_flat = self.gains.array.reshape(-1)  # views
         self._rates_flat = self.rates.array.reshape(-1)
+        self._susp_flat = self.suspended.reshape(-1)
         self._pending = False
         self._compact()
         self.released_total = 0.0
@@ -285,18 +288,17 @@ class GainSchedule:
         Kf = self._K_flat
         if self.ramping and dt > 0.0:
             # advance the active ramps with the suspension decided at the previous update
-            sa = self._sa
-            sa += self._allowed_a * (dt * self._ramp_rate)
-            np.minimum(sa, 1.0, out=sa)
-            Kf[self._idx] = self._start_a + self._delta_a * _h(sa)
-            if sa.min() >= 1.0:  # all ramps done (ramps may finish at different times)
-                self._s.flat[self._idx] = sa
-                self._active.flat[self._idx] = False
-                self._compact()
-            elif sa.max() >= 1.0:
-                self._s.flat[self._idx] = sa
-                self._active.flat[self._idx[sa >= 1.0]] = False
-                self._compact()
+            if self._ent is not None:
+                self._advance_few(dt)
+            else:
+                sa = self._sa
+                sa += self._allowed_a * (dt * self._ramp_rate)
+                np.minimum(sa, 1.0, out=sa)
+                Kf[self._idx] = self._start_a + self._delta_a * _h(sa)
+                if sa.max() >= 1.0:  # some ramps done (ramps may finish at different times)
+                    self._s.flat[self._idx] = sa
+                    self._active.flat[self._idx[sa >= 1.0]] = False
+                    self._compact()
         released = 0.0
         if self._pending:
             released = self._apply_targets(theta_E, q_ES)
@@ -306,6 +308,9 @@ class GainSchedule:
             self.suspended[:] = False
             return self.gains, self.rates, released
         # suspension for the coming interval (Theorem 2 / V.C)
+        if self._ent is not None:
+            self._decide_few(theta_E, dtheta_E, q_ES)
+            return self.gains, self.rates, released
         allowed = self._allowed_a
         if float(np.abs(dtheta_E).max()) > self.rest_velocity:
             if self._any_held:
@@ -327,6 +332,57 @@ class GainSchedule:
         self._rates_flat[self._idx] = self._delta_a * _dh(sa) * allowed * self._ramp_rate
         return self.gains, self.rates, released
 
+    # few active ramps (e.g. a trigger restore of 2 joints): plain floats beat small-array numpy
+    def _advance_few(self, dt: float) -> None:
+        Kf = self._K_flat
+        step = dt * self._ramp_rate
+        finished = False
+        for e in self._ent:  # e = [flat index, joint, stiffness gain?, start, delta, s, allowed]
+            if e[6]:
+                x = e[5] + step
+                if x >= 1.0:
+                    x = 1.0
+                    finished = True
+                e[5] = x
+                Kf[e[0]] = e[3] + e[4] * (x * x * x * (10.0 + x * (-15.0 + 6.0 * x)))
+        if finished:
+            self._sync_s()
+            for e in self._ent:
+                if e[5] >= 1.0:
+                    self._active.flat[e[0]] = False
+            self._compact()
+
+    def _decide_few(self, theta_E, dtheta_E, q_ES) -> None:
+        Rf, Sf = self._rates_flat, self._susp_flat
+        rate, re = self._ramp_rate, self.rest_error
+        moving = float(np.abs(dtheta_E).max()) > self.rest_velocity if self._any_stiff else True
+        held = False
+        for e in self._ent:
+            if moving or not e[2]:
+                ok = True
+            else:
+                c = e[1]
+                ok = abs(theta_E[c]) <= re and abs(q_ES[c]) <= re
+            e[6] = ok
+            Sf[e[0]] = not ok
+            if ok:
+                x = e[5]
+                u = x - x * x
+                Rf[e[0]] = e[4] * 30.0 * u * u * rate
+            else:
+                Rf[e[0]] = 0.0
+                held = True
+        if held:
+            self.suspended_updates += 1
+
+    def _sync_s(self) -> None:
+        """Write the compact ramp progress back to the (4, n) array."""
+        if self._ent is not None:
+            for e in self._ent:
+                self._s.flat[e[0]] = e[5]
+        elif self._idx.size:
+            self._s.flat[self._idx] = self._sa
+
     def _compact(self) -> None:
         """Rebuild the compact arrays of the active ramps (flat indices into the (4, n) arrays)."""
         idx = np.flatnonzero(self._active)
@@ -340,11 +396,15 @@ class GainSchedule:
         self._allowed_bool = np.ones(idx.size, dtype=bool)
         self._any_held = True  # force a refresh of ``suspended`` at the next decision
         self._rates_flat[:] = 0.0
+        self.suspended[:] = False
         self.ramping = bool(idx.size)
+        self._any_stiff = bool(self._stiff_a.any())
+        self._ent = ([[int(i), int(i % self.n), bool(st), float(self._start.flat[i]), float(self._delta.flat[i]),
+                       float(self._s.flat[i]), True] for i, st in zip(idx, self._stiff_a)]
+                     if idx.size <= FEW_RAMPS else None)
 
     def _apply_targets(self, theta_E: np.ndarray, q_ES: np.ndarray) -> float:
-        if self._idx.size:  # write the compact ramp progress back
-            self._s.flat[self._idx] = self._sa
+        self._sync_s()
         K = self.gains.array
         T = self.targets.array
         down = K > T
