@@ -177,3 +177,15 @@ def test_every_shipped_trajectory_keeps_gravity_budget(name, params, model):
 
 def test_shipped_sets_found():
     assert any(n == "umvic.yaml" for n, _ in _shipped_parameter_sets())
+
+
+def test_homing_path_from_the_measured_pose_is_checked(cfg, model):
+    """From the arm raised straight up (|g_s1| = 3 Nm) the joint-space homing path sweeps
+    through a stretched-out arm (48 Nm on s1): refused; from the stretched-out pose itself
+    (53 Nm, where the arm already is) homing only lowers the torque: accepted."""
+    with pytest.raises(TrajectoryError, match=r"homing path reaches \|g_left_s1\| = 48\.\d+ Nm"):
+        make_trajectory(cfg, [0.0, -1.6, 0.0, 0.0, 0.0, 0.0, 0.0], 0.0)
+    traj = make_trajectory(cfg, [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], 0.0)
+    rep = check_gravity_budget(traj, model)
+    assert rep.g_q0 == pytest.approx(52.88, abs=0.01) and rep.max_abs == pytest.approx(rep.g_q0)
+    assert rep.max_abs_after_homing <= 40.0

@@ -107,10 +107,12 @@ class Trajectory:
     #: end of the homing segment (s after t0), whose gravity bound is relaxed (module docstring)
     homing_end: float = 0.0
 
-    def sample_grid(self, dt: float | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """(times, (5, N, n) derivatives) on a uniform grid over [t0, t0 + check_horizon]."""
+    def sample_grid(self, dt: float | None = None, horizon: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(times, (5, N, n) derivatives) on a uniform grid over [t0, t0 + horizon] (default
+        ``check_horizon``)."""
         dt = dt or self.time_scale / 100.0
-        ts = self.t0 + np.arange(0.0, self.check_horizon + dt, dt)
+        horizon = self.check_horizon if horizon is None else horizon
+        ts = self.t0 + np.arange(0.0, horizon + dt, dt)
         out = np.empty((5, ts.size, self.n))
         for i, t in enumerate(ts):
             r = self.sample(t)
@@ -403,13 +405,18 @@ def check_gravity_budget(traj: Trajectory, model, budget: float = 40.0, joint: s
 
 
 # ------------------------------------------------------------------ factory
-def make_trajectory(cfg, q0, t0: float, model=None, *, check: bool = True) -> Trajectory:
+def make_trajectory(cfg, q0, t0: float, model=None, *, check: bool | str = "auto") -> Trajectory:
     """Build the configured trajectory starting at the measured pose q0 at time t0.
 
     cfg: a ``Config`` (load_config) or its ``trajectory`` section (then pass ``model``).
-    Runs ``check_limits`` and ``check_gravity_budget`` unless ``check=False``.
+    check: "full" runs ``check_limits`` and ``check_gravity_budget`` over the whole reference
+    (~10 ms); "auto" (default) does the same except for a ``Config`` with a homed pattern, whose
+    q0-independent part ``load_config`` already checked: then only the homing segment from q0
+    is sampled (~1 ms, so a node can restart from the measured pose inside its loop);
+    False skips the checks.
     """
-    if hasattr(cfg, "section") and hasattr(cfg, "model"):
+    loaded = hasattr(cfg, "section") and hasattr(cfg, "model")
+    if loaded:
         model = cfg.model if model is None else model
         tc = cfg.section("trajectory")
     else:
@@ -430,7 +437,8 @@ def make_trajectory(cfg, q0, t0: float, model=None, *, check: bool = True) -> Tr
     else:
         raise TrajectoryError(f"trajectory.type: {tc.type!r} is not pattern | waypoints")
     if check:
-        grid = traj.sample_grid()
+        homing_only = check == "auto" and loaded and isinstance(traj, PatternTrajectory) and traj.has_home
+        grid = traj.sample_grid(traj.home_time / 100.0, traj.home_time) if homing_only else traj.sample_grid()
         check_limits(traj, model, tc.limit_margin, grid=grid)
         check_gravity_budget(traj, model, tc.gravity_budget, tc.gravity_budget_joint, grid=grid)
     return traj
@@ -450,7 +458,7 @@ def _register_section() -> None:
         else:
             return []
         try:
-            make_trajectory(cfg, q0, 0.0)
+            make_trajectory(cfg, q0, 0.0, check="full")
         except TrajectoryError as e:
             from umvic_ros.control.config import ConfigError
 
