@@ -80,6 +80,17 @@ import pinocchio as pin
 from umvic_ros.control.interface import ControlOutput, Controller, MeasuredState, Reference, register
 from umvic_ros.control.pss import DISTRIBUTIONS, EPS_DTHETA, PssDistribution
 
+#: Why a_vs of eq. (6) / Appendix B is refused (measured by test/test_umvic_switching.py).
+A_VS_REFUSED = (
+    "umvic.a_vs: 'appendix_b' is refused: when a_vs drops to 0 the link term becomes K_PJ (-q), a pull "
+    "towards the joint zero. Measured at rest at a non-zero pose (|g_s1| = 34 Nm) with sensor noise "
+    "(1e-4 rad, 1e-3 rad/s), 2 kHz, conversion switching: with eps_switch = 1e-3 rad/s a_vs dropped 3 "
+    "times in 2 s, each time the law asked for 288 Nm (limit 50 Nm) and the arm jumped 3.3 mrad (0.07 "
+    "mrad otherwise); with eps_switch = 1e-9 rad/s it never switched (noise keeps th_E' != 0), i.e. it "
+    "behaved as a_vs = 'one'. Use a_vs: one (the default)")
+#: tests only: let parse_umvic_options accept a_vs = appendix_b, to measure the hazard above
+ALLOW_A_VS_DROP = False
+
 CONVERSIONS = ("simplified", "full_model", "switching", "linear_c0")
 
 
@@ -287,11 +298,134 @@ class FullModelConversion(_ReferenceConversion):
         self._finish(ref)
 
 
-def _make_conversion(name: str, model, spring):
+class SwitchingConversion:
+    """The paper's switching conversion (26) with (9)/(32)/(33) when th_E' != 0 (a_v1 = 1) and
+    (30)/(34)/(35) when th_E' == 0 (a_v0 = 1), tau_C0 and the switches of Appendix B.
+
+    ``variant``: "switching" -> tau_C0 of (7), K (th_e - q_e) + J th_e'' - D q_e';
+                 "linear_c0" -> the linear-K alternative, J th_e'' - D q_e' - K q_e (with 30, eq. 31).
+    Switches ("== 0" means every element at or below ``eps_switch``, rad/s):
+        a_v1 = 1 if th_E' != 0, where th_E' uses the a_v1-branch th_d' (reference-only): the
+               decision cannot use the branch it selects; a_v0 = 1 - a_v1;
+        a_a1 = 1 if q' != 0;
+        a_vs = (1 - a_a1 + a_v1)(1 - a_a1 + a_v1)^+ (eq. 6) with ``a_vs = "appendix_b"``, i.e. 0
+               only when th_E' == 0 and q' != 0; or a_vs = 1 always (``a_vs = "one"``, default).
+    The a_v0 branch needs motor acceleration and jerk and link acceleration (tau_C0, 34, 35): they
+    come from filtered differentiation inside the controller (``TustinDifferentiator`` of
+    ``model.derivatives``, cutoff ``filter_cutoff_hz``): th'' = d/dt th', th''' = d/dt th'',
+    q'' = d/dt q', updated every step from the measured velocities. The a_v1 branch is
+    reference-only and prepared like ``simplified``. Linear spring only: with K(t) the a_v0
+    branch needs K'' of Appendix C (53), i.e. the deflection acceleration th'' - q'' inside th_d'',
+    and (39) the switch a_vc of (51) on [q_FT''; q_FT'] -- refused (``UmvicConfigError``).
+    """
+
+    state_dependent = True
+
+    def __init__(self, model, spring, variant: str, a_vs_rule: str, eps_switch: float, cutoff_hz: float) -> None:
+        if spring.nonlinear:
+            raise UmvicConfigError(
+                f"umvic.conversion {variant}: not offered with a nonlinear spring: the a_v0 branch (30) with "
+                "K(t) needs K'' (Appendix C, eq. 53), i.e. the deflection acceleration th'' - q'', and tau_C0 (39) "
+                "the switch a_vc of eq. (51) on [q_FT''; q_FT'] (link acceleration); use conversion simplified")
+        from umvic_ros.model.derivatives import TustinDifferentiator
+
+        n = model.n
+        self.name = variant
+        self.model = model
+        self.base = SimplifiedConversion(model, spring)
+        self.K = self.base.K
+        self.J = self.base.J
+        self.D = self.base.D
+        self.variant = variant
+        self.a_vs_rule = a_vs_rule
+        self.eps = float(eps_switch)
+        self.Dref = np.zeros((4, n))
+        self.theta_d, self.dtheta_d = self.Dref[0], self.Dref[1]
+        self.ddtheta_d = np.zeros(n)
+        self.tau_md_ref = np.zeros(n)
+        self.tau_c0 = np.zeros(n)
+        self.q_E = np.zeros(n)
+        self.ddtheta = TustinDifferentiator.from_cutoff(n, cutoff_hz)  # th''
+        self.d3theta = TustinDifferentiator.from_cutoff(n, cutoff_hz)  # th'''
+        self.ddq = TustinDifferentiator.from_cutoff(n, cutoff_hz)  # q''
+        self.a_v0, self.a_v1, self.a_a1, self.a_vs = 0.0, 1.0, 0.0, 1.0
+        self.n_a_v0 = 0
+        self.n_a_vs0 = 0
+        self._t_meas: float | None = None
+
+    @property
+    def n_prepared_hits(self):
+        return self.base.n_prepared_hits
+
+    def reset(self) -> None:
+        self.base.reset()
+        for f in (self.ddtheta, self.d3theta, self.ddq):
+            f.initialised = False
+        self._t_meas = None
+        self.n_a_v0 = 0
+        self.n_a_vs0 = 0
+
+    def evaluate(self, t, ref) -> None:
+        """The reference-only a_v1 branch (prepared)."""
+        self.base.evaluate(t, ref)
+
+    def evaluate_state(self, t, ref, state) -> None:
+        """Filters, switches and the active branch at (t, ref, measured state)."""
+        b = self.base
+        b.evaluate(t, ref)
+        dt = 0.0 if self._t_meas is None else t - self._t_meas
+        self._t_meas = t
+        ddth = self.ddtheta.update(state.dtheta, dt)
+        d3th = self.d3theta.update(ddth, dt)
+        ddq = self.ddq.update(state.dq, dt)
+        eps = self.eps
+        a_v1 = 1.0 if float(np.max(np.abs(b.dtheta_d - state.dtheta))) > eps else 0.0
+        a_a1 = 1.0 if float(np.max(np.abs(state.dq))) > eps else 0.0
+        if self.a_vs_rule == "appendix_b":
+            x = 1.0 - a_a1 + a_v1
+            a_vs = 1.0 if x > 0.0 else 0.0  # x (x)^+ with x in {0, 1, 2}
+        else:
+            a_vs = 1.0
+        self.a_v1, self.a_v0, self.a_a1, self.a_vs = a_v1, 1.0 - a_v1, a_a1, a_vs
+        K, D, J = self.K, self.D, self.J
+        if a_v1:
+            self.theta_d[:] = b.theta_d
+            self.dtheta_d[:] = b.dtheta_d
+            self.ddtheta_d[:] = b.ddtheta_d
+            self.tau_md_ref[:] = b.tau_md_ref
+            self.tau_c0[:] = 0.0
+        else:
+            self.n_a_v0 += 1
+            # (30), (34), (35): th_d = q_d + K^-1 (g(q) - D th'), th_d' = q_d' + K^-1 (d/dt g(q) - D th''),
+            # th_d'' = q_d'' + K^-1 (d2/dt2 g(q) - D th''')
+            g, gd, gdd = self.model.gravity_rates(state.q, state.dq, ddq)
+            self.theta_d[:] = ref.q + (g - D * state.dtheta) / K
+            self.dtheta_d[:] = ref.dq + (gd - D * ddth) / K
+            self.ddtheta_d[:] = ref.ddq + (gdd - D * d3th) / K
+            self.tau_md_ref[:] = J * self.ddtheta_d + D * (self.dtheta_d - ref.dq) + K * (self.theta_d - ref.q)
+            # tau_C0: (7) K (th_e - q_e) + J th_e'' - D q_e', or the linear-K form J th_e'' - D q_e' - K q_e
+            q_e = state.q - ref.q
+            c0 = J * (ddth - self.ddtheta_d) - D * (state.dq - ref.dq)
+            if self.variant == "linear_c0":
+                c0 -= K * q_e
+            else:
+                c0 += K * (state.theta - self.theta_d - q_e)
+            self.tau_c0[:] = c0
+        self.Dref[2] = ref.q if a_vs else 0.0
+        if not a_vs:
+            self.n_a_vs0 += 1
+        self.Dref[3] = ref.dq
+        np.subtract(ref.q, state.q, out=self.q_E)
+
+
+def _make_conversion(name: str, model, spring, opt=None):
     if name == "simplified":
         return SimplifiedConversion(model, spring)
     if name == "full_model":
         return FullModelConversion(model, spring)
+    if name in ("switching", "linear_c0"):
+        o = opt or _DEFAULTS
+        return SwitchingConversion(model, spring, name, o["a_vs"], o["eps_switch"], o["filter_cutoff_hz"])
     raise UmvicConfigError(f"umvic.conversion: {name!r} is not available; one of {CONVERSIONS}")
 
 
@@ -305,6 +439,10 @@ _DEFAULTS = {
     "eps_dtheta": EPS_DTHETA,
     "log_energy": True,
     "spring": None,  # None | {"type": "cubic", "K3": [...]} (Nm/rad^3, `joints` order)
+    # switching / linear_c0 only (SwitchingConversion)
+    "a_vs": "one",  # one | appendix_b
+    "eps_switch": 1e-9,  # rad/s: numerical zero of th_E' (a_v1) and q' (a_a1)
+    "filter_cutoff_hz": 100.0,  # motor acceleration/jerk, link acceleration by filtered differentiation
 }
 
 
@@ -353,6 +491,15 @@ def parse_umvic_options(section: Mapping | None, model, order=None) -> dict:
     if o["E_psi0"] > o["E_psi_max"]:
         raise UmvicConfigError(f"umvic.E_psi0 = {o['E_psi0']} exceeds umvic.E_psi_max = {o['E_psi_max']}")
     o["log_energy"] = bool(o["log_energy"])
+    if o["a_vs"] not in ("one", "appendix_b"):
+        raise UmvicConfigError(f"umvic.a_vs: {o['a_vs']!r}; one of ['one', 'appendix_b']")
+    if o["a_vs"] == "appendix_b" and not ALLOW_A_VS_DROP:
+        raise UmvicConfigError(A_VS_REFUSED)
+    for key in ("eps_switch", "filter_cutoff_hz"):
+        v = float(o[key])
+        if not (math.isfinite(v) and v > 0.0):
+            raise UmvicConfigError(f"umvic.{key}: {o[key]}; must be finite and > 0")
+        o[key] = v
     sp = o["spring"]
     if sp is None:
         o["spring"] = LinearSpring(model.sea.K)
@@ -449,7 +596,7 @@ class UmvicController(Controller):
         conv = conversion or self._conversion or opt["conversion"]
         self.options = opt
         self.spring = opt["spring"]
-        self.conversion = _make_conversion(conv, model, self.spring)
+        self.conversion = _make_conversion(conv, model, self.spring, opt)
         self.conversion_name = conv
         self.gains = gains if gains is not None else schedule
         self._rates_always = not hasattr(self.gains, "ramping")
@@ -470,7 +617,8 @@ class UmvicController(Controller):
         self._X = np.zeros((4, n))
         self._E = np.zeros((4, n))
         self.theta_E, self.dtheta_E, self.q_ES, self.dq_E = self._E
-        self.q_E = self.q_ES  # a_vs = 1: q_ES = q_E (a separate buffer when a_vs can drop)
+        # a_vs = 1: q_ES = q_E; the switching conversion keeps q_E itself (a_vs can drop)
+        self.q_E = self.conversion.q_E if self.conversion.state_dependent else self.q_ES
         # P = [C_E * E; K * E; C_X * X]; C_E = [K, 0, -K, -D], C_X = [K, D, -K, 0]
         self._P = np.zeros((12, n))
         self._CE = np.array([self.K0, np.zeros(n), -self.K0, -self.D])
@@ -570,7 +718,12 @@ class UmvicController(Controller):
         if q.shape != sh or dq.shape != sh or th.shape != sh or dth.shape != sh:
             self._check_state(state)
         conv = self.conversion
-        conv.evaluate(t, ref)
+        sd = conv.state_dependent
+        if sd:
+            conv.evaluate_state(t, ref, state)
+            self._Wm[0, 7] = conv.a_v1 if self.link_terms else 0.0  # a_v1 K_DJ q_E'
+        else:
+            conv.evaluate(t, ref)
         X, E, P = self._X, self._E, self._P
         X[0] = th
         X[1] = dth
@@ -594,6 +747,8 @@ class UmvicController(Controller):
         np.multiply(self._CX, X, out=P[8:12])
         R = np.matmul(self._Wm, P, out=self._R)
         tau = np.add(R[0], tau_md, out=self.tau)
+        if sd and conv.a_v0:
+            tau += conv.tau_c0  # a_v0 tau_C0 (5)
         p_ss = p_sse = p_sl = 0.0
         if self.use_pss:
             g = pin.computeGeneralizedGravity(self._pm, self._gdata, q)
@@ -601,6 +756,8 @@ class UmvicController(Controller):
             #       - q_ES'^T K_PJ q_ES
             np.subtract(g, R[2], out=self._w)
             p_ss = float(dq @ self._w) + float(dth_E @ R[1]) - float(dq_E @ P[6])
+            if sd and not conv.a_vs:  # q_ES = -q: -K q_E = -K q_ES - K q_d; q_ES' = q_E' - q_d'
+                p_ss += float(ref.dq @ P[6]) - float(dth_E @ (self.K0 * ref.q))
             p_sse = p_ss
             if self._rates_always or self.gains.ramping:  # (38); K' = 0 unless a ramp runs
                 dK = dKg.array
@@ -658,6 +815,8 @@ class UmvicController(Controller):
                  theta_E=self.theta_E, dtheta_E=self.dtheta_E, q_E=self.q_E, dq_E=self.dq_E, q_ES=self.q_ES,
                  tau_md=self.tau_md if self.spring.nonlinear else conv.tau_md_ref, tau_pss=self.pss.tau,
                  K_t=self.Kt, n_pss_clamp=self.pss.n_clamp, a_v0=0.0, a_v1=1.0, a_vs=1.0)
+        if conv.state_dependent:
+            r["tau_c0"] = conv.tau_c0
         self._fill_record(None, self.gains.gains, self.gains.rates, 0.0, 0.0, 0.0)
 
     def _fill_record(self, state, Kg, dKg, p_ss, p_sse, p_sl) -> dict:
@@ -678,6 +837,10 @@ class UmvicController(Controller):
         r["n_store_empty"] = self.n_store_empty
         r["n_pss_clamp_steps"] = self.pss.n_clamp_calls
         r["pss_clamped"] = self.pss.clamped_last
+        conv = self.conversion
+        if conv.state_dependent:
+            r["a_v0"], r["a_v1"], r["a_vs"], r["a_a1"] = conv.a_v0, conv.a_v1, conv.a_vs, conv.a_a1
+            r["n_a_v0"], r["n_a_vs0"] = conv.n_a_v0, conv.n_a_vs0
         if self.log_energy:
             if state is None:
                 V = psi = 0.0
