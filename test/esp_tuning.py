@@ -23,7 +23,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from plant import SpongPlant  # noqa: E402
 
-from umvic_ros.control import Reference, make_controller  # noqa: E402
+from umvic_ros.control import MeasuredState, Reference, make_controller  # noqa: E402
 from umvic_ros.model import ArmModel  # noqa: E402
 
 #: start pose (rad): |g_s1| <= 40 Nm over the references below
@@ -73,10 +73,70 @@ def make_reference(speed: str, q0=Q0) -> SinusoidRamp:
     return SinusoidRamp(q0, a1, a2, f, r, T)
 
 
-def run(model, ctrl, ref, seconds, plant=None, x0=None, clamp=True, dt=5e-4, substeps=2, keep=()):
+class Sensors:
+    """Noise + quantisation as a world's ``sensors`` section (config/worlds/free.yaml): std of
+    Gaussian noise and quantisation step per signal q, dq, theta, dtheta; seeded."""
+
+    def __init__(self, noise: dict, quantisation: dict, seed: int = 0):
+        self.noise, self.quant = noise, quantisation
+        self.rng = np.random.default_rng(seed)
+
+    @classmethod
+    def from_world(cls, world: str = "free", seed: int = 0) -> "Sensors":
+        import yaml
+
+        from umvic_ros.paths import config_path
+
+        with open(config_path("worlds", f"{world}.yaml")) as f:
+            s = yaml.safe_load(f)["sensors"]
+        return cls(s["noise"], s["quantisation"], seed)
+
+    def measure(self, x):
+        out = []
+        for k in ("q", "dq", "theta", "dtheta"):
+            v = getattr(x, k).copy()
+            if self.noise.get(k, 0.0) > 0.0:
+                v += self.rng.normal(scale=self.noise[k], size=v.shape)
+            if self.quant.get(k, 0.0) > 0.0:
+                v = np.round(v / self.quant[k]) * self.quant[k]
+            out.append(v)
+        return MeasuredState(*out)
+
+
+def world_start_pose(model, world: str = "free") -> np.ndarray:
+    import yaml
+
+    from umvic_ros.paths import config_path
+
+    with open(config_path("worlds", f"{world}.yaml")) as f:
+        sp = yaml.safe_load(f)["start_pose"]
+    return np.array([sp[j] for j in model.joint_names], dtype=float)
+
+
+def config_reference(model, q0, period_scale: float = 1.0):
+    """The shipped trajectory of config/umvic.yaml (homing, settle, s1/e1 sinusoids, w1 ramp),
+    started at q0; ``period_scale`` < 1 makes it faster (periods and ramp durations scaled)."""
+    import yaml
+
+    from umvic_ros.control.config import load_config
+    from umvic_ros.control.trajectory import make_trajectory
+    from umvic_ros.paths import config_path
+
+    with open(config_path("umvic.yaml")) as f:
+        data = yaml.safe_load(f)
+    p = data["umvic_controller"]["ros__parameters"]
+    tr = p["trajectory"]
+    tr["period"] = [v * period_scale for v in tr["period"]]
+    tr["ramp_duration"] = [v * period_scale for v in tr["ramp_duration"]]
+    cfg = load_config(p, model)
+    return make_trajectory(cfg, q0, 0.0)
+
+
+def run(model, ctrl, ref, seconds, plant=None, x0=None, clamp=True, dt=5e-4, substeps=2, keep=(), sensors=None):
     """Lockstep closed loop. Returns dict: err (steps x n), tau, sat counts, step times, records."""
     plant = plant or SpongPlant(model, dt=dt, substeps=substeps)
     x = x0 if x0 is not None else plant.at_rest(ref.sample(0.0).q)
+    meas = sensors.measure if sensors is not None else (lambda y: y.measured())
     N = int(round(seconds / plant.dt))
     n = model.n
     err = np.zeros((N, n))
@@ -85,21 +145,21 @@ def run(model, ctrl, ref, seconds, plant=None, x0=None, clamp=True, dt=5e-4, sub
     times = np.zeros(N)
     rec = {k: [] for k in keep}
     tmax = model.sea.tau_max
-    ctrl.reset(0.0, x.measured())
+    ctrl.reset(0.0, meas(x))
     gs1 = 0.0
     for k in range(N):
         t = k * plant.dt
         r = ref.sample(t)
         gs1 = max(gs1, abs(model.gravity(r.q)[1])) if k % 50 == 0 else gs1
         c0 = time.perf_counter()
-        out = ctrl.step(t, x.measured(), r)
+        out = ctrl.step(t, meas(x), r)
         times[k] = time.perf_counter() - c0
         tau = out.tau
         if clamp:
             sat += np.abs(tau) > tmax
             tau = np.clip(tau, -tmax, tmax)
         taus[k] = tau
-        err[k] = x.q - r.q
+        err[k] = x.q - r.q  # true link position
         for key in keep:
             v = out.record[key]
             rec[key].append(np.copy(v))
@@ -119,8 +179,14 @@ def summary(res, skip=0.0):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--speed", choices=sorted(SPEEDS), default="slow")
+    ap.add_argument("--traj", choices=("config", "test"), default="config",
+                    help="config: config/umvic.yaml's trajectory from the free world's start pose; test: SinusoidRamp")
+    ap.add_argument("--speed", choices=sorted(SPEEDS), default="slow",
+                    help="slow: as configured; fast: periods and ramp durations x --fast-scale")
+    ap.add_argument("--fast-scale", type=float, default=0.4)
     ap.add_argument("--seconds", type=float, default=20.0)
+    ap.add_argument("--skip", type=float, default=0.0, help="s excluded from the RMS (e.g. the homing move)")
+    ap.add_argument("--sensors", choices=("ideal", "free"), default="free", help="free: config/worlds/free.yaml noise")
     ap.add_argument("--substeps", type=int, default=2)
     ap.add_argument("--set", nargs="*", default=[], help="esp KEY=VALUE (per-joint scale factor for K_P/K_D/D_q)")
     args = ap.parse_args(argv)
@@ -132,7 +198,8 @@ def main(argv=None):
     for kv in args.set:
         k, v = kv.split("=")
         if k in ("K_P", "K_D", "D_q"):
-            esp[k] = (getattr(base, k) * float(v)).tolist()
+            f = [float(x) for x in v.split(",")]
+            esp[k] = (getattr(base, k) * (np.array(f) if len(f) > 1 else f[0])).tolist()
         elif v in ("true", "false"):
             esp[k] = v == "true"
         else:
@@ -141,16 +208,25 @@ def main(argv=None):
             except ValueError:
                 esp[k] = v
     ctrl = make_controller("esp", model, {"esp": esp})
-    ref = make_reference(args.speed)
-    res = run(model, ctrl, ref, args.seconds, substeps=args.substeps)
-    rms, mx = summary(res, skip=0.0)
+    if args.traj == "config":
+        q0 = world_start_pose(model)
+        ref = config_reference(model, q0, 1.0 if args.speed == "slow" else args.fast_scale)
+    else:
+        ref = make_reference(args.speed)
+    sensors = Sensors.from_world("free") if args.sensors == "free" else None
+    res = run(model, ctrl, ref, args.seconds, substeps=args.substeps, sensors=sensors)
+    rms, mx = summary(res, skip=args.skip)
     us = res["times"] * 1e6
     names = model.joint_names
-    print(f"esp {args.speed} {args.seconds:g}s  set={args.set}  max|g_s1(q_d)| = {res['gs1_max']:.1f} Nm")
+    dtau = np.sqrt(np.mean(np.diff(res["tau"], axis=0) ** 2, axis=0))
+    print(f"esp traj={args.traj} {args.speed} {args.seconds:g}s sensors={args.sensors} skip={args.skip:g}s "
+          f"set={args.set}  max|g_s1(q_d)| = {res['gs1_max']:.1f} Nm")
     print("  rms err [rad]: " + " ".join(f"{j[5:]}={v:.2e}" for j, v in zip(names, rms)))
     print("  max err [rad]: " + " ".join(f"{j[5:]}={v:.2e}" for j, v in zip(names, mx)))
-    print(f"  saturated samples: {res['sat'].tolist()} of {len(us)}; max|tau| {np.abs(res['tau']).max(axis=0).round(1).tolist()}")
-    print(f"  step time p50 {np.percentile(us, 50):.0f} us  p99 {np.percentile(us, 99):.0f} us")
+    print(f"  saturated samples: {res['sat'].tolist()} of {len(us)}; max|tau| "
+          f"{np.abs(res['tau']).max(axis=0).round(1).tolist()}")
+    print(f"  rms dtau/step [Nm]: {dtau.round(3).tolist()}")
+    print(f"  step time p50 {np.percentile(us, 50):.0f} us  p99 {np.percentile(us, 99):.0f} us (loaded machine)")
 
 
 if __name__ == "__main__":

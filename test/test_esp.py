@@ -10,13 +10,17 @@ of the held torque): measured residuals 0.86 % of V(0) at dt = 5e-4 s and 0.41 %
 import numpy as np
 import pytest
 
-from esp_tuning import Q0, SinusoidRamp, make_reference, run
+from esp_tuning import Q0, Sensors, SinusoidRamp, make_reference, run
 from plant import SpongPlant
 from umvic_ros.control import MeasuredState, Reference, make_controller
 from umvic_ros.control.esp import EspConfig
 from umvic_ros.model import ArmModel
 
 DELTA = np.array([0.02, -0.02, 0.02, -0.02, 0.03, 0.03, 0.03])
+#: explicit gains for the exact-model checks (independent of the tuned config): the tuning rule of
+#: config/controllers/esp.yaml with damping ratios 0.7
+EXACT_GAINS = {"K_P": [843.0] * 4 + [250.0] * 3, "K_D": [19.0] * 4 + [4.4] * 3,
+               "D_q": [44.0, 44.0, 22.0, 22.0, 2.0, 2.0, 0.4]}
 
 
 @pytest.fixture(scope="module")
@@ -29,7 +33,7 @@ def exact_run(arm):
     """D = 0 plant at rest 0.02-0.03 rad away from the start of a slow sinusoid; nominal gains
     from t = 0 (no ramp); no clamp (the law's own dynamics)."""
     plant = SpongPlant(arm, dt=5e-4, substeps=2, D=np.zeros(7))
-    ctrl = make_controller("esp", arm, {"esp": {"ramp_time": 0.0, "accel_damping": False}})
+    ctrl = make_controller("esp", arm, {"esp": {**EXACT_GAINS, "ramp_time": 0.0, "accel_damping": False}})
     x0 = plant.at_rest(Q0 + DELTA)
     return run(arm, ctrl, make_reference("slow"), 3.0, plant=plant, x0=x0, clamp=False,
                keep=("V", "P_diss", "P_ramp", "eta", "q_tilde"))
@@ -119,7 +123,8 @@ def test_bumpless_start_at_equilibrium_and_gain_ramp(arm):
 def test_ramped_gains_balance_includes_ramp_power(arm):
     """With the bring-up ramp, V' = -P_diss + P_ramp (1/2 eta^T K_P' eta): checked over the ramp."""
     plant = SpongPlant(arm, dt=5e-4, substeps=2, D=np.zeros(7))
-    ctrl = make_controller("esp", arm, {"esp": {"ramp_time": 0.5, "ramp_from": 0.2, "accel_damping": False}})
+    ctrl = make_controller("esp", arm, {"esp": {**EXACT_GAINS, "ramp_time": 0.5, "ramp_from": 0.2,
+                                                "accel_damping": False}})
     res = run(arm, ctrl, make_reference("slow"), 0.6, plant=plant, x0=plant.at_rest(Q0 + DELTA), clamp=False,
               keep=("V", "P_diss", "P_ramp"))
     V, P, R = res["rec"]["V"], res["rec"]["P_diss"], res["rec"]["P_ramp"]
@@ -135,14 +140,23 @@ def test_real_plant_slow_sinusoid_with_torque_limits(arm):
     res = run(arm, make_controller("esp", arm, {}), make_reference("slow"), 2.0)
     assert res["sat"].sum() == 0
     rms = np.sqrt(np.mean(res["err"] ** 2, axis=0))
-    assert rms.max() < 2e-5  # measured: see config/controllers/esp.yaml
+    assert rms.max() < 2e-5  # measured max |err| 7.9e-6 rad (ideal sensors)
 
 
 def test_filtered_derivative_option_tracks(arm):
     ctrl = make_controller("esp", arm, {"esp": {"accel_source": "filtered"}})
     res = run(arm, ctrl, make_reference("slow"), 2.0, keep=("ddq_hat",))
     assert res["sat"].sum() == 0
-    assert np.abs(res["err"]).max() < 1e-3
+    assert np.abs(res["err"]).max() < 2e-5  # measured 6.4e-6 (model-based: 7.9e-6)
+
+
+def test_real_plant_with_world_sensor_noise_stays_bounded(arm):
+    """Encoder quantisation and velocity noise of config/worlds/free.yaml (seeded): no
+    saturation, errors at the quantisation level (3.8e-4 rad step), torque chatter bounded."""
+    res = run(arm, make_controller("esp", arm, {}), make_reference("slow"), 2.0, sensors=Sensors.from_world("free"))
+    assert res["sat"].sum() == 0
+    assert np.abs(res["err"]).max() < 6e-4  # measured 2.1e-4
+    assert np.sqrt(np.mean(np.diff(res["tau"], axis=0) ** 2, axis=0)).max() < 0.5  # Nm per step; measured 0.16
 
 
 @pytest.mark.parametrize(
@@ -167,9 +181,11 @@ def test_bad_parameters_are_refused_naming_the_key(arm, esp, message):
 def test_joint_order_of_the_mapping_and_gains_ramp_time_fallback(arm):
     joints = list(reversed(arm.joint_names))
     K_P = [float(i + 1) for i in range(7)]  # in reversed order
-    cfg = EspConfig(arm, {"joints": joints, "esp": {"K_P": K_P}, "gains": {"ramp_time": 0.7}})
+    cfg = EspConfig(arm, {"joints": joints, "esp": {"K_P": K_P}, "gains": {"ramp_time": 0.7, "initial_scale": 0.3}})
     np.testing.assert_array_equal(cfg.K_P, K_P[::-1])
-    assert cfg.ramp_time == 0.7
+    assert cfg.ramp_time == 0.7 and cfg.ramp_from == 0.3
+    cfg = EspConfig(arm, {"esp": {"ramp_time": 1.5}, "gains": {"ramp_time": 0.7}})
+    assert cfg.ramp_time == 1.5
     with pytest.raises(ValueError, match="joints"):
         EspConfig(arm, {"joints": joints[:-1]})
 

@@ -43,7 +43,8 @@ bumpless. ``ramp_time: 0`` applies nominal gains at once.
 
 Parameters: the ``esp`` section of the controller mapping (keys below; per-joint arrays in the
 mapping's ``joints`` order, model order if absent), each key defaulting to the frozen, tuned
-values of ``config/controllers/esp.yaml``. ``ramp_time`` falls back to ``gains.ramp_time``.
+values of ``config/controllers/esp.yaml``. ``ramp_time`` and ``ramp_from`` fall back to
+``gains.ramp_time`` and ``gains.initial_scale`` when the mapping has them.
 Unknown keys, wrong lengths, non-finite or out-of-range values raise ``ValueError`` naming
 ``esp.<key>`` (and the joint). ESP has no gains the contact trigger may change
 (``set_gain_targets`` raises ``KeyError``).
@@ -116,8 +117,11 @@ class EspConfig:
             arr = _per_joint(key, src, src_order, names)
             setattr(self, key, arr)
         opt = {k: d["esp"].get(k) for k in _OPTIONS}
-        if "ramp_time" not in section and isinstance(params.get("gains"), Mapping) and "ramp_time" in params["gains"]:
-            opt["ramp_time"] = params["gains"]["ramp_time"]
+        gains = params.get("gains")
+        if isinstance(gains, Mapping):  # bring-up defaults shared with the other controllers
+            for key, gkey in (("ramp_time", "ramp_time"), ("ramp_from", "initial_scale")):
+                if key not in section and gkey in gains:
+                    opt[key] = gains[gkey]
         opt.update({k: v for k, v in section.items() if k in _OPTIONS})
         self.ramp_time = _number("ramp_time", opt["ramp_time"], lo=0.0)
         self.ramp_from = _number("ramp_from", opt["ramp_from"], lo=0.0, hi=1.0)
