@@ -240,3 +240,26 @@ def test_export_cli_module(tmp_path):
 def test_sim_does_not_import_rclpy():
     code = "import sys, umvic_ros.sim, umvic_ros.sim.export, umvic_ros.sim.probe; assert 'rclpy' not in sys.modules"
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_link_mass_scale_and_s1_assist_spring(arm):
+    q = np.array([0.2, 0.5, -0.3, 1.0, 0.4, 0.6, -0.2])
+    s = SeaArmSim("free", model=arm, perturbation={"link_mass": 1.1})
+    s.reset(q)
+    np.testing.assert_allclose(s.d.qfrc_bias[s.ix.v_adr], 1.1 * arm.gravity(q), rtol=1e-12, atol=1e-12)
+    a = SeaArmSim("free", model=arm, overrides={"plant": {"s1_assist": {"stiffness": 40.0, "q_ref": 1.2}}})
+    a.reset(q)
+    assist = np.zeros(7)
+    assist[1] = -40.0 * (q[1] - 1.2)  # the spring pushes s1 towards q_ref
+    d = a.d
+    np.testing.assert_allclose(d.qfrc_passive[a.ix.v_adr] - a.truth()["tau_s"], assist, atol=1e-9)
+    # reset() balances gravity with spring + assist: the arm is at rest
+    np.testing.assert_allclose(d.qfrc_passive[a.ix.v_adr], arm.gravity(q), atol=1e-9)
+
+
+def test_bench_runs_and_reports(capsys):
+    from umvic_ros.sim.bench import main as bench_main
+
+    assert bench_main(["--seconds", "0.05", "--case", "free", "--case", "bar_contact"]) == 0
+    out = capsys.readouterr().out
+    assert "bar_contact" in out and "x realtime" in out

@@ -72,6 +72,7 @@ class SeaArmSim:
         self.n = self.model.n
         self.joint_names = tuple(self.model.joint_names)
         self.tau_max = self.params.tau_max.copy()
+        self._neg_tau_max = -self.tau_max
         self._cubic = self.params.nonlinear_spring
         self._arm_body = np.zeros(self.m.nbody, bool)
         self._arm_body[self.ix.arm_body_ids] = True
@@ -91,6 +92,22 @@ class SeaArmSim:
             bt = self.world.resolved["button"]
             self._latch_at = bt["travel"] - float(wd["button"]["latch_tolerance"])
         self._wrist_body = mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_BODY, "left_wrist")
+        self._ctrl_in_order = bool(np.array_equal(self.ix.act_id, np.arange(self.n)))
+        ix = self.ix
+
+        def contiguous(a, b):
+            return bool(np.array_equal(a, b) and np.array_equal(a, np.arange(a[0], a[0] + self.n)))
+
+        # links come first in qpos/qvel and rotors next (hinges: qpos address == dof address)
+        if contiguous(ix.q_adr, ix.v_adr) and contiguous(ix.th_adr, ix.vth_adr):
+            self._slices = (slice(int(ix.q_adr[0]), int(ix.q_adr[0]) + self.n),
+                            slice(int(ix.th_adr[0]), int(ix.th_adr[0]) + self.n))
+        else:  # pragma: no cover - a different model layout
+            self._slices = (ix.q_adr, ix.th_adr)
+        self._bar = None
+        if "bar" in self.world.resolved:
+            b = self.world.resolved["bar"]
+            self._bar = (tuple(map(float, b["center"])), tuple(map(float, b["normal"])), float(b["radius"]))
         self._mocap = None
         if "person" in self.world.resolved:
             self._mocap = int(self.m.body_mocapid[mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_BODY, "person_hand")])
@@ -142,6 +159,8 @@ class SeaArmSim:
         self._events = {"contact": False}
         for obj in sorted(set(self._obj_of_geom.values())):
             self._events[f"contact_{obj}"] = False
+        self._contact_keys = [k for k in self._events if k.startswith("contact_")]
+        self._in_contact = True  # forces the first _update_events to clear the flags
         if "bar" in self.world.resolved:
             self._events["bar_passed"] = False
         if self._button_qadr is not None:
@@ -157,17 +176,22 @@ class SeaArmSim:
         Non-finite or wrongly sized commands raise ValueError (nothing is applied).
         ``clamp_count[i]`` counts the steps in which joint i's command was clamped.
         """
-        tau = np.asarray(tau_m, dtype=float).reshape(-1)
+        tau = np.asarray(tau_m, dtype=float)
         if tau.shape != (self.n,):
-            raise ValueError(f"step: tau_m must have {self.n} values, got {tau.shape}")
-        if not np.all(np.isfinite(tau)):
+            tau = tau.reshape(-1)
+            if tau.shape != (self.n,):
+                raise ValueError(f"step: tau_m must have {self.n} values, got {tau.shape}")
+        if not np.isfinite(tau).all():
             bad = [self.joint_names[i] for i in np.flatnonzero(~np.isfinite(tau))]
             raise ValueError(f"step: non-finite motor torque for {bad}: {tau.tolist()}")
-        over = np.abs(tau) > self.tau_max
-        self.clamp_count += over
+        applied = np.minimum(np.maximum(tau, self._neg_tau_max), self.tau_max)
+        self.clamp_count += applied != tau
         self.tau_requested = tau.copy()
-        self.tau_applied = np.clip(tau, -self.tau_max, self.tau_max)
-        self.d.ctrl[self.ix.act_id] = self.tau_applied
+        self.tau_applied = applied
+        if self._ctrl_in_order:
+            self.d.ctrl[: self.n] = applied
+        else:
+            self.d.ctrl[self.ix.act_id] = applied
         if self._mocap is not None:
             # mocap target at the middle of the period (piecewise constant at control rate)
             self.d.mocap_pos[self._mocap] = person_position(self.world, self.d.time + 0.5 * self.control_dt)
@@ -177,45 +201,57 @@ class SeaArmSim:
 
     # ----------------------------------------------------------------- events
     def _contacts(self):
-        """(object name, arm body id, force on the arm in world axes (3,), world position) per contact."""
+        """(object name, arm body id, force on the arm in world axes (3,), world position) per contact.
+
+        Contact filtering (builder) makes every contact arm <-> world object.
+        mj_contactForce gives the force geom1 exerts on geom2 in the contact frame (rows:
+        normal from geom1 to geom2, two tangents); the force on the arm is + that if the arm
+        is geom2, - that if it is geom1.
+        """
         m, d = self.m, self.d
         out = []
+        con = d.contact  # struct-of-arrays view of the ncon active contacts
+        geom, frame, pos = con.geom, con.frame, con.pos
         for i in range(d.ncon):
-            c = d.contact[i]
-            g1, g2 = int(c.geom[0]), int(c.geom[1])
+            g1, g2 = geom[i]
             b1, b2 = m.geom_bodyid[g1], m.geom_bodyid[g2]
-            if self._arm_body[b1] and not self._arm_body[b2]:
-                arm_b, obj_g, sign = b1, g2, -1.0  # contact force acts from geom1 on geom2? see below
-            elif self._arm_body[b2] and not self._arm_body[b1]:
-                arm_b, obj_g, sign = b2, g1, 1.0
+            if self._arm_body[b2] and not self._arm_body[b1]:
+                arm_b, obj_g, sign = int(b2), int(g1), 1.0
+            elif self._arm_body[b1] and not self._arm_body[b2]:
+                arm_b, obj_g, sign = int(b1), int(g2), -1.0
             else:
                 continue
             mujoco.mj_contactForce(m, d, i, self._cforce)
-            # mj_contactForce: force in the contact frame, the force geom1 exerts on geom2...
-            # (frame rows: normal pointing from geom1 to geom2); as a world vector:
-            f = c.frame.reshape(3, 3).T @ self._cforce[:3]
-            out.append((self._obj_of_geom.get(obj_g, "world"), int(arm_b), sign * f, c.pos.copy()))
+            f = frame[i].reshape(3, 3).T @ self._cforce[:3]
+            out.append((self._obj_of_geom.get(obj_g, "world"), arm_b, sign * f, pos[i].copy()))
         return out
 
     def _update_events(self) -> None:
-        ev = self._events
-        cons = self._contacts() if self.d.ncon else []
-        ev["contact"] = bool(cons)
-        for k in ev:
-            if k.startswith("contact_"):
+        ev, d = self._events, self.d
+        if d.ncon:
+            for k in self._contact_keys:
                 ev[k] = False
-        if cons:
             ftot = np.zeros(3)
-            for obj, _, f, _ in cons:
-                ev[f"contact_{obj}"] = True
+            for obj, _, f, _ in self._contacts():
+                ev["contact_" + obj] = True
                 ftot += f
-            self.peak_contact_force = max(self.peak_contact_force, float(np.linalg.norm(ftot)))
+            ev["contact"] = True
+            self._in_contact = True
+            fn = float(np.sqrt(ftot @ ftot))
+            if fn > self.peak_contact_force:
+                self.peak_contact_force = fn
             if self.first_contact_time is None:
-                self.first_contact_time = self.time
-        if "bar_passed" in ev and not ev["bar_passed"]:
-            ev["bar_passed"] = self.world.bar_passed(self.d.xpos[self._wrist_body])
-        if "button_pressed" in ev and not ev["button_pressed"]:
-            ev["button_pressed"] = bool(self.d.qpos[self._button_qadr] >= self._latch_at)
+                self.first_contact_time = float(d.time)
+        elif self._in_contact:
+            for k in self._contact_keys:
+                ev[k] = False
+            ev["contact"] = False
+            self._in_contact = False
+        if self._bar is not None and not ev["bar_passed"]:
+            x, (c, nrm, r) = d.xpos[self._wrist_body], self._bar
+            ev["bar_passed"] = bool((x[0] - c[0]) * nrm[0] + (x[1] - c[1]) * nrm[1] + (x[2] - c[2]) * nrm[2] > r)
+        if self._button_qadr is not None and not ev["button_pressed"]:
+            ev["button_pressed"] = bool(d.qpos[self._button_qadr] >= self._latch_at)
 
     def events(self) -> dict:
         """World events from MuJoCo state only (a copy). ``bar_passed`` (left_wrist origin
@@ -247,12 +283,13 @@ class SeaArmSim:
 
     def sensors(self) -> Sensors:
         """Measured signals (noise + quantisation of the world's ``sensors`` section)."""
-        d, ix, n = self.d, self.ix, self.n
+        d, n = self.d, self.n
         x = np.empty(5 * n)
-        x[:n] = d.qpos[ix.q_adr]
-        x[n:2 * n] = d.qvel[ix.v_adr]
-        x[2 * n:3 * n] = d.qpos[ix.th_adr]
-        x[3 * n:4 * n] = d.qvel[ix.vth_adr]
+        q_sl, th_sl = self._slices
+        x[:n] = d.qpos[q_sl]
+        x[n:2 * n] = d.qvel[q_sl]
+        x[2 * n:3 * n] = d.qpos[th_sl]
+        x[3 * n:4 * n] = d.qvel[th_sl]
         x[4 * n:] = self._deflection_torque(x[:n], x[2 * n:3 * n])
         x = self.sensor_model.state(x)
         qm, tau_s = x[:n], x[4 * n:]

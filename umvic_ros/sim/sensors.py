@@ -73,22 +73,28 @@ class SensorModel:
 
         sk, ss = _SIGNALS[:5], [n] * 5
         wk, ws = _SIGNALS[5:], [3, 3]
-        self._s_std, self._s_q = vec(cfg["noise"], sk, ss), vec(cfg["quantisation"], sk, ss)
-        self._w_std, self._w_q = vec(cfg["noise"], wk, ws), vec(cfg["quantisation"], wk, ws)
+        self._state = self._prepare(vec(cfg["noise"], sk, ss), vec(cfg["quantisation"], sk, ss))
+        self._wrench = self._prepare(vec(cfg["noise"], wk, ws), vec(cfg["quantisation"], wk, ws))
 
-    def _apply(self, x, std, qz):
-        if std.any():
+    @staticmethod
+    def _prepare(std, qz):
+        mask = qz > 0
+        return (std if std.any() else None, (mask, qz[mask]) if mask.any() else None)
+
+    def _apply(self, x, prep):
+        std, quant = prep
+        if std is not None:
             x = x + self.rng.standard_normal(x.shape[0]) * std
-        if qz.any():
-            mask = qz > 0
-            x[mask] = np.round(x[mask] / qz[mask]) * qz[mask]
+        if quant is not None:
+            mask, step = quant
+            x[mask] = np.round(x[mask] / step) * step
         return x
 
     def state(self, x: np.ndarray) -> np.ndarray:
-        return self._apply(x, self._s_std, self._s_q)
+        return self._apply(x, self._state)
 
     def wrench(self, w: np.ndarray) -> np.ndarray:
-        return self._apply(w, self._w_std, self._w_q)
+        return self._apply(w, self._wrench)
 
 
 class WrenchSolver:
