@@ -19,10 +19,10 @@ umvic_controller:
       K_DM: [10.0, 10.0, 10.0, 10.0, 2.0, 2.0, 2.0]
       # Link position gain K_PJ: inside the paper's sufficient band (29), 4 K K_PM > (K_PJ - K)^2,
       # i.e. 22 < K_PJ < 1664 (K = 843, K_PM = 200) and 50 < K_PJ < 450 (K = 250, K_PM = 40).
-      # Chosen on the simulator (world free, slow trajectory below): RMS error 1.1-1.4 mrad per
-      # joint, against 1.3-1.8 with 300/80 and 2.3-3.5 with 500/120 (the PSS must cancel the
-      # K_PJ terms' power, and its noise-driven torque grows with them).
-      K_PJ: [150.0, 150.0, 150.0, 150.0, 60.0, 60.0, 60.0]
+      # Measured on the simulator (world free, the slow trajectory below, umvic): RMS error
+      # 1.3-1.8 mrad per joint; 150/60 gave 1.1-1.4 mrad, 500/120 gave 2.3-3.5 (the PSS must
+      # cancel the K_PJ terms' power, and its noise-driven torque grows with them).
+      K_PJ: [300.0, 300.0, 300.0, 300.0, 80.0, 80.0, 80.0]
       # Link damping gain K_DJ (a_v1 K_DJ q_E'; its power is cancelled by the PSS, eq. 17).
       K_DJ: [5.0, 5.0, 5.0, 5.0, 1.0, 1.0, 1.0]
       ramp_time: 2.0          # s, every gain increase ramps (quintic smoothstep) over this time

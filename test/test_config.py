@@ -120,7 +120,7 @@ def test_runtime_update_applies_or_refuses(model):
     cfg = load_config_file(config_path("umvic.yaml"), model)
     new = cfg.updated({"gains.K_PJ": [350.0, 350.0, 350.0, 350.0, 90.0, 90.0, 90.0]})
     assert new.gains.K_PJ.tolist() == [350.0] * 4 + [90.0] * 3
-    assert cfg.gains.K_PJ[0] == 150.0  # the old one is unchanged
+    assert cfg.gains.K_PJ[0] == 300.0  # the old one is unchanged
     with pytest.raises(ConfigError, match=r"gains\.K_PJ of left_w2: nan"):
         cfg.updated({"gains.K_PJ": [350.0] * 6 + [float("nan")]})
     with pytest.raises(ConfigError, match="unstable"):
