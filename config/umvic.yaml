@@ -19,9 +19,9 @@ umvic_controller:
       K_DM: [10.0, 10.0, 10.0, 10.0, 2.0, 2.0, 2.0]
       # Link position gain K_PJ: inside the paper's sufficient band (29), 4 K K_PM > (K_PJ - K)^2,
       # i.e. 22 < K_PJ < 1664 (K = 843, K_PM = 200) and 50 < K_PJ < 450 (K = 250, K_PM = 40).
-      # Measured on the simulator (world free, the slow trajectory below, umvic): RMS error
-      # 1.3-1.8 mrad per joint; 150/60 gave 1.1-1.4 mrad, 500/120 gave 2.3-3.5 (the PSS must
-      # cancel the K_PJ terms' power, and its noise-driven torque grows with them).
+      # Measured on the simulator (world free, the slow trajectory below, umvic, 10 s of tracking):
+      # RMS error 1.6-2.0 mrad per joint; 150/60: 1.5-2.1 (no clear difference); 500/120 was
+      # worse, 2.3-3.5 (the PSS must cancel the K_PJ terms' power; its noise-driven torque grows).
       K_PJ: [300.0, 300.0, 300.0, 300.0, 80.0, 80.0, 80.0]
       # Link damping gain K_DJ (a_v1 K_DJ q_E'; its power is cancelled by the PSS, eq. 17).
       K_DJ: [5.0, 5.0, 5.0, 5.0, 1.0, 1.0, 1.0]
