@@ -159,3 +159,17 @@ def test_registration_mechanism(model, params):
     finally:
         C._SECTIONS.clear()
         C._SECTIONS.update(saved)
+
+
+def test_every_registered_parameter_is_described(model):
+    ds = parameter_descriptors(model)
+    assert len(ds) > 40
+    missing = [d.name for d in ds if len(d.description) < 10]
+    assert not missing, missing
+    assert len({d.name for d in ds}) == len(ds)  # no key declared twice
+
+
+def test_section_given_as_a_scalar_is_refused(model, params):
+    params["gains"] = 5.0
+    with pytest.raises(ConfigError, match=r"gains: is a section"):
+        load_config(params, model)
