@@ -84,12 +84,13 @@ def test_umvic_tracks_slow_sinusoid_bounded(model):
     assert last["n_pss_clamp_steps"] > 0  # the bound is active: the ledger below is not vacuous
 
 
-@pytest.mark.parametrize("E_psi0", [0.0, 5.0])
-def test_store_ledger_non_increasing(model, E_psi0):
+@pytest.mark.parametrize("E_psi0, distribution", [(0.0, "sign_l1"), (5.0, "sign_l1"), (0.0, "min_norm_reg")])
+def test_store_ledger_non_increasing(model, E_psi0, distribution):
     """tau_e = 0: V + E_psi - E_deficit never rises by more than 1e-9 J per step (measured 2e-20 J:
     the trapezoid store rule of umvic.py), through a bring-up gain ramp (eq. 38) and the motion.
     With a 5 J initial store it never empties: V + E_psi itself is non-increasing."""
-    err, rec, n_sat, last = run(model, "umvic", period=8.0, T_end=5.0, initial_scale=0.5, E_psi0=E_psi0)
+    err, rec, n_sat, last = run(model, "umvic", period=8.0, T_end=5.0, initial_scale=0.5, E_psi0=E_psi0,
+                                pss_distribution=distribution)
     ledger = rec["V"] + rec["E_psi"] - rec["E_deficit"]
     rise = np.diff(ledger)
     assert rise.max() < 1e-9, (rise.max(), int(rise.argmax()))

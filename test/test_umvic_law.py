@@ -303,3 +303,40 @@ def test_bad_input_is_refused_with_names(model):
         make_controller("umvic", model, params(pss_distribution="fancy"))
     with pytest.raises(ValueError, match="umvic.p_d of left_w0"):
         make_controller("umvic", model, params(p_d=[1, 1, 1, 1, -1, 1, 1]))
+
+
+def test_pss_min_norm_reg_partial_and_lipschitz():
+    """min_norm_reg delivers p |x|^2 / (|x|^2 + reg^2) and is continuous through th_e' = 0."""
+    reg = 0.1
+    d = PssDistribution("min_norm_reg", [math.inf] * 7, reg=reg)
+    rng = np.random.default_rng(9)
+    for _ in range(100):
+        x = rng.normal(0, 0.1, 7)
+        p = float(rng.normal(0, 5))
+        s2 = float(x @ x)
+        assert d(x, p) == pytest.approx(p * s2 / (s2 + reg * reg), rel=1e-12)
+    # |tau| <= |p| |x| / reg^2 -> 0 as x -> 0 (the exact forms blow up instead)
+    x = np.full(7, 1e-6)
+    d(x, 5.0)
+    assert np.abs(d.tau).max() <= 5.0 * np.linalg.norm(x) / reg**2 * (1 + 1e-12)
+    exact = PssDistribution("min_norm", [math.inf] * 7)
+    exact(x, 5.0)
+    assert np.abs(exact.tau).max() > 1e5
+
+
+def test_full_config_goes_through_the_loader(model):
+    """With ``joints`` the parameters are the node's file: validated by control.config.load_config,
+    per-joint arrays reordered from ``joints`` order, gains from the ``gains`` section."""
+    joints = list(model.joint_names)[::-1]
+    p = {"joints": joints, "controller": "umvic",
+         "gains": {"K_PM": K_PM[::-1].tolist(), "K_DM": K_DM[::-1].tolist(), "K_PJ": K_PJ[::-1].tolist(),
+                   "K_DJ": K_DJ[::-1].tolist()},
+         "umvic": {"p_d": [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0], "pss_distribution": "min_norm"},
+         "trigger": {"enabled": False, "K_PJ_contact": [1.0, 1.0]}}
+    c = make_controller("umvic", model, p)
+    np.testing.assert_array_equal(c.pss.p_d, [7.0, 6.0, 5.0, 4.0, 3.0, 2.0, 1.0])
+    np.testing.assert_array_equal(c.gains.targets.K_PM, K_PM)
+    assert c.pss.kind == "min_norm"
+    p["umvic"]["conversion"] = "nonsense"
+    with pytest.raises(ValueError, match="umvic.conversion"):
+        make_controller("umvic", model, p)

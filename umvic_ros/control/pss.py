@@ -11,6 +11,14 @@ satisfying th_e'^T tau_PSS = p exactly while unbounded (``p_d = inf``):
               sign(th_e') p / |th_e'|_1). It minimises max_i |tau_i| / p_d_i, so under the bound
               |tau_i| <= p_d_i it delivers up to p_d^T |th_e'|, more than either form above.
 
+A fourth, not from the paper or the note: ``min_norm_reg`` tau = th_e' p / (|th_e'|^2 + reg^2),
+the minimum-norm form made Lipschitz in th_e' (``reg`` rad/s, default 0.1). It delivers only the
+fraction |th_e'|^2 / (|th_e'|^2 + reg^2) of p (the rest goes to the E_psi store like any
+shortfall). Reason (measured, test/ closed loop of umvic.py's note): the three exact forms are
+discontinuous where th_e' crosses zero, so under the bound they become bang-bang and the loop
+amplifies rounding; with reg = 0.1 rad/s the slow-sinusoid RMS error of s1/e1 fell from
+1.0/0.6 mrad (sign_l1) to 0.65/0.35 mrad and the hold joints from ~1.7 to <= 0.16 mrad.
+
 Saturation prevention (section V.D): every |tau_PSS_i| <= p_d_i. ``paper`` and ``min_norm`` are
 clipped per joint; ``sign_l1`` is scaled as a whole (|s| <= 1), which keeps it optimal. The power
 actually delivered, p_sl = th_e'^T tau_PSS, is returned; the shortfall p - p_sl is the caller's
@@ -31,7 +39,10 @@ import math
 
 import numpy as np
 
-DISTRIBUTIONS = ("paper", "min_norm", "sign_l1")
+DISTRIBUTIONS = ("paper", "min_norm", "sign_l1", "min_norm_reg")
+
+#: default regularisation of ``min_norm_reg`` (rad/s)
+PSS_REG = 0.1
 
 #: default numerical zero of a motor velocity error (rad/s), see module doc
 EPS_DTHETA = 1e-9
@@ -44,7 +55,7 @@ class PssDistribution:
     and returns p_sl = dtheta_e . tau. ``dtheta_e`` is th_e' = th' - th_d' (the paper's sign).
     """
 
-    def __init__(self, kind: str, p_d, eps_dtheta: float = EPS_DTHETA) -> None:
+    def __init__(self, kind: str, p_d, eps_dtheta: float = EPS_DTHETA, reg: float = PSS_REG) -> None:
         if kind not in DISTRIBUTIONS:
             raise ValueError(f"pss_distribution must be one of {DISTRIBUTIONS}, got {kind!r}")
         p_d = np.array(p_d, dtype=float).reshape(-1)
@@ -61,6 +72,9 @@ class PssDistribution:
         self._neg_p_d = -p_d
         self._w = p_d if (kind == "sign_l1" and self.bounded) else np.ones(self.n)
         self.eps = float(eps_dtheta)
+        if not (math.isfinite(reg) and reg >= 0.0):
+            raise ValueError(f"pss_reg must be finite and >= 0, got {reg}")
+        self.reg2 = float(reg) ** 2 if kind == "min_norm_reg" else 0.0
         self.tau = np.zeros(self.n)
         self._a = np.zeros(self.n)
         self._m = np.zeros(self.n, dtype=bool)
@@ -68,7 +82,8 @@ class PssDistribution:
         self.clamped_last = False
         self.n_clamp = np.zeros(self.n, dtype=np.int64)  # per joint, since reset
         self.n_clamp_calls = 0  # calls with any clamp, since reset
-        self._call = {"paper": self._paper, "min_norm": self._min_norm, "sign_l1": self._sign_l1}[kind]
+        self._call = {"paper": self._paper, "min_norm": self._min_norm, "sign_l1": self._sign_l1,
+                      "min_norm_reg": self._min_norm}[kind]
 
     def reset(self) -> None:
         self.n_clamp[:] = 0
@@ -120,7 +135,7 @@ class PssDistribution:
         s2 = float(dtheta_e @ dtheta_e)
         if s2 <= self.eps * self.eps * self.n or p == 0.0:
             return self._zero()
-        np.multiply(dtheta_e, p / s2, out=self.tau)
+        np.multiply(dtheta_e, p / (s2 + self.reg2), out=self.tau)
         return self._clip_count(dtheta_e)
 
     def _sign_l1(self, dtheta_e, p) -> float:

@@ -78,7 +78,7 @@ import numpy as np
 import pinocchio as pin
 
 from umvic_ros.control.interface import ControlOutput, Controller, MeasuredState, Reference, register
-from umvic_ros.control.pss import DISTRIBUTIONS, EPS_DTHETA, PssDistribution
+from umvic_ros.control.pss import DISTRIBUTIONS, EPS_DTHETA, PSS_REG, PssDistribution
 
 #: Why a_vs of eq. (6) / Appendix B is refused (measured by test/test_umvic_switching.py).
 A_VS_REFUSED = (
@@ -437,6 +437,7 @@ _DEFAULTS = {
     "E_psi0": 0.0,
     "E_psi_max": math.inf,
     "eps_dtheta": EPS_DTHETA,
+    "pss_reg": PSS_REG,  # rad/s, min_norm_reg only
     "log_energy": True,
     "spring": None,  # None | {"type": "cubic", "K3": [...]} (Nm/rad^3, `joints` order)
     # switching / linear_c0 only (SwitchingConversion)
@@ -483,7 +484,7 @@ def parse_umvic_options(section: Mapping | None, model, order=None) -> dict:
     for i, v in enumerate(o["p_d"]):
         if not (v > 0.0):  # inf allowed (unbounded PSS, for tests)
             raise UmvicConfigError(f"umvic.p_d of {model.joint_names[i]}: {v}; must be > 0")
-    for key in ("E_psi0", "E_psi_max", "eps_dtheta"):
+    for key in ("E_psi0", "E_psi_max", "eps_dtheta", "pss_reg"):
         v = float(o[key])
         if math.isnan(v) or v < 0.0 or (key != "E_psi_max" and not math.isfinite(v)):
             raise UmvicConfigError(f"umvic.{key}: {o[key]}; must be finite and >= 0")
@@ -601,7 +602,7 @@ class UmvicController(Controller):
         self.gains = gains if gains is not None else schedule
         self._rates_always = not hasattr(self.gains, "ramping")
         self._validate_gains()
-        self.pss = PssDistribution(opt["pss_distribution"], opt["p_d"], opt["eps_dtheta"])
+        self.pss = PssDistribution(opt["pss_distribution"], opt["p_d"], opt["eps_dtheta"], opt["pss_reg"])
         self.log_energy = opt["log_energy"]
         self.E_psi0 = opt["E_psi0"]
         self.E_psi_max = opt["E_psi_max"]
@@ -904,12 +905,14 @@ def _register_section() -> None:
                   "a_vs = 1) | full_model (the umvic_full_model controller) | switching | linear_c0",
                   choices=CONVERSIONS),
             Param("pss_distribution", "str", "sign_l1", "how p_sse is spread over the joints: paper (16) | "
-                  "min_norm | sign_l1 (max-norm optimal, weighted by p_d)", choices=DISTRIBUTIONS),
+                  "min_norm | sign_l1 (max-norm optimal, weighted by p_d) | min_norm_reg (Lipschitz, partial)", choices=DISTRIBUTIONS),
             Param("p_d", "per_joint", [], "bound on |tau_PSS_i| (empty: 0.2 tau_max)", "Nm", lo=0.0, lo_open=True,
                   allow_empty=True),
             Param("E_psi0", "float", 0.0, "initial virtual energy store E_psi (restored at reset)", "J", lo=0.0),
             Param("E_psi_max", "float", math.inf, "upper bound of E_psi (power beyond it is dropped)", "J", lo=0.0),
             Param("eps_dtheta", "float", EPS_DTHETA, "numerical zero of |th_e'_i| for the PSS", "rad/s", lo=0.0),
+            Param("pss_reg", "float", PSS_REG, "regularisation of min_norm_reg: th_e' p / (|th_e'|^2 + reg^2)",
+                  "rad/s", lo=0.0),
             Param("log_energy", "bool", True, "evaluate V (eq. 13, with M(q)) and psi for the record"),
             Param("spring.type", "str", "cubic", "nonlinear spring model (omit the spring section for the "
                   "SEA file's linear K)", choices=("cubic",)),
