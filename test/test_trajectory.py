@@ -1,5 +1,6 @@
 """control/trajectory.py: C4 references from the measured pose, limits, gravity budget."""
 
+import copy
 from pathlib import Path
 
 import numpy as np
@@ -153,22 +154,40 @@ def test_refused_references(cfg, model):
     assert tc.gravity_budget == 40.0
 
 
+def _trajectory_sections(node, where=""):
+    """Every mapping found under a key ``trajectory`` anywhere in a YAML document."""
+    if isinstance(node, dict):
+        for k, v in node.items():
+            if k == "trajectory" and isinstance(v, dict):
+                yield where + "trajectory", v
+            else:
+                yield from _trajectory_sections(v, f"{where}{k}.")
+    elif isinstance(node, list):
+        for i, v in enumerate(node):
+            yield from _trajectory_sections(v, f"{where}{i}.")
+
+
 def _shipped_parameter_sets():
+    """(file:key, controller parameters) for every trajectory shipped in config/: the section
+    applied over config/umvic.yaml's parameters (experiment files may override only some keys)."""
+    base = yaml.safe_load(config_path("umvic.yaml").read_text())["umvic_controller"]["ros__parameters"]
     out = []
     for p in sorted(Path(config_path()).rglob("*.yaml")):
-        data = yaml.safe_load(p.read_text())
-        if not isinstance(data, dict):
-            continue
-        params = data.get("umvic_controller", {}).get("ros__parameters") if "umvic_controller" in data else None
-        if params and "trajectory" in params:
-            out.append((p.name, params))
+        for where, sec in _trajectory_sections(yaml.safe_load(p.read_text())):
+            params = copy.deepcopy(base)
+            params["trajectory"] = {**base["trajectory"], **sec}
+            out.append((f"{p.relative_to(config_path())}:{where}", params))
     return out
 
 
 @pytest.mark.parametrize("name,params", _shipped_parameter_sets(), ids=lambda x: x if isinstance(x, str) else "")
 def test_every_shipped_trajectory_keeps_gravity_budget(name, params, model):
     c = load_config(params, model)
-    for q0 in (START, c.trajectory.home if c.trajectory.home is not None else START):
+    starts = [START] + [np.array([w["start_pose"][j] for j in model.joint_names])
+                        for w in (yaml.safe_load(p.read_text()) for p in sorted(config_path("worlds").glob("*.yaml")))
+                        if isinstance(w, dict) and "start_pose" in w]
+    assert len(starts) > 1
+    for q0 in starts + ([c.trajectory.home] if c.trajectory.home is not None else []):
         traj = make_trajectory(c, q0, 0.0, check=False)
         rep = check_gravity_budget(traj, model, 40.0, "left_s1")
         assert rep.max_abs_after_homing <= 40.0, (name, rep)
@@ -176,7 +195,7 @@ def test_every_shipped_trajectory_keeps_gravity_budget(name, params, model):
 
 
 def test_shipped_sets_found():
-    assert any(n == "umvic.yaml" for n, _ in _shipped_parameter_sets())
+    assert any(n.startswith("umvic.yaml:") for n, _ in _shipped_parameter_sets())
 
 
 def test_homing_path_from_the_measured_pose_is_checked(cfg, model):
