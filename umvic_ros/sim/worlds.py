@@ -121,6 +121,9 @@ def _merge(base: Any, over: Any, path: str) -> Any:
         out = dict(base)
         for k, v in over.items():
             if k not in base:
+                if k in _SECTION_KEYS.get(path.rstrip("."), ()):  # optional key of a section
+                    out[k] = copy.deepcopy(v)
+                    continue
                 raise WorldError(f"world: unknown key {path + k!r}")
             free_form = base[k] is None or (isinstance(base[k], Mapping) and not base[k])
             out[k] = copy.deepcopy(v) if free_form else _merge(base[k], v, f"{path}{k}.")
