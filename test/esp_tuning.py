@@ -177,6 +177,23 @@ def summary(res, skip=0.0):
     return rms, np.abs(e).max(axis=0)
 
 
+def timing(model, params, states, refs, repeats: int = 5):
+    """Step time (us) of ``esp`` on replayed (state, reference) pairs: p50/p99/max of the best of
+    ``repeats`` passes (the least disturbed by other load). Not a timed test: prints figures."""
+    best = None
+    for _ in range(repeats):
+        ctrl = make_controller("esp", model, params)
+        ctrl.reset(0.0, states[0])
+        us = np.zeros(len(states))
+        for k, (st, r) in enumerate(zip(states, refs)):
+            c0 = time.perf_counter()
+            ctrl.step(k * 5e-4, st, r)
+            us[k] = (time.perf_counter() - c0) * 1e6
+        if best is None or np.percentile(us, 50) < np.percentile(best, 50):
+            best = us
+    return {"p50": float(np.percentile(best, 50)), "p99": float(np.percentile(best, 99)), "max": float(best.max())}
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--traj", choices=("config", "test"), default="config",
@@ -189,6 +206,7 @@ def main(argv=None):
     ap.add_argument("--sensors", choices=("ideal", "free"), default="free", help="free: config/worlds/free.yaml noise")
     ap.add_argument("--substeps", type=int, default=2)
     ap.add_argument("--set", nargs="*", default=[], help="esp KEY=VALUE (per-joint scale factor for K_P/K_D/D_q)")
+    ap.add_argument("--timing", type=int, default=0, help="after the run: time N replayed steps (5 passes)")
     args = ap.parse_args(argv)
     model = ArmModel()
     from umvic_ros.control.esp import EspConfig
@@ -214,6 +232,22 @@ def main(argv=None):
     else:
         ref = make_reference(args.speed)
     sensors = Sensors.from_world("free") if args.sensors == "free" else None
+    states, refs = [], []
+    if args.timing:
+        class _Rec:  # record the (state, reference) pairs the controller saw
+            def __init__(self, c):
+                self.c = c
+
+            def reset(self, t, st):
+                self.c.reset(t, st)
+
+            def step(self, t, st, r):
+                if len(states) < args.timing:
+                    states.append(st)
+                    refs.append(Reference(*(np.copy(getattr(r, k)) for k in ("q", "dq", "ddq", "d3q", "d4q"))))
+                return self.c.step(t, st, r)
+
+        ctrl = _Rec(ctrl)
     res = run(model, ctrl, ref, args.seconds, substeps=args.substeps, sensors=sensors)
     rms, mx = summary(res, skip=args.skip)
     us = res["times"] * 1e6
@@ -226,7 +260,12 @@ def main(argv=None):
     print(f"  saturated samples: {res['sat'].tolist()} of {len(us)}; max|tau| "
           f"{np.abs(res['tau']).max(axis=0).round(1).tolist()}")
     print(f"  rms dtau/step [Nm]: {dtau.round(3).tolist()}")
-    print(f"  step time p50 {np.percentile(us, 50):.0f} us  p99 {np.percentile(us, 99):.0f} us (loaded machine)")
+    print(f"  step time in the run p50 {np.percentile(us, 50):.0f} us  p99 {np.percentile(us, 99):.0f} us")
+    if args.timing:
+        for label, p in (("model", {"esp": esp}), ("filtered", {"esp": {**esp, "accel_source": "filtered"}})):
+            tm = timing(model, p, states, refs)
+            print(f"  replayed {len(states)} steps, accel_source={label}: step_us p50 {tm['p50']:.1f} "
+                  f"p99 {tm['p99']:.1f} max {tm['max']:.0f}")
 
 
 if __name__ == "__main__":
