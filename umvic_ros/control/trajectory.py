@@ -38,7 +38,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Sequence
 
 import numpy as np
 
@@ -115,7 +115,7 @@ class Trajectory:
         ts = self.t0 + np.arange(0.0, horizon + dt, dt)
         out = np.empty((5, ts.size, self.n))
         for i, t in enumerate(ts):
-            r = self.sample(t)
+            self.sample(t)
             out[:, i] = self._D
         return ts, out
 
