@@ -55,9 +55,11 @@ Warned (``GainReport.warnings``), not refused:
   linear-K alternative (30), conversion "linear_c0"): SUFFICIENT conditions of the switching
   law's GAS proof, stricter than needed (det T_M = K (K_PM + K_PJ) > 0 already gives the
   trivial solution of T_M x = 0);
-* the per-joint Gershgorin bound ``c_i > max_q (-G_ii(q) + sum_{j != i} |G_ij(q)|)``, a
-  sampling-free-in-structure sufficient condition for diag(c) + G > 0 (the sampled eigenvalue
-  test above is not a proof between samples).
+* the per-joint Gershgorin bound ``c_i > max_q (-G_ii(q) + sum_{j != i} |G_ij(q)|)`` (max over
+  the samples): where it holds for every joint, diag(c) + G(q) > 0 follows joint by joint with
+  a margin; where it fails, the verdict rests on the sampled eigenvalue test alone, which is
+  not a proof between samples. (Measured on Baxter's left arm: the cached 3187 poses give
+  min lambda within 0.01 Nm/rad of 20000 random poses, max ||G|| 57.5 vs 58.6 Nm/rad.)
 """
 
 from __future__ import annotations
