@@ -1,6 +1,7 @@
 """control/config.py: load_config refuses what is wrong, naming the dotted key and the reason."""
 
 import copy
+import math
 
 import numpy as np
 import pytest
@@ -173,3 +174,17 @@ def test_section_given_as_a_scalar_is_refused(model, params):
     params["gains"] = 5.0
     with pytest.raises(ConfigError, match=r"gains: is a section"):
         load_config(params, model)
+
+
+def test_gain_check_follows_the_configured_conversion(model, params):
+    """The hold-equilibrium check belongs to the a_v1-always conversions; for "switching" only the
+    paper's band applies (warned)."""
+    params["gains"]["K_PM"] = [200.0, 2.0, 200.0, 200.0, 40.0, 40.0, 40.0]
+    params["gains"]["K_PJ"] = [300.0, 5.0, 300.0, 300.0, 80.0, 80.0, 80.0]
+    with pytest.raises(ConfigError, match="unstable"):
+        load_config(params, model)
+    params["umvic"]["conversion"] = "switching"
+    cfg = load_config(params, model)
+    rep = cfg.reports["gains"][0]
+    assert rep.conversion == "switching" and math.isnan(rep.lambda_min)
+    assert any("left_s1" in w and "band" in w for w in cfg.warnings)

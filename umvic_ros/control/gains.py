@@ -645,8 +645,10 @@ def _register_section() -> None:
         ctrl = cfg.controller
         if ctrl not in ("umvic", "umvic_full_model", "motor_pd"):
             return []
-        conv = "full_model" if ctrl == "umvic_full_model" else str(getattr(cfg.section("umvic"), "conversion",
-                                                                           "simplified"))
+        um = cfg.section("umvic")
+        um_conv = um.get("conversion", "simplified") if isinstance(um, Mapping) else getattr(um, "conversion",
+                                                                                           "simplified")
+        conv = "full_model" if ctrl == "umvic_full_model" else str(um_conv)
         link = ctrl != "motor_pd"
         nominal = cfg.gains.targets
         reports = [validate_gains(nominal, cfg.model, conversion=conv, label="nominal", link_terms=link)]
