@@ -12,7 +12,7 @@ umvic_controller:
     controller: umvic
     gains:
       # Motor position gain K_PM (eq. 5). The design note's example is 100 relative to K = 843;
-      # 200 / 40 stiffen the motor loop (motor-side resonance sqrt((K + K_PM)/J): 15.5 / 19.0 Hz).
+      # 200 / 40 stiffen the motor loop (motor-side resonance sqrt((K + K_PM)/J): 15.5 / 19.2 Hz).
       K_PM: [200.0, 200.0, 200.0, 200.0, 40.0, 40.0, 40.0]
       # Motor damping gain K_DM: damping ratio (D + K_DM) / (2 sqrt((K + K_PM) J)) ~ 0.5 (shoulder/elbow)
       # and ~ 0.46 (wrist).
@@ -42,7 +42,7 @@ umvic_controller:
       home: [0.0, 0.3, 0.0, 1.7, 0.0, 0.3, 0.0]      # rad, homing pose (C4 move from the measured pose)
       home_time: 5.0          # s, duration of the homing move
       settle_time: 2.0        # s, hold at home before the pattern starts
-      pattern: [hold, sinusoid, hold, sinusoid, hold, ramp, hold]
+      pattern: [hold, sinusoid, hold, sinusoid, hold, ramp, hold]   # per joint: hold | sinusoid | ramp
       amplitude: [0.0, 0.2, 0.0, 0.3, 0.0, 0.0, 0.0]   # rad, sinusoid amplitudes
       period: [10.0, 10.0, 10.0, 8.0, 10.0, 10.0, 10.0]  # s, sinusoid periods
       phase: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]      # rad, sinusoid phases at the pattern start
@@ -51,13 +51,13 @@ umvic_controller:
       ramp_duration: [4.0, 4.0, 4.0, 4.0, 4.0, 4.0, 4.0]   # s, ramp durations
       limit_margin: 0.02      # rad, the reference stays this far inside the joint limits
       gravity_budget: 40.0    # Nm, max |g(q_d)| on gravity_budget_joint (stretched out needs 53 Nm)
-      gravity_budget_joint: left_s1
+      gravity_budget_joint: left_s1   # the joint whose gravity torque is budgeted
     trigger:
       # contact trigger (section VI.C): K_PJ of these joints drops when the norm of the
       # window-averaged force exceeds force_threshold; restored (ramped) after hold_time below
       # hysteresis * force_threshold
-      enabled: true
-      joints: [left_e1, left_w1]
+      enabled: true           # false: gains never change on contact
+      joints: [left_e1, left_w1]   # joints whose K_PJ drops (the paper's elbow and wrist)
       force_threshold: 8.0    # N
       window: 60              # samples (the paper's 60-sample averaging filter)
       hold_time: 0.5          # s
