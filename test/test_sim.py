@@ -263,3 +263,34 @@ def test_bench_runs_and_reports(capsys):
     assert bench_main(["--seconds", "0.05", "--case", "free", "--case", "bar_contact"]) == 0
     out = capsys.readouterr().out
     assert "bar_contact" in out and "x realtime" in out
+
+
+def test_mujoco_plant_matches_the_independent_reference_plant(arm):
+    """Same closed loop (fixed-gain motor PD, clamped) on SeaArmSim and on test/plant.py's
+    RK4 integration of paper eqs. 1-2 (pinocchio ABA): link angles agree to 5e-4 rad over 2 s
+    of motion with |q'| up to ~3 rad/s (measured 1.8e-4; MuJoCo's step is first order). Joint
+    limits off: the reference plant has none."""
+    from plant import SpongPlant
+
+    from umvic_ros.sim.probe import PROBE_KD, PROBE_KP
+
+    s = SeaArmSim("free", model=arm, overrides={"physics": {"joint_limits": False}})
+    q0 = s.world.start_pose
+    ref = SpongPlant(arm, dt=s.control_dt, substeps=4)
+    x = ref.at_rest(q0)
+    amp = np.array([0.15, 0.1, 0.15, 0.2, 0.3, 0.3, 0.4])
+    w = 2 * np.pi * np.array([0.5, 0.7, 0.6, 0.8, 1.1, 1.3, 1.7])
+
+    def law(t, th, dth):
+        qd = q0 + amp * np.sin(w * t)
+        g = arm.gravity(qd)
+        return np.clip(g + PROBE_KP * (qd + g / arm.sea.K - th) - PROBE_KD * dth, -arm.sea.tau_max, arm.sea.tau_max)
+
+    err = 0.0
+    for k in range(4000):
+        t = k * s.control_dt
+        s.step(law(t, s.d.qpos[s.ix.th_adr], s.d.qvel[s.ix.vth_adr]))
+        x = ref.step(x, law(t, x.theta, x.dtheta))
+        err = max(err, float(np.abs(s.d.qpos[s.ix.q_adr] - x.q).max()))
+    assert np.abs(x.dq).max() > 1.0
+    assert err < 5e-4, err
