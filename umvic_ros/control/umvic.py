@@ -632,6 +632,10 @@ class UmvicController(Controller):
         self._Wm[1, 6:8] = 1.0  # ... + K_PJ q_ES + K_DJ q_E'
         self._Wm[2, 8:12] = 1.0  # K (th - q) + D th'
         self._R = np.zeros((3, n))
+        # persistent views (a slice costs as much as a small numpy call)
+        self._P_CE, self._P_KE, self._P_CX = self._P[0:4], self._P[4:8], self._P[8:12]
+        self._P4, self._P6 = self._P[4], self._P[6]
+        self._R0, self._R1, self._R2 = self._R
         self.tau = np.zeros(n)
         self.tau_md = np.zeros(n)
         self._w = np.zeros(n)
@@ -641,6 +645,7 @@ class UmvicController(Controller):
         self._rec_gains = self._rec_rates = None
         self.reset_state()
         self._init_record()
+        self._out = ControlOutput(self.tau, self.record)
 
     # ------------------------------------------------------------------ setup
     def _validate_gains(self):
@@ -731,7 +736,7 @@ class UmvicController(Controller):
         X[2] = q
         X[3] = dq
         np.subtract(conv.Dref, X, out=E)
-        th_E, dth_E, q_ES, dq_E = E
+        th_E, dth_E, q_ES, dq_E = self.theta_E, self.dtheta_E, self.q_ES, self.dq_E
         Kg, dKg, released = self.gains.update(t, th_E, dth_E, q_ES)
         dt = t - self._t_prev if self._t_prev is not None else 0.0
         self._t_prev = t
@@ -743,11 +748,11 @@ class UmvicController(Controller):
         else:
             tau_md = conv.tau_md_ref
         # P = [C_E * E; K * E; C_X * X]; R = W P: feedback torque, p_ss bracket, spring + damper
-        np.multiply(self._CE, E, out=P[0:4])
-        np.multiply(Kg.array, E, out=P[4:8])
-        np.multiply(self._CX, X, out=P[8:12])
-        R = np.matmul(self._Wm, P, out=self._R)
-        tau = np.add(R[0], tau_md, out=self.tau)
+        np.multiply(self._CE, E, out=self._P_CE)
+        np.multiply(Kg.array, E, out=self._P_KE)
+        np.multiply(self._CX, X, out=self._P_CX)
+        np.matmul(self._Wm, P, out=self._R)
+        tau = np.add(self._R0, tau_md, out=self.tau)
         if sd and conv.a_v0:
             tau += conv.tau_c0  # a_v0 tau_C0 (5)
         p_ss = p_sse = p_sl = 0.0
@@ -755,10 +760,11 @@ class UmvicController(Controller):
             g = pin.computeGeneralizedGravity(self._pm, self._gdata, q)
             # (17): q'^T (g - K (th - q) - D th') + th_E'^T (K th_E - K q_E + K_PJ q_ES + (K_DJ - D) q_E')
             #       - q_ES'^T K_PJ q_ES
-            np.subtract(g, R[2], out=self._w)
-            p_ss = float(dq @ self._w) + float(dth_E @ R[1]) - float(dq_E @ P[6])
+            np.subtract(g, self._R2, out=self._w)
+            P6 = self._P6
+            p_ss = float(dq @ self._w) + float(dth_E @ self._R1) - float(dq_E @ P6)
             if sd and not conv.a_vs:  # q_ES = -q: -K q_E = -K q_ES - K q_d; q_ES' = q_E' - q_d'
-                p_ss += float(ref.dq @ P[6]) - float(dth_E @ (self.K0 * ref.q))
+                p_ss += float(ref.dq @ P6) - float(dth_E @ (self.K0 * ref.q))
             p_sse = p_ss
             if self._rates_always or self.gains.ramping:  # (38); K' = 0 unless a ramp runs
                 dK = dKg.array
@@ -776,7 +782,8 @@ class UmvicController(Controller):
         self.n_steps += 1
         if not math.isfinite(float(tau @ self._ones_n)):
             raise self._bad_input(t, state, ref)
-        return ControlOutput(tau, self._fill_record(state, Kg, dKg, p_ss, p_sse, p_sl))
+        self._fill_record(state, Kg, dKg, p_ss, p_sse, p_sl)
+        return self._out  # the same object each step: tau and record are overwritten next call
 
     def _secant_update(self, th, q, conv) -> None:
         Kt = self.Kt
@@ -859,12 +866,11 @@ class UmvicController(Controller):
         0.5 q'^T M q' + 0.5 th_e'^T J th_e' + 0.5 th_E^T K_PM th_E + 0.5 q_ES^T K_PJ q_ES
         (the K_PJ term only with link terms). Uses P = K * E of the last step."""
         ke = pin.computeKineticEnergy(self._pm, self._vdata, state.q, state.dq)
-        P = self._P
         d = self.dtheta_E
         np.multiply(self.J, d, out=self._Jd)
-        V = ke + 0.5 * (float(d @ self._Jd) + float(self.theta_E @ P[4]))
+        V = ke + 0.5 * (float(d @ self._Jd) + float(self.theta_E @ self._P4))
         if self.link_terms:
-            V += 0.5 * float(self.q_ES @ P[6])
+            V += 0.5 * float(self.q_ES @ self._P6)
         return V
 
 
