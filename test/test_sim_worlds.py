@@ -149,3 +149,14 @@ def test_every_world_loads_starts_at_rest_and_free_of_contact(arm, name):
     assert not sim.events()["contact"]
     assert np.abs(sim.truth()["q"] - sim.world.start_pose).max() < 1e-9
     assert sim.world.data["sensors"]["wrench_source"] == "joint_torque_estimate"
+
+
+def test_worlds_share_start_pose_sensors_and_the_bar():
+    """The rule says: one start pose, one sensor model for all worlds; bar_button's bar is bar's."""
+    docs = {n: yaml.safe_load(config_path("worlds", f"{n}.yaml").read_text()) for n in WORLD_NAMES}
+    for n in WORLD_NAMES:
+        assert docs[n]["start_pose"] == docs["free"]["start_pose"], n
+        assert docs[n]["sensors"] == docs["free"]["sensors"], n
+    for key in ("bar", "placement_path", "contact", "physics"):
+        assert docs["bar_button"][key] == docs["bar"][key], key
+    assert docs["phri"]["placement_path"] == docs["bar"]["placement_path"]

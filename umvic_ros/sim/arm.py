@@ -13,14 +13,17 @@ No rclpy. Deterministic: MuJoCo is stepped single-threaded and all noise comes f
 ``numpy.random.default_rng(seed)``, so the same seed and commands give bit-identical
 trajectories.
 
-Integrator and step (measured, see umvic_ros/sim/bench.py and test/test_sim.py): the highest
-natural frequency of the linearised arm + springs + rotors is ~700 rad/s (111 Hz, the w2
-wrist-roll mode, light wrist against K = 250 Nm/rad). ``implicitfast`` (semi-implicit Euler
-with implicit damping) at 0.25 ms = 2 physics steps per 0.5 ms control period gives
-omega dt = 0.17 (stable far beyond; contact solref 5 ms >> dt), energy drift 0.19 % over 10 s
-with D = 0 (oscillation of the energy 1.4 %, first order in dt, not a drift), at ~6 us per
-physics step. RK4 at 0.5 ms loses ~1 % in 10 s and costs 3x; 4 substeps halve the energy
-oscillation at twice the cost. Worlds may change ``physics.substeps``/``integrator``.
+Integrator and step (measured; figures from test/test_sim.py's scenarios and
+umvic_ros/sim/bench.py): the highest natural frequency of the linearised arm + springs +
+rotors is ~700 rad/s (111 Hz: the w2 wrist-roll mode, a light wrist against K = 250 Nm/rad).
+Chosen: ``implicitfast`` (semi-implicit Euler, damping implicit) at 0.25 ms = 2 physics steps
+per 0.5 ms control period: omega dt = 0.17 (stable with a wide margin; contact solref 5 ms >>
+dt). With D = 0, no gravity, no torque, over 10 s the energy's secular drift is 0.03 % and its
+(bounded, first-order-in-dt) oscillation 1.5 % (1 substep: 0.08 % / 3.0 %; 4 substeps:
+0.01 % / 0.7 %; RK4 at 0.5 ms: 0.28 % / 0.32 % but a steady loss and 3x the cost of one step).
+Against the independent RK4 reference plant (test/plant.py) a 2 s closed loop agrees to
+1.8e-4 rad. Cost ~5 us per physics step without contact, ~9 us with (2 cores, shared).
+Worlds may change ``physics.substeps``/``integrator``.
 """
 
 from __future__ import annotations
