@@ -157,7 +157,9 @@ def _per_joint(key, values, order, names) -> np.ndarray:
     for j, v in zip(order, arr):
         if not math.isfinite(v) or v <= 0.0:
             raise ValueError(f"esp.{key} of {j} is {v}; must be finite and > 0")
-    return arr[[order.index(j) for j in names]]
+    out = arr[[order.index(j) for j in names]]
+    out.setflags(write=False)
+    return out
 
 
 def _check(what: str, arrays, keys, n: int, names) -> list:
@@ -200,17 +202,21 @@ class EspController(Controller):
         self._t_prev = None
         self._tau_prev = None
         self._pm, self._pd = model.model, model.model.createData()
+        self._nominal = None  # (1, K_P, K_D, D_q, 0, 0, 0) after the ramp (read-only arrays)
 
     # ------------------------------------------------------------------ gains
     def gains_at(self, t: float):
         """(s, K_P, K_D, D_q, K_P', D_q', D_q'') at time t on the bring-up ramp."""
         c = self.cfg
-        if self._t0 is None or c.ramp_time <= 0.0:
-            s, ds, dds = 1.0, 0.0, 0.0
-        else:
-            s, ds, dds = _smoothstep((t - self._t0) / c.ramp_time)
-            ds /= c.ramp_time
-            dds /= c.ramp_time**2
+        if self._t0 is None or c.ramp_time <= 0.0 or t >= self._t0 + c.ramp_time:
+            if self._nominal is None:
+                z = np.zeros(self.n)
+                z.setflags(write=False)
+                self._nominal = (1.0, c.K_P, c.K_D, c.D_q, z, z, z)
+            return self._nominal
+        s, ds, dds = _smoothstep((t - self._t0) / c.ramp_time)
+        ds /= c.ramp_time
+        dds /= c.ramp_time**2
         f0 = c.ramp_from
         w, dw, ddw = f0 + (1.0 - f0) * s, (1.0 - f0) * ds, (1.0 - f0) * dds
         return s, c.K_P * w, c.K_D * w, c.D_q * w, c.K_P * dw, c.D_q * dw, c.D_q * ddw
