@@ -23,7 +23,8 @@ and the storage function (recorded as ``V``)
     V' = -q~'^T D_q q~' - eta'^T K_D eta' + 1/2 eta^T K_P' eta       (last term: gain ramp only)
 
 n_E' needs the link acceleration q'' and n_E'' the link jerk q''' and q_d up to q_d''''. They are
-computed with ``umvic_ros.model.derivatives.RigidBodyRates`` (exact d/dt, ~1e-9 relative d2/dt2):
+computed with ``umvic_ros.model.derivatives.RigidBodyRates`` (7-point Taylor-polynomial stencil,
+~1e-11 / 1e-10 relative for the first / second time derivative of n_E):
 
 * ``accel_source: model`` (default): q'' = M^-1 [K (th - q) + D (th' - q') - C q' - g] (the D term
   with ``accel_damping: true``, default) and q''' from the D = 0 design model
@@ -48,6 +49,11 @@ values of ``config/controllers/esp.yaml``. ``ramp_time`` and ``ramp_from`` fall 
 Unknown keys, wrong lengths, non-finite or out-of-range values raise ``ValueError`` naming
 ``esp.<key>`` (and the joint). ESP has no gains the contact trigger may change
 (``set_gain_targets`` raises ``KeyError``).
+
+Measured (test/esp_tuning.py; reference plant with D > 0, Baxter limits clamped, sensors of
+config/worlds/free.yaml): RMS tracking error s1 / e1 2.7e-5 / 3.6e-5 rad on the slow and
+2.2e-5 / 3.7e-5 rad on the fast (periods x 0.4) reference, no saturation; 3.6e-6 / 2.6e-6 rad
+with ideal sensors (the residual is the D term the D = 0 design omits).
 """
 
 from __future__ import annotations
