@@ -117,13 +117,38 @@ def lyapunov(model, law, gains, t, x, ref):
     return 0.5 * (dq @ M @ dq + dth_e @ (model.sea.J * dth_e) + th_E @ (K[0] * th_E) + q_E @ (K[2] * q_E))
 
 
-def check_identity(model, vary_gains: bool, spring=None, distribution="sign_l1", seed=0, n_states=N_STATES):
+class RampingSchedule:
+    """A fresh control.gains.GainSchedule per state, caught mid-ramp (bring-up from 0.3 x the
+    targets over 2 s), and its linearisation K(t') = K(t) + (t' - t) K'(t) for V at t' = t +- 2h
+    (the 4th-order stencil is exact for that; K'' contributes O(h^2))."""
+
+    def __init__(self, rng):
+        self.rng = rng
+
+    def new(self, law, t):
+        from umvic_ros.control.gains import GainSchedule
+
+        sched = GainSchedule({"K_PM": K_PM, "K_DM": K_DM, "K_PJ": K_PJ, "K_DJ": K_DJ}, ramp_time=2.0,
+                             initial_scale=0.3, n=7)
+        sched.reset(0.0)
+        sched.update(0.0, self.rng.normal(0, 0.1, 7), self.rng.normal(0, 0.5, 7), self.rng.normal(0, 0.1, 7))
+        law.gains = sched
+        law._rates_always = False
+        self.sched, self.t = sched, None
+
+    def at(self, t):
+        K = self.sched.gains.array.copy()
+        dK = self.sched.rates.array.copy()
+        return K + (t - self.t) * dK, dK
+
+
+def check_identity(model, vary_gains, spring=None, distribution="sign_l1", seed=0, n_states=N_STATES):
     rng = np.random.default_rng(seed)
-    gains = AnalyticGains(vary_gains)
+    gains = RampingSchedule(rng) if vary_gains == "schedule" else AnalyticGains(vary_gains)
     umvic = {"p_d": [math.inf] * 7, "pss_distribution": distribution, "log_energy": False}
     if spring is not None:
         umvic["spring"] = {"type": "cubic", "K3": spring.K3.tolist()}
-    law = UmvicController(model, params(**umvic), gains=gains)
+    law = UmvicController(model, params(**umvic), gains=None if vary_gains == "schedule" else gains)
     ref = SineRef(A=[0.2, 0.15, 0.2, 0.25, 0.3, 0.3, 0.3], w=[1.1, 0.9, 1.7, 1.3, 2.0, 1.5, 2.2],
                   ph=rng.uniform(0, 6.28, 7))
     n = model.n
@@ -137,7 +162,13 @@ def check_identity(model, vary_gains: bool, spring=None, distribution="sign_l1",
         dth = dq + rng.normal(0, 0.5, n)
         x = np.concatenate([q, dq, th, dth])
         tau_e = rng.normal(0, 2.0, n)
+        if vary_gains == "schedule":
+            t = float(rng.uniform(0.2, 1.8))  # mid-ramp
+            gains.new(law, t)
+            gains.t = t
         f, out = closed_loop_field(model, law, t, x, ref, tau_e, spring)
+        if vary_gains == "schedule":
+            assert law.gains.ramping and np.abs(law.gains.rates.array).max() > 10.0
         rec = {k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in out.record.items()}
         assert rec["p_sl"] == pytest.approx(rec["p_sse"], rel=1e-12, abs=1e-12)  # unbounded PSS
         h = 1e-4
@@ -145,7 +176,7 @@ def check_identity(model, vary_gains: bool, spring=None, distribution="sign_l1",
         dV = (Vs[0] - 8 * Vs[1] + 8 * Vs[2] - Vs[3]) / (12 * h)
         dth_e = dth - rec["dtheta_d"]
         diss_q = dq @ (model.sea.D * dq)
-        diss_m = dth_e @ ((model.sea.D + K_DM) * dth_e)
+        diss_m = dth_e @ ((model.sea.D + rec["K_DM"]) * dth_e)  # K_DM(t): it ramps with the schedule
         power_e = dq @ tau_e
         rhs = -diss_q - diss_m + power_e
         # size of the terms that had to cancel: the shaping power and the dissipations
@@ -162,6 +193,11 @@ def test_identity_constant_gains(model):
 
 def test_identity_time_varying_gains_eq38(model):
     check_identity(model, vary_gains=True, seed=1)
+
+
+def test_identity_gain_schedule_ramp_eq38(model):
+    """The same with the real bring-up ramp of control/gains.py (K_PM' and K_PJ' up to ~130 Nm/rad/s)."""
+    check_identity(model, vary_gains="schedule", seed=4)
 
 
 def test_identity_nonlinear_spring_secant(model):
