@@ -838,7 +838,8 @@ def ros_parameter(d, value: Any):
     big = sys.float_info.max
     if d.choices:
         desc.additional_constraints = f"one of {list(d.choices)}"
-    if d.ros_type == "double" and (d.lo is not None or d.hi is not None):
+    finite = not (isinstance(value, float) and not math.isfinite(value))  # e.g. an inf default
+    if d.ros_type == "double" and finite and (d.lo is not None or d.hi is not None):
         desc.floating_point_range = [FloatingPointRange(
             from_value=float(d.lo) if d.lo is not None else -big, to_value=float(d.hi) if d.hi is not None else big,
             step=0.0)]
@@ -1078,25 +1079,35 @@ def _set_realtime(priority: int, cpu: int) -> str:
     return ", ".join(done) or "not requested"
 
 
+def _executor():
+    try:
+        from rclpy.experimental import EventsExecutor
+
+        return EventsExecutor()
+    except ImportError:  # older rclpy
+        from rclpy.executors import SingleThreadedExecutor
+
+        return SingleThreadedExecutor()
+
+
 def main(args=None):
     rclpy, _ = _ros()
     rclpy.init(args=args)
     node = None
     try:
         node = make_node()
-        if node.loop.cfg["loop.mode"] == "timer":
-            from rclpy.experimental import EventsExecutor
-
-            executor = EventsExecutor()
-        else:
-            from rclpy.executors import SingleThreadedExecutor
-
-            executor = SingleThreadedExecutor()
+        # EventsExecutor in both modes: measured 2-3x the lockstep rate of SingleThreadedExecutor
+        executor = _executor()
         executor.add_node(node)
         node.start()
-        executor.spin()
-    except (KeyboardInterrupt,):
+        # spin_once in a loop: EventsExecutor.spin() of the Jazzy wheels runs no callbacks here
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
+    except KeyboardInterrupt:
         pass
+    except Exception as e:  # rclpy.executors.ExternalShutdownException on SIGINT/SIGTERM
+        if type(e).__name__ != "ExternalShutdownException":
+            raise
     except SystemExit as e:
         if node is None:
             print(e, file=sys.stderr)

@@ -1,0 +1,337 @@
+"""``sea_arm_sim``: the MuJoCo series-elastic arm (umvic_ros.sim.SeaArmSim) as a ROS 2 node.
+
+    sea_arm_sim --ros-args -p world:=phri -p mode:=lockstep -p duration:=10.0
+    sea_arm_sim --export-mjcf out/arm.xml [--world NAME]      # no ROS: umvic_ros.sim.export
+
+Publishes (names and QoS from ``umvic_ros.nodes.topics``): ``joint_states`` (link q, q';
+effort = the measured spring torque K (th - q)), ``motor_states`` (th, th'; effort = the
+motor torque applied in the last step), ``wrench`` (WrenchStamped, frame ``base``), ``/clock``
+(sim time), ``sim/events`` (JSON of ``SeaArmSim.events()`` whenever it changes, transient-local),
+``sim/truth`` (Float64MultiArray, evaluation only, layout ``TRUTH_LAYOUT`` below, every
+``truth_decimation``-th step), ``/diagnostics`` (1 Hz: steps, steps per wall second, bad and
+missing commands, clamp counts). Every message of one step carries the same stamp = sim time.
+
+Modes (parameter ``mode``):
+
+* ``lockstep`` (default; reliable QoS): publish the state at sim time S, wait for the
+  ``torque_command_stamped`` whose header.stamp == S (computed from THAT state), step once
+  with it (matched by joint name), publish the next state. Deterministic: the same seed, world
+  and controller give the same run however fast DDS is. Commands with other stamps are counted
+  and ignored. The first state is published once the controller's subscriptions and its
+  command publisher are matched.
+* ``realtime`` (best effort): a thread steps at ``rate_hz`` on absolute wall-clock deadlines with
+  the latest ``torque_command`` (Float64MultiArray in the order of the ``joints`` parameter; or
+  a stamped command, by name, if that is what arrives), and publishes the state after each
+  step. Missed deadlines are counted, not caught up.
+
+A command that is non-finite, the wrong size or misses a joint is not applied: the step uses
+zero torque and ``bad_commands`` counts it (the simulator refuses non-finite torque).
+``duration`` > 0 ends the node after that much sim time (it prints the step rate).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import threading
+import time
+
+import numpy as np
+import yaml
+
+from umvic_ros.nodes import topics as T
+from umvic_ros.nodes.conversions import (
+    InputError,
+    JointMatcher,
+    fill_float64_array,
+    fill_joint_state,
+    sec_to_ns,
+    set_stamp_ns,
+    stamp_to_ns,
+    wrench_fill,
+)
+
+NODE_NAME = "sea_arm_sim"
+
+#: sim/truth layout: (name, size) in order; n = 7 joints, model order. See SeaArmSim.truth().
+TRUTH_LAYOUT = (
+    ("time", 1), ("contact_force", 3), ("contact_force_norm", 1), ("hand_wrench", 6),
+    ("tau_m_requested", 7), ("tau_m_applied", 7), ("clamp_count", 7),
+    ("q", 7), ("dq", 7), ("theta", 7), ("dtheta", 7), ("tau_s", 7),
+    ("energy", 1), ("T_link", 1), ("T_motor", 1), ("V_spring", 1), ("V_gravity", 1),
+    ("peak_contact_force", 1),
+)
+
+
+def truth_offsets() -> dict[str, slice]:
+    out, i = {}, 0
+    for name, size in TRUTH_LAYOUT:
+        out[name] = slice(i, i + size)
+        i += size
+    return out
+
+
+def truth_vector(tr: dict) -> np.ndarray:
+    parts = []
+    for name, size in TRUTH_LAYOUT:
+        v = np.asarray(tr.get(name, 0.0) if tr.get(name) is not None else 0.0, dtype=float).reshape(-1)
+        if v.size != size:
+            v = np.resize(v, size)
+        parts.append(v)
+    return np.concatenate(parts)
+
+
+def export_main(argv: list[str]) -> int:
+    """``--export-mjcf PATH [--world NAME]``: delegated to umvic_ros.sim.export (no rclpy)."""
+    from umvic_ros.sim import export
+
+    return int(export.main(argv) or 0)
+
+
+def make_node():
+    import rclpy  # noqa: F401
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+
+    from umvic_ros.sim import SeaArmSim
+
+    class SimNode(Node):
+        def __init__(self):
+            super().__init__(NODE_NAME)
+            p = self.declare_parameter
+            self.world = p("world", "free").value
+            self.seed = p("seed", 0).value
+            self.control_dt = p("control_dt", 5e-4).value
+            self.mode = p("mode", T.LOCKSTEP).value
+            self.rate_hz = p("rate_hz", 2000.0).value
+            self.duration = p("duration", 0.0).value
+            q0 = p("q0", Parameter.Type.DOUBLE_ARRAY).value
+            overrides = p("world_overrides", "").value  # YAML text merged into the world file
+            self.truth_decimation = p("truth_decimation", 1).value
+            self.cmd_joints = p("joints", Parameter.Type.STRING_ARRAY).value
+            if self.mode not in T.MODES:
+                raise SystemExit(f"{NODE_NAME}: mode {self.mode!r} is not one of {T.MODES}")
+            ov = yaml.safe_load(overrides) if overrides else None
+            self.sim = SeaArmSim(world=self.world, seed=self.seed, control_dt=self.control_dt, overrides=ov)
+            self.sim.reset(np.asarray(q0, dtype=float) if q0 else None)
+            self.names = tuple(self.sim.joint_names)
+            self.matcher = JointMatcher(self.names)
+            cj = tuple(self.cmd_joints) if self.cmd_joints else self.names
+            if sorted(cj) != sorted(self.names):
+                raise SystemExit(f"{NODE_NAME}: joints {list(cj)} must be a permutation of {list(self.names)}")
+            self.model_from_cmd = np.array([cj.index(j) for j in self.names], dtype=np.intp)
+            self.K = np.asarray(self.sim.model.sea.K, dtype=float)
+            mode = self.mode
+            pub = lambda s: self.create_publisher(T.msg_class(s), s.name, T.qos_profile(s, mode))  # noqa: E731
+            self.pub_js, self.pub_ms, self.pub_wr = pub(T.JOINT_STATES), pub(T.MOTOR_STATES), pub(T.WRENCH)
+            self.pub_clock, self.pub_ev, self.pub_truth = pub(T.CLOCK), pub(T.SIM_EVENTS), pub(T.SIM_TRUTH)
+            self.pub_diag = pub(T.DIAGNOSTICS)
+            self.JS, self.WS = T.msg_class(T.JOINT_STATE), T.msg_class(T.WRENCH)
+            self.Clock, self.String, self.F64 = T.msg_class(T.CLOCK), T.msg_class(T.SIM_EVENTS), T.msg_class(T.SIM_TRUTH)
+            self.DiagnosticArray, self.DiagnosticStatus, self.KeyValue = DiagnosticArray, DiagnosticStatus, KeyValue
+            self.lock = threading.Lock()
+            self.counts = {"steps": 0, "bad_commands": 0, "unmatched_stamps": 0, "missed_deadlines": 0,
+                           "commands": 0}
+            self.tau = np.zeros(len(self.names))
+            self.last_error = ""
+            self._events_json = None
+            self.pending_stamp: int | None = None
+            self.done = threading.Event()
+            self.wall0 = None
+            self.create_subscription(T.msg_class(T.TORQUE_COMMAND_STAMPED), T.TORQUE_COMMAND_STAMPED.name,
+                                     self._on_stamped, T.qos_profile(T.TORQUE_COMMAND_STAMPED, mode))
+            if mode == T.REALTIME:
+                self.create_subscription(T.msg_class(T.TORQUE_COMMAND), T.TORQUE_COMMAND.name, self._on_command,
+                                         T.qos_profile(T.TORQUE_COMMAND, mode))
+            self.create_timer(1.0, self._diagnostics)
+            self.thread = None
+            if mode == T.LOCKSTEP:
+                self._start_timer = self.create_timer(0.05, self._lockstep_start)
+            else:
+                self.thread = threading.Thread(target=self._realtime_loop, name="sim_loop", daemon=True)
+
+        # -------------------------------------------------------------- publishing
+        def _publish_state(self):
+            sim = self.sim
+            s = sim.sensors()
+            ns = sec_to_ns(sim.time)
+            js, ms, ws = self.JS(), self.JS(), self.WS()
+            for m in (js, ms, ws):
+                set_stamp_ns(m.header.stamp, ns)
+            fill_joint_state(js, self.names, s.q, s.dq, s.tau_s)
+            fill_joint_state(ms, self.names, s.theta, s.dtheta, sim.tau_applied if hasattr(sim, "tau_applied") else None)
+            wrench_fill(ws, s.wrench)
+            c = self.Clock()
+            set_stamp_ns(c.clock, ns)
+            self.pub_clock.publish(c)
+            ev = sim.events()
+            ej = json.dumps(ev, sort_keys=True, default=float)
+            if ej != self._events_json:
+                self._events_json = ej
+                m = self.String()
+                m.data = json.dumps({"time": sim.time, **ev}, sort_keys=True, default=float)
+                self.pub_ev.publish(m)
+            if self.truth_decimation > 0 and self.counts["steps"] % self.truth_decimation == 0:
+                tv = self.F64()
+                fill_float64_array(tv, truth_vector(sim.truth()), label="TRUTH_LAYOUT")
+                self.pub_truth.publish(tv)
+            self.pub_ms.publish(ms)
+            self.pub_wr.publish(ws)
+            self.pending_stamp = ns
+            self.pub_js.publish(js)  # last: a controller stepping on joint_states has the rest
+
+        def _apply(self, tau_model: np.ndarray | None):
+            if tau_model is None or not np.all(np.isfinite(tau_model)):
+                self.counts["bad_commands"] += 1
+                tau_model = np.zeros(len(self.names))
+            self.sim.step(tau_model)
+            self.counts["steps"] += 1
+
+        def _finished(self) -> bool:
+            if self.duration > 0 and self.sim.time >= self.duration - 1e-12:
+                if not self.done.is_set():
+                    self.done.set()
+                return True
+            return False
+
+        # -------------------------------------------------------------- lockstep
+        def _lockstep_start(self):
+            # wait until the controller is listening to every state topic and publishes commands
+            if (self.pub_js.get_subscription_count() and self.pub_ms.get_subscription_count()
+                    and self.pub_wr.get_subscription_count()
+                    and self.count_publishers(T.TORQUE_COMMAND_STAMPED.name) > 0):
+                self._start_timer.cancel()
+                time.sleep(0.2)  # let the remaining discovery (other topics) settle
+                self.wall0 = time.monotonic()
+                with self.lock:
+                    self._publish_state()
+
+        def _command_from_stamped(self, msg) -> np.ndarray | None:
+            try:
+                (tau,) = self.matcher.take(msg.name, {"effort": msg.effort}, ("effort",))
+                return tau
+            except InputError as e:
+                self.last_error = str(e)
+                return None
+
+        def _on_stamped(self, msg):
+            if self.mode != T.LOCKSTEP:
+                with self.lock:
+                    tau = self._command_from_stamped(msg)
+                    if tau is not None:
+                        self.tau = tau
+                        self.counts["commands"] += 1
+                return
+            with self.lock:
+                if self.pending_stamp is None or stamp_to_ns(msg.header.stamp) != self.pending_stamp:
+                    self.counts["unmatched_stamps"] += 1
+                    return
+                self.pending_stamp = None
+                self.counts["commands"] += 1
+                self._apply(self._command_from_stamped(msg))
+                if self._finished():
+                    return
+                self._publish_state()
+
+        # -------------------------------------------------------------- realtime
+        def _on_command(self, msg):
+            a = np.asarray(msg.data, dtype=float)
+            with self.lock:
+                if a.size != len(self.names):
+                    self.counts["bad_commands"] += 1
+                    self.last_error = f"torque_command has {a.size} values for {len(self.names)} joints"
+                    return
+                self.tau = a[self.model_from_cmd]
+                self.counts["commands"] += 1
+
+        def start(self):
+            if self.thread is not None:
+                self.thread.start()
+
+        def _realtime_loop(self):
+            period = int(round(1e9 / self.rate_hz))
+            self.wall0 = time.monotonic()
+            with self.lock:
+                self._publish_state()
+            deadline = time.monotonic_ns() + period
+            while not self.done.is_set():
+                now = time.monotonic_ns()
+                if now < deadline:
+                    rem = deadline - now
+                    if rem > 150_000:
+                        time.sleep((rem - 100_000) * 1e-9)
+                    while time.monotonic_ns() < deadline:
+                        pass
+                with self.lock:
+                    self._apply(self.tau.copy())
+                    if self._finished():
+                        break
+                    self._publish_state()
+                deadline += period
+                late = time.monotonic_ns() - deadline
+                if late > 0:
+                    k = late // period + 1
+                    self.counts["missed_deadlines"] += int(k)
+                    deadline += k * period
+
+        # -------------------------------------------------------------- diagnostics
+        def rate(self) -> float:
+            if self.wall0 is None:
+                return 0.0
+            return self.counts["steps"] / max(time.monotonic() - self.wall0, 1e-9)
+
+        def _diagnostics(self):
+            arr = self.DiagnosticArray()
+            arr.header.stamp = self.get_clock().now().to_msg()
+            st = self.DiagnosticStatus()
+            st.name = f"{self.get_name()}: sim"
+            st.hardware_id = "umvic_ros"
+            st.message = f"{self.mode}, world {self.world}"
+            kv = {**{k: str(v) for k, v in self.counts.items()}, "sim_time": f"{self.sim.time:.4f}",
+                  "steps_per_wall_s": f"{self.rate():.1f}", "world_hash": self.sim.world_hash,
+                  "clamp_count": str(self.sim.clamp_count.tolist()), "last_error": self.last_error}
+            st.values = [self.KeyValue(key=k, value=v) for k, v in kv.items()]
+            arr.status.append(st)
+            self.pub_diag.publish(arr)
+
+    return SimNode()
+
+
+def main(args=None):
+    argv = list(sys.argv[1:] if args is None else args)
+    if "--export-mjcf" in argv:
+        return export_main(argv)
+    import rclpy
+
+    from umvic_ros.nodes.controller_node import _executor
+
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = make_node()
+        ex = _executor()
+        ex.add_node(node)
+        node.start()
+        while rclpy.ok() and not node.done.is_set():
+            ex.spin_once(timeout_sec=0.1)
+        if node.done.is_set():
+            print(f"{NODE_NAME}: {node.counts['steps']} steps, sim time {node.sim.time:.4f} s, "
+                  f"{node.rate():.1f} steps per wall second ({node.mode})", file=sys.stderr, flush=True)
+    except KeyboardInterrupt:
+        pass
+    except Exception as e:
+        if type(e).__name__ != "ExternalShutdownException":
+            raise
+    finally:
+        if node is not None:
+            node.done.set()
+            if node.thread is not None and node.thread.is_alive():
+                node.thread.join(timeout=2.0)
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
