@@ -311,3 +311,41 @@ class EspController(Controller):
             "P_ramp": P_ramp,
         }
         return ControlOutput(tau, record)
+
+
+# ------------------------------------------------------------ config section
+def _register_section() -> None:
+    """The ``esp`` section of config/umvic.yaml: validated by ``EspConfig`` (one parser), declared
+    here so that the node gets ROS parameter descriptors (defaults = the frozen tuned values)."""
+    from umvic_ros.control.config import Param, register_section
+
+    d = _defaults()["esp"]
+    params = [
+        Param("K_P", "per_joint", list(d["K_P"]), "ESP motor-coordinate stiffness (eta loop)", "Nm/rad",
+              lo=0.0, lo_open=True, read_only=True),
+        Param("K_D", "per_joint", list(d["K_D"]), "ESP motor-coordinate damping (eta' loop)", "Nms/rad",
+              lo=0.0, lo_open=True, read_only=True),
+        Param("D_q", "per_joint", list(d["D_q"]), "ESP link-side damping injected on q~'", "Nms/rad",
+              lo=0.0, lo_open=True, read_only=True),
+        Param("ramp_time", "float", float(d["ramp_time"]), "bring-up ramp of K_P, K_D, D_q", "s", lo=0.0,
+              read_only=True),
+        Param("ramp_from", "float", float(d["ramp_from"]), "fraction of the nominal gains at reset", lo=0.0, hi=1.0,
+              read_only=True),
+        Param("accel_source", "str", d["accel_source"], "link q'', q''' from the model or by filtered "
+              "differentiation of q'", choices=("model", "filtered"), read_only=True),
+        Param("accel_damping", "bool", bool(d["accel_damping"]), "q'' includes the flexure damping D (th' - q')",
+              read_only=True),
+        Param("jerk_damping", "bool", bool(d["jerk_damping"]), "q''' adds D (th'' - q'') with th'' from the "
+              "previous command", read_only=True),
+        Param("filter_cutoff_hz", "float", float(d["filter_cutoff_hz"]), "cutoff of the Tustin dirty derivatives "
+              "(accel_source: filtered)", "Hz", lo=0.0, lo_open=True, read_only=True),
+    ]
+
+    def parse(section: Mapping, ctx) -> EspConfig:
+        return EspConfig(ctx.model, {"esp": dict(section), "joints": list(ctx.param_joints)})
+
+    register_section("esp", params, parse=parse, owner="control/esp.py",
+                     description="ESP baseline gains/options (defaults: config/controllers/esp.yaml)")
+
+
+_register_section()
