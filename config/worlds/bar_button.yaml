@@ -17,7 +17,9 @@
 #     press_force = (F_lo + F_hi) / 2, rounded to 0.5 N. Figures of the run that fixed it are in
 #     `probe.measured` (reproduce: python -m umvic_ros.sim.probe bar_button).
 #     The thresholds are those of the IC2 (very sensitive) and IC3 (less sensitive) triggers;
-#     experiments must use these same values for the rule to mean anything.
+#     experiments must use these same values for the rule to mean anything. 4 N: ~2x the
+#     largest averaged wrench seen in free motion along the path (1.7 N in 3 s, free.yaml);
+#     12 N: 3x that, and below the ~17 N the probe can push here before s1 saturates.
 # Frozen before any controller was run; never changed to make a run come out right.
 name: bar_button
 description: The bar plus a spring-loaded emergency button beyond it, at the end of the upward path.

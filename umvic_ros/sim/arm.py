@@ -287,13 +287,9 @@ class SeaArmSim:
     def sensors(self) -> Sensors:
         """Measured signals (noise + quantisation of the world's ``sensors`` section)."""
         d, n = self.d, self.n
-        x = np.empty(5 * n)
         q_sl, th_sl = self._slices
-        x[:n] = d.qpos[q_sl]
-        x[n:2 * n] = d.qvel[q_sl]
-        x[2 * n:3 * n] = d.qpos[th_sl]
-        x[3 * n:4 * n] = d.qvel[th_sl]
-        x[4 * n:] = self._deflection_torque(x[:n], x[2 * n:3 * n])
+        q, th = d.qpos[q_sl], d.qpos[th_sl]
+        x = np.concatenate((q, d.qvel[q_sl], th, d.qvel[th_sl], self._deflection_torque(q, th)))
         x = self.sensor_model.state(x)
         qm, tau_s = x[:n], x[4 * n:]
         w = self.sensor_model.wrench(self._raw_wrench(qm, tau_s) - self._tare)
