@@ -26,7 +26,8 @@ umvic_controller:
       # Link damping gain K_DJ (a_v1 K_DJ q_E'; its power is cancelled by the PSS, eq. 17).
       K_DJ: [5.0, 5.0, 5.0, 5.0, 1.0, 1.0, 1.0]
       ramp_time: 2.0          # s, every gain increase ramps (quintic smoothstep) over this time
-      initial_scale: 0.1      # at bring-up the gains start at 0.1 x the values above and ramp in
+      initial_scale: 0.25     # at bring-up the gains start at 0.25 x the values above and ramp in; the
+                              # initial set must pass the hold check too (it fails below 0.119 x)
       rest_velocity: 0.01     # rad/s, th_E' ~ 0 below this (max over joints): K_PM/K_PJ ramps suspend
                               # (Theorem 2); ~5x the simulated 0.002 rad/s motor velocity noise
       rest_error: 0.002       # rad, a joint with |th_E|, |q_ES| below this may ramp at rest (V.C)

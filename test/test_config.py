@@ -32,7 +32,7 @@ def test_default_file_loads(model):
     assert cfg.trajectory.pattern[3] == "sinusoid"
     assert cfg.section("trigger").joints == ("left_e1", "left_w1")
     assert cfg.loop.rate_hz == 2000.0 and cfg.torque_scale == 1.0 and cfg.shadow is False
-    assert [r.label for r in cfg.reports["gains"]] == ["nominal", "contact"]
+    assert [r.label.split()[0] for r in cfg.reports["gains"]] == ["nominal", "initial", "contact"]
     assert cfg.reports["gains"][0].warnings == []
     with pytest.raises(ValueError):
         cfg.gains.K_PM[0] = 1.0  # read-only
@@ -188,3 +188,13 @@ def test_gain_check_follows_the_configured_conversion(model, params):
     rep = cfg.reports["gains"][0]
     assert rep.conversion == "switching" and math.isnan(rep.lambda_min)
     assert any("left_s1" in w and "band" in w for w in cfg.warnings)
+
+
+def test_initial_bring_up_gains_are_validated(model, params):
+    """At bring-up the law runs with initial_scale x the nominal gains: 0.1 x is below the
+    gravity gradient of the workspace for the default gains (threshold 0.119 x), so refused."""
+    params["gains"]["initial_scale"] = 0.1
+    with pytest.raises(ConfigError, match=r"initial \(initial_scale = 0.1 x nominal\) gains: .*unstable.*left_s1"):
+        load_config(params, model)
+    params["gains"]["initial_scale"] = 0.125
+    assert load_config(params, model).gains.initial_scale == 0.125

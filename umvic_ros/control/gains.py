@@ -652,6 +652,12 @@ def _register_section() -> None:
         link = ctrl != "motor_pd"
         nominal = cfg.gains.targets
         reports = [validate_gains(nominal, cfg.model, conversion=conv, label="nominal", link_terms=link)]
+        g = cfg.gains
+        if g.initial_scale < 1.0:  # bring-up starts here (and ramps up): it must hold the arm too
+            initial = GainSet(nominal.array * g.initial_scale)
+            reports.append(validate_gains(initial, cfg.model, conversion=conv, label=f"initial (initial_scale = "
+                                          f"{g.initial_scale:g} x nominal)", link_terms=link,
+                                          allow_zero_K_PJ=False))
         trig = cfg.section("trigger")
         if link and getattr(trig, "enabled", False) and len(getattr(trig, "joints", ())):
             idx = [cfg.joint_names.index(j) for j in trig.joints]
@@ -671,8 +677,8 @@ def _register_section() -> None:
             Param("K_DJ", "per_joint", REQUIRED, "link damping gain (a_v1 K_DJ q_E')", "Nms/rad", lo=0.0, hi=1e4),
             Param("ramp_time", "float", 2.0, "duration of every gain increase ramp (bring-up and restores)", "s",
                   lo=0.0, lo_open=True, hi=600.0),
-            Param("initial_scale", "float", 0.1, "gains start at initial_scale * targets at bring-up and ramp in",
-                  lo=0.0, lo_open=True, hi=1.0),
+            Param("initial_scale", "float", 0.25, "gains start at initial_scale * targets at bring-up and ramp "
+                  "in (the initial set is validated like the nominal one)", lo=0.0, lo_open=True, hi=1.0),
             Param("rest_velocity", "float", 0.01, "th_E' ~ 0 threshold (max over joints of |th_E'_i|) below "
                   "which K_PM/K_PJ ramps are suspended (Theorem 2)", "rad/s", lo=0.0, hi=10.0),
             Param("rest_error", "float", 2e-3, "a joint with |th_E_i|, |q_ES_i| <= rest_error may ramp at rest "
