@@ -12,7 +12,6 @@ import pytest
 from umvic_ros.model import ArmModel
 from umvic_ros.paths import config_path
 from umvic_ros.sim import SeaArmSim, WorldError
-from umvic_ros.sim.export import export_mjcf
 from umvic_ros.sim.export import main as export_main
 
 
