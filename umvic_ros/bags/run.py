@@ -68,6 +68,12 @@ class Run:
             return None
         return series
 
+    def messages(self, spec: TopicSpec) -> list[tuple[int, object]]:
+        """Return ``(log_time_ns, message)`` of a topic of a type without a series builder
+        (e.g. ``/diagnostics``); empty if the bag does not have it."""
+        rows = self._series.get(self.topic(spec))
+        return rows if isinstance(rows, list) else []
+
     def joint_states(self, spec: TopicSpec) -> JointStateSeries | None:
         """Return a JointState series (see :meth:`get`)."""
         return self.get(spec)  # type: ignore[return-value]

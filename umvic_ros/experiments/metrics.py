@@ -30,7 +30,7 @@ Keys (per joint objects are keyed by joint name, in the controller's ``joints`` 
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 
@@ -41,6 +41,33 @@ if TYPE_CHECKING:
 
     from umvic_ros.bags.reader import JointStateSeries
     from umvic_ros.bags.run import Run
+
+#: extra metric sets by name (``metrics:`` in an experiment file): fn(run, experiment) -> keys
+EXTRA_METRICS: dict[str, Callable[..., dict]] = {}
+
+
+def register_metrics(name: str) -> Callable[[Callable[..., dict]], Callable[..., dict]]:
+    """Decorator: make ``fn(run, experiment) -> dict`` available as ``metrics: [name]``."""
+
+    def deco(fn: Callable[..., dict]) -> Callable[..., dict]:
+        EXTRA_METRICS[name] = fn
+        return fn
+
+    return deco
+
+
+def extra_metrics(name: str, run: Run, experiment: object) -> dict:
+    """Compute the extra metric set ``name``.
+
+    Raises:
+        ValueError: unknown name.
+    """
+    try:
+        fn = EXTRA_METRICS[name]
+    except KeyError:
+        raise ValueError(f"unknown metric set {name!r}; known: {sorted(EXTRA_METRICS)}") from None
+    return fn(run, experiment)
+
 
 #: stamps closer than this (s) are the same control step
 STAMP_TOL = 1e-7

@@ -21,9 +21,10 @@ sample, so topics with several publishers (``/diagnostics``) get no such count. 
 a JSON file.
 
 Stopping: SIGINT or SIGTERM (or ``--duration`` seconds of sim time on ``/clock``, or
-``--idle-timeout`` wall seconds without any message once recording started) ends
-subscription intake after a drain: the recorder keeps taking messages until none arrived for
-``--drain`` s (default 0.5), then closes the bag. Exit code 0 when the bag was closed.
+``--idle-timeout`` wall seconds without any stream message once recording started) ends
+subscription intake after a drain: the recorder keeps taking messages until no message of a
+per-step stream (``TopicSpec.stream``; not the periodic /diagnostics) arrived for ``--drain``
+s (default 0.5), then closes the bag. Exit code 0 when the bag was closed.
 """
 
 from __future__ import annotations
@@ -99,7 +100,7 @@ class Recorder:
         self._repair = {}
         self._wake = threading.Event()
         self._closing = threading.Event()
-        self.last_rx = 0.0          # monotonic time of the last sample
+        self.last_rx = 0.0          # monotonic time of the last sample of a stream topic
         self.clock_ns = -1          # latest /clock (sim time)
         self.error: BaseException | None = None
         self.subs = []
@@ -114,18 +115,18 @@ class Recorder:
 
             self._repair[name] = repair
             self.subs.append(node.create_subscription(
-                cls, name, self._callback(name, name == T.CLOCK.name, "," not in spec.publisher), T.qos_profile(spec, mode), raw=True))
+                cls, name, self._callback(name, name == T.CLOCK.name, "," not in spec.publisher, spec.stream), T.qos_profile(spec, mode), raw=True))
         self.writer = threading.Thread(target=self._write_loop, name="bag_writer", daemon=True)
         self.writer.start()
 
-    def _callback(self, topic: str, is_clock: bool, single: bool):
+    def _callback(self, topic: str, is_clock: bool, single: bool, stream: bool):
         stats = self.stats[topic]
         queue = self.queue
         wake = self._wake
 
         def cb(data: bytes, info: dict):
-            now = time.monotonic()
-            self.last_rx = now
+            if stream:
+                self.last_rx = time.monotonic()
             t_ns = info.get("received_timestamp") or time.time_ns()
             stats.received += 1
             seq = info.get("publication_sequence_number") if single else None
@@ -162,6 +163,10 @@ class Recorder:
         except BaseException as e:  # noqa: BLE001 - reported by close()
             self.error = e
 
+    def publisher_counts(self) -> dict[str, int]:
+        """Matched publishers per topic (what DDS discovery has found so far)."""
+        return {sub.topic_name: sub.get_publisher_count() for sub in self.subs}
+
     def summary(self) -> dict:
         return {name: st.as_dict() for name, st in self.stats.items()}
 
@@ -194,6 +199,7 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     ap.add_argument("--drain", type=float, default=0.5, help="quiet time (s) that ends the drain at stop")
     ap.add_argument("--stats", help="write the per-topic statistics to this JSON file")
     ap.add_argument("--ready-file", help="touch this file once the subscriptions exist")
+    ap.add_argument("--status-file", help="keep this JSON file updated with the matched publishers per topic")
     return ap.parse_args(argv)
 
 
@@ -243,8 +249,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.ready_file:
             Path(args.ready_file).write_text(str(os.getpid()))
         clock0 = None
+        status_t = 0.0
         while not stop.is_set():
             time.sleep(0.02)
+            if args.status_file and time.monotonic() - status_t > 0.1:
+                status_t = time.monotonic()
+                tmp = Path(args.status_file + ".tmp")
+                tmp.write_text(json.dumps({"publishers": rec.publisher_counts(),
+                                           "received": {k: v.received for k, v in rec.stats.items()}}))
+                tmp.replace(args.status_file)
             if rec.error is not None:
                 reason["why"] = "write error"
                 break

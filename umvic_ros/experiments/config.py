@@ -1,0 +1,190 @@
+"""Experiment files: ``config/experiments/NAME.yaml``.
+
+One file per experiment; every key is optional except ``world`` and ``duration``::
+
+    description: what the run shows (free text)
+    world: phri                 # config/worlds/phri.yaml (the simulator's world, owned by sim)
+    world_overrides: {}         # mapping merged over the world file (robustness sweeps)
+    duration: 20.0              # s of sim time
+    mode: lockstep              # lockstep | realtime (umvic_experiment --mode overrides)
+    controller: umvic           # a registered controller (umvic_experiment --controller overrides)
+    seed: 0                     # simulator noise seed
+    sim: {truth_decimation: 1}  # further sea_arm_sim ROS parameters
+    controller_params:          # merged over config/umvic.yaml's ros__parameters (mappings
+      trigger: {force_threshold: 8.0}   # merge key by key, lists and scalars replace)
+    metrics: []                 # extra metric sets (umvic_ros.experiments.metrics.EXTRA_METRICS)
+    wall_timeout: 600           # s, a run that takes longer is stopped and fails
+
+Unknown keys are refused, as are values of the wrong type, so that a typo never silently runs
+another experiment. The controller parameters themselves are validated by the controller
+node at start (its loader), and a refusal there fails the run with the node's message.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any, Mapping
+
+import yaml
+
+from umvic_ros.nodes.topics import MODES
+from umvic_ros.paths import config_path
+
+CONTROLLER_NODE = "umvic_controller"
+
+_TYPES: dict[str, tuple[type, ...]] = {
+    "description": (str,),
+    "world": (str,),
+    "world_overrides": (dict,),
+    "duration": (int, float),
+    "mode": (str,),
+    "controller": (str,),
+    "seed": (int,),
+    "sim": (dict,),
+    "controller_params": (dict,),
+    "metrics": (list,),
+    "wall_timeout": (int, float),
+}
+
+
+class ExperimentError(ValueError):
+    """An experiment file or option is invalid; the message names the file and the key."""
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """A validated experiment (see the module docstring for the keys)."""
+
+    name: str
+    world: str
+    duration: float
+    mode: str = "lockstep"
+    controller: str | None = None
+    seed: int = 0
+    description: str = ""
+    world_overrides: dict = field(default_factory=dict)
+    sim: dict = field(default_factory=dict)
+    controller_params: dict = field(default_factory=dict)
+    metrics: tuple[str, ...] = ()
+    wall_timeout: float | None = None
+    source: Path | None = None
+
+    def with_options(self, *, controller: str | None = None, mode: str | None = None,
+                     duration: float | None = None, seed: int | None = None) -> "Experiment":
+        """A copy with the command-line overrides applied (None keeps the file's value)."""
+        changes: dict[str, Any] = {}
+        if controller is not None:
+            changes["controller"] = controller
+        if mode is not None:
+            changes["mode"] = mode
+        if duration is not None:
+            changes["duration"] = float(duration)
+        if seed is not None:
+            changes["seed"] = int(seed)
+        out = replace(self, **changes)
+        out.validate()
+        return out
+
+    def validate(self) -> None:
+        where = f"experiment {self.name}"
+        if self.mode not in MODES:
+            raise ExperimentError(f"{where}: mode {self.mode!r} is not one of {list(MODES)}")
+        if not (math.isfinite(self.duration) and self.duration > 0):
+            raise ExperimentError(f"{where}: duration {self.duration} must be a finite number > 0 (s)")
+        if self.wall_timeout is not None and not self.wall_timeout > 0:
+            raise ExperimentError(f"{where}: wall_timeout {self.wall_timeout} must be > 0 (s)")
+        if not config_path("worlds", f"{self.world}.yaml").is_file():
+            known = sorted(p.stem for p in config_path("worlds").glob("*.yaml"))
+            raise ExperimentError(f"{where}: no world {self.world!r} in config/worlds (known: {known})")
+        if self.seed < 0:
+            raise ExperimentError(f"{where}: seed {self.seed} must be >= 0")
+
+
+def experiment_path(name_or_path: str | Path) -> Path:
+    """``config/experiments/NAME.yaml`` for a name, or the path itself for a ``.yaml`` path."""
+    p = Path(name_or_path)
+    if p.suffix in (".yaml", ".yml"):
+        return p
+    return config_path("experiments", f"{name_or_path}.yaml")
+
+
+def experiment_names() -> list[str]:
+    """The experiments shipped in config/experiments."""
+    return sorted(p.stem for p in config_path("experiments").glob("*.yaml"))
+
+
+def load_experiment(name_or_path: str | Path) -> Experiment:
+    """Load and validate an experiment by name or path.
+
+    Raises:
+        ExperimentError: missing file, unknown key, wrong type or invalid value.
+    """
+    path = experiment_path(name_or_path)
+    if not path.is_file():
+        raise ExperimentError(f"no experiment file {path} (known: {experiment_names()})")
+    try:
+        data = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as e:
+        raise ExperimentError(f"{path}: not valid YAML: {e}") from None
+    if not isinstance(data, Mapping):
+        raise ExperimentError(f"{path}: must be a mapping of the keys {sorted(_TYPES)}")
+    unknown = sorted(set(data) - set(_TYPES))
+    if unknown:
+        raise ExperimentError(f"{path}: unknown keys {unknown}; known: {sorted(_TYPES)}")
+    for key in ("world", "duration"):
+        if key not in data:
+            raise ExperimentError(f"{path}: missing key {key!r}")
+    for key, value in data.items():
+        types = _TYPES[key]
+        if isinstance(value, bool) or not isinstance(value, types):
+            names = " or ".join(t.__name__ for t in types)
+            raise ExperimentError(f"{path}: {key} must be {names}, got {value!r}")
+    exp = Experiment(
+        name=path.stem,
+        world=data["world"],
+        duration=float(data["duration"]),
+        mode=data.get("mode", "lockstep"),
+        controller=data.get("controller"),
+        seed=int(data.get("seed", 0)),
+        description=data.get("description", ""),
+        world_overrides=copy.deepcopy(data.get("world_overrides") or {}),
+        sim=copy.deepcopy(data.get("sim") or {}),
+        controller_params=copy.deepcopy(data.get("controller_params") or {}),
+        metrics=tuple(data.get("metrics") or ()),
+        wall_timeout=float(data["wall_timeout"]) if "wall_timeout" in data else None,
+        source=path,
+    )
+    exp.validate()
+    return exp
+
+
+def merge(base: Mapping, over: Mapping) -> dict:
+    """Deep merge: mappings merge key by key, everything else in ``over`` replaces."""
+    out = copy.deepcopy(dict(base))
+    for k, v in over.items():
+        if isinstance(v, Mapping) and isinstance(out.get(k), Mapping):
+            out[k] = merge(out[k], v)
+        else:
+            out[k] = copy.deepcopy(v)
+    return out
+
+
+def controller_parameters(exp: Experiment, base_file: Path | None = None) -> dict:
+    """The controller's ``ros__parameters`` for ``exp``: config/umvic.yaml + overrides + the
+    controller name and the loop mode that matches the experiment's mode (``state_triggered``
+    in lockstep, ``timer`` in realtime: the QoS of the two sides must match)."""
+    base_file = base_file or config_path("umvic.yaml")
+    data = yaml.safe_load(base_file.read_text()) or {}
+    try:
+        params = data[CONTROLLER_NODE]["ros__parameters"]
+    except (KeyError, TypeError):
+        raise ExperimentError(f"{base_file}: no {CONTROLLER_NODE}.ros__parameters") from None
+    params = merge(params, exp.controller_params)
+    if exp.controller is not None:
+        params["controller"] = exp.controller
+    loop_mode = "state_triggered" if exp.mode == "lockstep" else "timer"
+    params = merge(params, {"loop": {"mode": loop_mode}})
+    return params

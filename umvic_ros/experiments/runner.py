@@ -1,0 +1,307 @@
+"""Run one experiment through DDS: ``sea_arm_sim`` and ``umvic_controller`` as separate
+processes (the installed console scripts, as ``ros2 run umvic_ros <script>`` starts them),
+plus the recorder, then metrics and figures.
+
+Layout of the output directory::
+
+    DIR/bag/                 rosbag2 (MCAP) of every topic of umvic_ros.nodes.topics
+    DIR/metrics.json         umvic_ros.experiments.metrics (+ the runner's keys below)
+    DIR/figures/*.png        umvic_ros.plots
+    DIR/params/*.yaml        the exact parameter files the two nodes were started with
+    DIR/logs/*.log           stdout + stderr of each process
+
+Order: the recorder starts first (its subscriptions exist before any publisher), then the
+controller, then the simulator, which in lockstep publishes its first state only once the
+controller listens and ends itself after ``duration`` s of sim time. Then the recorder drains
+(until the per-step streams are quiet) and closes the bag, and the controller is stopped with
+SIGINT. Every process runs in its own session and is killed (SIGINT, SIGTERM, SIGKILL) on any
+way out, so a failed or interrupted run leaves nothing behind. A process that exits early
+fails the run with the end of its log.
+
+``messages_published`` per topic: the simulator's own step count for its per-step topics
+(one state message of each kind per step), and for the other topics the highest DDS
+publication sequence number the recorder saw (``messages_published_source`` says which).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import re
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Sequence
+
+import yaml
+
+from umvic_ros.experiments.config import CONTROLLER_NODE, Experiment, controller_parameters
+from umvic_ros.nodes import topics as T
+from umvic_ros.paths import config_path
+
+SIM_NODE = "sea_arm_sim"
+#: per-step topics of the simulator: one message per step in both modes
+SIM_STEP_TOPICS = (T.JOINT_STATES, T.MOTOR_STATES, T.WRENCH, T.CLOCK)
+_SIM_DONE = re.compile(r"sea_arm_sim: (\d+) steps, sim time ([0-9.]+) s, ([0-9.]+) steps per wall second")
+
+
+class RunError(RuntimeError):
+    """The run failed; the message says which process and shows the end of its log."""
+
+
+def node_command(script: str, module: str) -> list[str]:
+    """The command of a console script: ``<prefix>/lib/umvic_ros/<script>`` (where ``ros2 run``
+    looks, and where this package's setup.cfg installs them), else on PATH, else
+    ``python -m <module>``."""
+    for cand in (Path(sys.prefix) / "lib" / "umvic_ros" / script, Path(sys.executable).parent / script):
+        if cand.is_file() and os.access(cand, os.X_OK):
+            return [str(cand)]
+    found = shutil.which(script)
+    if found:
+        return [found]
+    return [sys.executable, "-m", module]
+
+
+def world_hash(world: str) -> str:
+    """sha256 of config/worlds/WORLD.yaml (the simulator's ``world_hash``)."""
+    return hashlib.sha256(config_path("worlds", f"{world}.yaml").read_bytes()).hexdigest()
+
+
+class Proc:
+    """One child process in its own session, output to a log file."""
+
+    def __init__(self, name: str, cmd: Sequence[str], log: Path, env: dict):
+        self.name = name
+        self.cmd = list(cmd)
+        self.log = log
+        self._fh = open(log, "wb")
+        self.popen = subprocess.Popen(self.cmd, stdout=self._fh, stderr=subprocess.STDOUT, env=env,
+                                      start_new_session=True)
+
+    @property
+    def pid(self) -> int:
+        return self.popen.pid
+
+    def poll(self) -> int | None:
+        return self.popen.poll()
+
+    def tail(self, lines: int = 25) -> str:
+        try:
+            text = self.log.read_text(errors="replace").splitlines()
+        except OSError:
+            return ""
+        return "\n".join(text[-lines:])
+
+    def stop(self, timeout: float = 10.0) -> int | None:
+        """SIGINT, then SIGTERM, then SIGKILL (to the process group); returns the exit code."""
+        for sig, wait in ((signal.SIGINT, timeout), (signal.SIGTERM, 3.0), (signal.SIGKILL, 3.0)):
+            if self.popen.poll() is not None:
+                break
+            try:
+                os.killpg(self.popen.pid, sig)
+            except ProcessLookupError:
+                break
+            try:
+                self.popen.wait(wait)
+            except subprocess.TimeoutExpired:
+                continue
+        rc = self.popen.poll()
+        self._fh.close()
+        return rc
+
+
+@dataclass
+class RunResult:
+    out: Path
+    bag: Path
+    metrics_path: Path
+    metrics: dict
+    figures: dict = field(default_factory=dict)
+    wall_time_s: float = 0.0
+
+
+def _ros_env(domain_id: int) -> dict:
+    env = dict(os.environ)
+    env["ROS_DOMAIN_ID"] = str(domain_id)
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+def _write_params(path: Path, node: str, params: dict) -> Path:
+    path.write_text(yaml.safe_dump({node: {"ros__parameters": params}}, sort_keys=False))
+    return path
+
+
+def _sim_parameters(exp: Experiment, joints: Sequence[str]) -> dict:
+    params = {"world": exp.world, "mode": exp.mode, "duration": float(exp.duration), "seed": int(exp.seed),
+              "joints": list(joints)}
+    if exp.world_overrides:
+        params["world_overrides"] = yaml.safe_dump(exp.world_overrides, sort_keys=True)
+    params.update(exp.sim)
+    return params
+
+
+def _last_diagnostics(run) -> dict[str, dict[str, str]]:
+    """name -> key -> value of the last DiagnosticStatus of each name in the bag."""
+    rows = run.messages(T.DIAGNOSTICS)
+    out: dict[str, dict[str, str]] = {}
+    for _, msg in rows:
+        for st in msg.status:
+            out[st.name] = {kv.key: kv.value for kv in st.values}
+    return out
+
+
+def run_experiment(exp: Experiment, out: Path | str, *, domain_id: int, figures: bool = True,
+                   force: bool = False, log: Callable[[str], None] = print) -> RunResult:
+    """Run ``exp`` and write everything into ``out`` (see the module docstring).
+
+    Args:
+        exp: the experiment (command-line overrides applied).
+        out: output directory; an existing ``out/bag`` is refused unless ``force``.
+        domain_id: ROS_DOMAIN_ID of the run (traffic stays on localhost).
+        figures: draw the figures.
+        force: delete a previous run in ``out`` first.
+        log: progress messages.
+
+    Raises:
+        RunError: a process failed or the run exceeded its wall timeout.
+    """
+    from umvic_ros.bags.run import Run
+    from umvic_ros.experiments.metrics import compute_metrics, extra_metrics
+    from umvic_ros.model.sea import SeaParameters
+
+    out = Path(out)
+    bag = out / "bag"
+    if bag.exists():
+        if not force:
+            raise RunError(f"{bag} exists: choose another --out or pass --force")
+        for sub in ("bag", "figures", "logs", "params"):
+            shutil.rmtree(out / sub, ignore_errors=True)
+        (out / "metrics.json").unlink(missing_ok=True)
+    for sub in ("logs", "params"):
+        (out / sub).mkdir(parents=True, exist_ok=True)
+
+    ctl_params = controller_parameters(exp)
+    joints = list(ctl_params["joints"])
+    sim_params = _sim_parameters(exp, joints)
+    ctl_file = _write_params(out / "params" / f"{CONTROLLER_NODE}.yaml", CONTROLLER_NODE, ctl_params)
+    sim_file = _write_params(out / "params" / f"{SIM_NODE}.yaml", SIM_NODE, sim_params)
+    tau_max = SeaParameters.from_yaml(joint_names=joints).tau_max
+    if (ctl_params.get("safety") or {}).get("torque_limit"):
+        tau_max = [min(a, b) for a, b in zip(tau_max, ctl_params["safety"]["torque_limit"])]
+    trigger = ctl_params.get("trigger") or {}
+    meta = {
+        "experiment": exp.name, "world": exp.world, "world_hash": world_hash(exp.world),
+        "world_overrides": exp.world_overrides, "controller": ctl_params.get("controller"),
+        "mode": exp.mode, "seed": exp.seed, "duration_s": exp.duration, "joints": joints,
+        "tau_max": [float(x) for x in tau_max], "controller_node": CONTROLLER_NODE,
+        "trigger_joints": list(trigger.get("joints") or []) if trigger.get("enabled", True) else [],
+        "description": exp.description,
+    }
+    env = _ros_env(domain_id)
+    wall_timeout = exp.wall_timeout or max(120.0, 40.0 * exp.duration)
+    procs: list[Proc] = []
+    t_start = time.monotonic()
+    sim_line = None
+    try:
+        ready = out / "logs" / "recorder.ready"
+        status = out / "logs" / "recorder_status.json"
+        for f in (ready, status):
+            f.unlink(missing_ok=True)
+        rec = Proc("recorder", [sys.executable, "-m", "umvic_ros.nodes.recorder", "--out", str(bag),
+                                "--mode", exp.mode, "--meta", json.dumps(meta), "--controller-node", CONTROLLER_NODE,
+                                "--stats", str(out / "logs" / "recorder_stats.json"), "--ready-file", str(ready),
+                                "--status-file", str(status)],
+                   out / "logs" / "recorder.log", env)
+        procs.append(rec)
+        _wait_for(lambda: ready.exists(), 30.0, [rec], "the recorder's subscriptions")
+        ctl = Proc(CONTROLLER_NODE, node_command("umvic_controller", "umvic_ros.nodes.controller_node")
+                   + ["--ros-args", "--params-file", str(ctl_file), "-p", "use_sim_time:=true"],
+                   out / "logs" / f"{CONTROLLER_NODE}.log", env)
+        procs.append(ctl)
+        # DDS discovery between a running participant and a new one took 1-3 s on this machine:
+        # the simulator starts only once the recorder has matched every controller publisher,
+        # so that both (old) participants discover the (new) simulator together; the sim's
+        # lockstep start then waits for the controller (and 0.2 s more)
+        wanted = [s.resolved(CONTROLLER_NODE) for s in T.CONTROLLER_OUTPUTS + T.CONTROLLER_SIGNALS]
+        _wait_for(lambda: _matched(status, wanted), 60.0, [rec, ctl], "the recorder to match the controller")
+        sim = Proc(SIM_NODE, node_command("sea_arm_sim", "umvic_ros.nodes.sim_node")
+                   + ["--ros-args", "--params-file", str(sim_file)], out / "logs" / f"{SIM_NODE}.log", env)
+        procs.append(sim)
+        log(f"umvic_experiment: {exp.name}: world {exp.world}, controller {meta['controller']}, {exp.mode}, "
+            f"{exp.duration:g} s sim time (ROS_DOMAIN_ID {domain_id}, logs in {out / 'logs'})")
+        _wait_for(lambda: sim.poll() is not None, wall_timeout, [rec, ctl], f"{exp.duration:g} s of sim time")
+        if sim.poll() != 0:
+            raise RunError(f"{SIM_NODE} exited with {sim.poll()}:\n{sim.tail()}")
+        m = _SIM_DONE.search(sim.log.read_text(errors="replace"))
+        sim_line = m.groups() if m else None
+        rc = rec.stop(timeout=120.0)
+        if rc != 0:
+            raise RunError(f"recorder exited with {rc}:\n{rec.tail()}")
+        ctl.stop()
+    finally:
+        for p in reversed(procs):
+            p.stop(timeout=5.0)
+    wall = time.monotonic() - t_start
+
+    run = Run(bag)
+    published, source = {}, {}
+    stats = json.loads((out / "logs" / "recorder_stats.json").read_text())["topics"]
+    for name, st in stats.items():
+        if st.get("published_seq") is not None:
+            published[name], source[name] = st["published_seq"], "dds_sequence"
+    if sim_line is not None:
+        steps = int(sim_line[0])
+        for spec in SIM_STEP_TOPICS:
+            published[spec.resolved()], source[spec.resolved()] = steps, SIM_NODE
+    diags = _last_diagnostics(run)
+    sim_diag = next((v for k, v in diags.items() if k.startswith(SIM_NODE)), {})
+    extra = {
+        "seed": exp.seed,
+        "world_overrides": exp.world_overrides or None,
+        "wall_time_s": round(wall, 3),
+        "sim_steps": int(sim_line[0]) if sim_line else None,
+        "sim_steps_per_wall_s": float(sim_line[2]) if sim_line else None,
+        "messages_published_source": source,
+        "recorder_repaired": {k: v["repaired"] for k, v in stats.items() if v["repaired"]},
+        "world_hash_sim": sim_diag.get("world_hash"),
+        "diagnostics": diags,
+    }
+    metrics = compute_metrics(run, messages_published=published, extra=extra)
+    for name in exp.metrics:
+        metrics.update(extra_metrics(name, run, exp))
+    metrics_path = out / "metrics.json"
+    metrics_path.write_text(json.dumps(metrics, indent=1, allow_nan=False))
+    figs = {}
+    if figures:
+        from umvic_ros.plots import plot_run
+
+        figs = plot_run(run, out / "figures")
+    return RunResult(out=out, bag=bag, metrics_path=metrics_path, metrics=metrics, figures=figs,
+                     wall_time_s=wall)
+
+
+def _matched(status: Path, topics: Sequence[str]) -> bool:
+    try:
+        pubs = json.loads(status.read_text())["publishers"]
+    except (OSError, ValueError, KeyError):
+        return False
+    return all(pubs.get(t, 0) > 0 for t in topics)
+
+
+def _wait_for(done: Callable[[], bool], timeout: float, watch: Sequence[Proc], what: str) -> None:
+    t0 = time.monotonic()
+    while not done():
+        for p in watch:
+            if p.poll() is not None:
+                raise RunError(f"{p.name} exited with {p.poll()} while waiting for {what}:\n{p.tail()}")
+        if time.monotonic() - t0 > timeout:
+            raise RunError(f"timeout after {timeout:.0f} s waiting for {what}; logs: "
+                           + ", ".join(str(p.log) for p in watch))
+        time.sleep(0.05)
