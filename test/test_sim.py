@@ -293,3 +293,18 @@ def test_mujoco_plant_matches_the_independent_reference_plant(arm):
         err = max(err, float(np.abs(s.d.qpos[s.ix.q_adr] - x.q).max()))
     assert np.abs(x.dq).max() > 1.0
     assert err < 5e-4, err
+
+
+def test_truth_energies_are_those_of_the_current_state(arm):
+    """truth(): link kinetic and gravity energy equal pinocchio's at the current (q, q'), rotor
+    and spring energies 0.5 J th'^2 and 0.5 K (th - q)^2, right after a step."""
+    s = SeaArmSim("free", model=arm)
+    rng = np.random.default_rng(6)
+    for _ in range(20):
+        s.step(arm.gravity(s.world.start_pose) + rng.normal(0, 5, 7))
+    t = s.truth()
+    assert t["T_link"] == pytest.approx(arm.kinetic_energy(t["q"], t["dq"]), rel=1e-10)
+    assert t["V_gravity"] == pytest.approx(arm.potential_energy(t["q"]), rel=1e-10)
+    assert t["T_motor"] == pytest.approx(0.5 * float(arm.sea.J @ t["dtheta"] ** 2), rel=1e-12)
+    assert t["V_spring"] == pytest.approx(0.5 * float(arm.sea.K @ (t["theta"] - t["q"]) ** 2), rel=1e-12)
+    assert t["T_link"] > 1e-4

@@ -71,6 +71,7 @@ class SeaArmSim:
         if not ph["joint_limits"]:
             self.m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_LIMIT)
         self.d = mujoco.MjData(self.m)
+        self._d_eval = mujoco.MjData(self.m)  # scratch for truth() (energies at the current state)
         self.ix = ModelIndex.of(self.m, self.model.joint_names)
         self.n = self.model.n
         self.joint_names = tuple(self.model.joint_names)
@@ -329,15 +330,23 @@ class SeaArmSim:
         for obj, _, f, _ in cons:
             per_obj[obj] = per_obj.get(obj, np.zeros(3)) + f
             ftot += f
-        M = np.zeros((m.nv, m.nv))
-        mujoco.mj_fullM(m, d, M)
-        Ml = M[np.ix_(ix.v_adr, ix.v_adr)]
-        T_link = 0.5 * float(dq @ Ml @ dq)
+        # energies at the CURRENT state: after mj_step, d's kinematics and mass matrix belong to
+        # the start of the last physics step, so evaluate them on a scratch copy
+        e = self._d_eval
+        e.qpos[:], e.qvel[:] = d.qpos, d.qvel
+        mujoco.mj_kinematics(m, e)
+        mujoco.mj_comPos(m, e)
+        mujoco.mj_crb(m, e)
+        v = np.zeros(m.nv)
+        v[ix.v_adr] = dq
+        Mv = np.zeros(m.nv)
+        mujoco.mj_mulM(m, e, Mv, v)
+        T_link = 0.5 * float(v @ Mv)
         T_motor = 0.5 * float(self.params.J @ dth**2)
         dl = th - q
         V_spring = float(np.sum(0.5 * self.params.K * dl**2 + 0.25 * self.params.spring_cubic * dl**4))
         arm = ix.arm_body_ids
-        V_grav = -float(np.sum(m.body_mass[arm] * (d.xipos[arm] @ m.opt.gravity)))
+        V_grav = -float(np.sum(m.body_mass[arm] * (e.xipos[arm] @ m.opt.gravity)))
         return {
             "time": self.time,
             "q": q, "dq": dq, "theta": th, "dtheta": dth,
