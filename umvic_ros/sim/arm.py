@@ -259,8 +259,9 @@ class SeaArmSim:
 
     def events(self) -> dict:
         """World events from MuJoCo state only (a copy). ``bar_passed`` (left_wrist origin
-        beyond the bar, ``World.bar_passed``) and ``button_pressed`` (cap bottomed out) latch; ``contact`` and
-        ``contact_<object>`` are the current state."""
+        beyond the bar, ``World.bar_passed``) and ``button_pressed`` (cap bottomed out) latch;
+        ``contact`` and ``contact_<object>`` are the current state. Contacts and body positions
+        are MuJoCo's of the last physics step (at most control_dt / substeps = 0.25 ms old)."""
         ev = dict(self._events)
         ev["first_contact_time"] = self.first_contact_time
         return ev
