@@ -14,10 +14,14 @@ satisfying th_e'^T tau_PSS = p exactly while unbounded (``p_d = inf``):
 A fourth, not from the paper or the note: ``min_norm_reg`` tau = th_e' p / (|th_e'|^2 + reg^2),
 the minimum-norm form made Lipschitz in th_e' (``reg`` rad/s, default 0.1). It delivers only the
 fraction |th_e'|^2 / (|th_e'|^2 + reg^2) of p (the rest goes to the E_psi store like any
-shortfall). Reason (measured, test/ closed loop of umvic.py's note): the three exact forms are
-discontinuous where th_e' crosses zero, so under the bound they become bang-bang and the loop
-amplifies rounding; with reg = 0.1 rad/s the slow-sinusoid RMS error of s1/e1 fell from
-1.0/0.6 mrad (sign_l1) to 0.65/0.35 mrad and the hold joints from ~1.7 to <= 0.16 mrad.
+shortfall). Reason: the three exact forms are discontinuous where th_e' crosses zero, so under
+the bound they become bang-bang and the loop amplifies rounding (a 1e-12 rad change of the start
+pose changes the RMS errors by up to 2x). Measured (SpongPlant, 2 kHz, s1/e1 sinusoids of 8 s
+period + w1 ramp, 2-12 s), gain dependent, so it is an option, not the default: with the gains
+of test/test_umvic_law.py the RMS error of s1/e1 fell from 1.03/0.61 mrad (sign_l1) to
+0.65/0.35 and the hold joints from 0.7-1.7 to <= 0.16 mrad (umvic_full_model: < 0.005 mrad on
+every joint); with the wrist gains of config/umvic.yaml (K_PJ 60, K_DJ 1) w0/w1 went to 10 mrad
+(1.3 with sign_l1): those gains need the full cancellation.
 
 Saturation prevention (section V.D): every |tau_PSS_i| <= p_d_i. ``paper`` and ``min_norm`` are
 clipped per joint; ``sign_l1`` is scaled as a whole (|s| <= 1), which keeps it optimal. The power

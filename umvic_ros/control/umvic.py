@@ -26,8 +26,8 @@ E_psi = 0.5 psi^2 |q_FT'|^2 >= 0 is the controller state, with E_psi' = p_sse - 
 the bounded PSS cannot deliver is paid from (or, when p_sse > p_sl > 0, banked into) the store,
 so V + E_psi obeys the same identity as V does with the unbounded PSS. p_sl is always the power
 the bounded tau_PSS actually delivers (sign of p_sse, |p_sl| <= |p_sse|); psi = sqrt(2 E_psi) /
-|q_FT'| is recorded for comparison with the paper's Fig. 15. Integration: forward Euler over the
-sample interval by the trapezoid rule, with the power the HELD tau_PSS actually delivered at
+|q_FT'| is recorded for comparison with the paper's Fig. 15. Integration over each sample
+interval by the trapezoid rule, with the power the HELD tau_PSS actually delivered at
 both ends of the interval (th_e'(t_k-1)^T tau_PSS(t_k-1) and th_e'(t_k)^T tau_PSS(t_k-1)). Measured
 on the closed loop (SpongPlant, 2 kHz, slow sinusoid): with the plain forward-Euler ledger
 (p_sse - p_sl at the sample instant) V + E_psi - E_deficit rose by up to 0.14 J over 6 s, because
@@ -67,6 +67,17 @@ Link-to-motor conversions (option ``conversion``; strategies below, one shared l
 
 ``motor_pd``: the same class with link terms and PSS switched off: tau_m = tau_MD + K_PM th_E
 + K_DM th_E' (the ablation).
+
+Measured (SpongPlant, exact model, 2 kHz ZOH, Baxter limits; s1 0.15 rad / e1 0.3 rad sinusoids
++ w1 ramp about a pose with |g_s1| <= 35 Nm; RMS over 2-12 s; numbers in the A1 report)
+-------------------------------------------------------------------------------------
+* The store is the motion budget: with E_psi0 = 0 the unfunded energy was 0.6-1.0 J (slow, 8 s
+  period) and 7-8 J (fast, 2.5 s) per 12 s run; the delivered fraction of |p_sse| 0.8 (slow) and
+  0.5 (fast) with sign_l1, p_d = 0.2 tau_max. E_psi0 stays 0.0 by default (stated; the deficit is
+  reported, not hidden); 5 J covered the slow run with V + E_psi non-increasing.
+* The exact PSS forms are bang-bang under the bound; they cost accuracy on joints that should
+  hold (0.7-1.7 mrad RMS against 0.01-0.04 for motor_pd) and make the loop sensitive to rounding.
+  See ``pss.py`` (``min_norm_reg``) for a Lipschitz alternative and its gain dependence.
 """
 
 from __future__ import annotations
