@@ -176,6 +176,11 @@ def test_same_seed_same_commands_bit_identical(arm):
 def test_world_hash_is_sha256_of_the_file(arm):
     s = SeaArmSim("bar", model=arm)
     assert s.world_hash == hashlib.sha256(config_path("worlds", "bar.yaml").read_bytes()).hexdigest()
+    assert s.effective_world_hash == s.world_hash
+    o = SeaArmSim("bar", model=arm, overrides={"bar": {"radius": 0.03}})
+    p = SeaArmSim("bar", model=arm, perturbation={"K": 0.9})
+    assert o.world_hash == s.world_hash  # the file is the same ...
+    assert len({s.effective_world_hash, o.effective_world_hash, p.effective_world_hash}) == 3  # ... the run is not
 
 
 def test_bad_world_input_is_named(arm):

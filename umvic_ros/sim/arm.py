@@ -54,7 +54,16 @@ class SeaArmSim:
             raise ValueError(f"control_dt must be > 0, got {control_dt}")
         self.model = model if model is not None else ArmModel()  # the NOMINAL model
         self.world: World = load_world(world, self.model, overrides)
-        self.world_hash = self.world.hash
+        self.world_hash = self.world.hash  # sha256 of the world file
+        #: world file + overrides (+ perturbation argument): what a run's metrics should also record
+        self.effective_world_hash = self.world.effective_hash
+        if perturbation:
+            import hashlib
+            import json
+
+            self.effective_world_hash = hashlib.sha256(
+                (self.effective_world_hash + json.dumps(dict(perturbation), sort_keys=True, default=str)).encode()
+            ).hexdigest()
         self.control_dt = float(control_dt)
         self.seed = seed
         wd = self.world.data
@@ -369,7 +378,8 @@ class SeaArmSim:
         """World geometry as resolved by the placement rules (for reports), plus plant facts."""
         res = {k: {kk: (vv.tolist() if isinstance(vv, np.ndarray) else vv) for kk, vv in v.items()}
                for k, v in self.world.resolved.items()}
-        return {"world": self.world.name, "world_hash": self.world_hash, "objects": res,
+        return {"world": self.world.name, "world_hash": self.world_hash,
+                "effective_world_hash": self.effective_world_hash, "objects": res,
                 "timestep": self.m.opt.timestep, "substeps": self.substeps,
                 "integrator": mujoco.mjtIntegrator(self.m.opt.integrator).name,
                 "start_pose": self.world.start_pose.tolist()}

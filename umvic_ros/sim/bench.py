@@ -41,10 +41,10 @@ def _timed(sim: SeaArmSim, q_d: np.ndarray, n: int) -> dict:
             "contact_fraction": round(contact_steps / n, 3), "us_per_step": round(1e6 * wall / n, 1)}
 
 
-def case(name: str, seconds: float) -> dict:
+def case(name: str, seconds: float, substeps: int | None = None) -> dict:
     """Set a case up (untimed: reset, settle into contact), then time ``seconds`` of it."""
     world, start_f, hold_f, t_start = CASES[name]
-    sim = SeaArmSim(world)
+    sim = SeaArmSim(world, overrides={"physics": {"substeps": substeps}} if substeps else None)
     w = sim.world
     if world == "phri":
         hold_f = start_f = float(w.data["person"]["contact_fraction"])
@@ -67,8 +67,8 @@ CASES = {
 }
 
 
-def run(seconds: float = 4.0, cases=None) -> list[dict]:
-    return [case(name, seconds) for name in (cases or CASES)]
+def run(seconds: float = 4.0, cases=None, substeps: int | None = None) -> list[dict]:
+    return [case(name, seconds, substeps) for name in (cases or CASES)]
 
 
 def main(argv=None) -> int:
@@ -76,9 +76,10 @@ def main(argv=None) -> int:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seconds", type=float, default=4.0, help="simulated seconds per case")
     ap.add_argument("--case", action="append", choices=sorted(CASES), help="run only these cases")
+    ap.add_argument("--substeps", type=int, help="override the worlds' physics substeps (default 2)")
     ap.add_argument("--json", help="also write the figures to this file")
     a = ap.parse_args(argv)
-    res = run(a.seconds, a.case)
+    res = run(a.seconds, a.case, a.substeps)
     print(f"{'case':12s} {'steps/s':>9s} {'x realtime':>10s} {'us/step':>8s} {'x rt (cpu)':>10s} {'contact':>8s}")
     for r in res:
         print(f"{r['case']:12s} {r['steps_per_s']:9d} {r['realtime_factor']:10.1f} {r['us_per_step']:8.1f} "

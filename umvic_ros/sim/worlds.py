@@ -154,8 +154,10 @@ class World:
 
     name: str
     data: dict
-    hash: str
+    hash: str  # sha256 of the world file's bytes (of the canonical YAML for a mapping)
     start_pose: np.ndarray
+    #: sha256 of ``hash`` + the canonical JSON of the overrides; equals ``hash`` without overrides
+    effective_hash: str = ""
     path_to: np.ndarray | None = None
     resolved: dict = field(default_factory=dict)  # computed object poses, for reports
 
@@ -204,7 +206,12 @@ def load_world(world: str | Path | Mapping, arm: ArmModel, overrides: Mapping | 
     if data["sensors"]["wrench_source"] not in ("hand_ft", "joint_torque_estimate"):
         raise WorldError(f"world sensors.wrench_source must be hand_ft or joint_torque_estimate, "
                          f"got {data['sensors']['wrench_source']!r}")
-    w = World(name=name, data=data, hash=h, start_pose=q0)
+    eff = h
+    if overrides:
+        import json
+
+        eff = hashlib.sha256((h + json.dumps(overrides, sort_keys=True, default=str)).encode()).hexdigest()
+    w = World(name=name, data=data, hash=h, start_pose=q0, effective_hash=eff)
     if data["placement_path"] is not None:
         w.path_to = pose_from(data["placement_path"]["to"], q0, names, "placement_path.to")
         _check_range(w.path_to, arm, "placement_path.to")
