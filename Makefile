@@ -13,10 +13,11 @@ PYTEST_ARGS ?=
 
 venv: $(STAMP)
 
-$(STAMP): requirements.txt requirements.lock setup.py setup.cfg package.xml
+$(STAMP): requirements.txt requirements.lock setup.py setup.cfg pyproject.toml package.xml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --disable-pip-version-check -r requirements.txt -c requirements.lock
 	$(PY) -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e .
+	@test -x $(VENV)/bin/umvic_controller || { echo "console scripts missing from $(VENV)/bin" >&2; exit 1; }
 	@touch $(STAMP)
 
 test: venv
