@@ -23,6 +23,11 @@ of test/test_umvic_law.py the RMS error of s1/e1 fell from 1.03/0.61 mrad (sign_
 every joint); with the wrist gains of config/umvic.yaml (K_PJ 60, K_DJ 1) w0/w1 went to 10 mrad
 (1.3 with sign_l1): those gains need the full cancellation.
 
+Default ``sign_l1`` (config/umvic.yaml), not the paper's form: measured on the same closed loop
+(config gains, p_d = 0.2 tau_max) the paper's 1/(r th_e'_i) clamped on 4678 of 24000 steps
+(sign_l1: 258), delivered 76 % of |p_sse| (80 %) and gave RMS errors 1.2-2.1 mrad on every
+joint (1.1-1.4) on the slow reference, 4.1-7.4 mrad (4.8-8.7) on the fast one.
+
 Saturation prevention (section V.D): every |tau_PSS_i| <= p_d_i. ``paper`` and ``min_norm`` are
 clipped per joint; ``sign_l1`` is scaled as a whole (|s| <= 1), which keeps it optimal. The power
 actually delivered, p_sl = th_e'^T tau_PSS, is returned; the shortfall p - p_sl is the caller's
