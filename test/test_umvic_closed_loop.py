@@ -113,3 +113,36 @@ def test_comparators_track_slow_sinusoid(model, name):
     assert rms[1] < 8e-3 and rms[3] < 8e-3, rms
     assert np.abs(e).max() < 30e-3
     assert n_sat == 0
+
+
+def test_contact_gain_drop_and_restore_keep_the_ledger(model):
+    """VI.C-style: K_PJ of e1, w1 dropped abruptly at 2.5 s (released energy accounted, V falls),
+    restored by a ramp (eq. 38) from 3.0 s while the arm moves: V + E_psi - E_deficit still never
+    rises by more than 1e-9 J per step."""
+    plant = SpongPlant(model, dt=DT, substeps=1)
+    traj = reference(model, 8.0)
+    law = make_controller("umvic", model, params())
+    x = plant.at_rest(Q0)
+    law.reset(0.0, x.measured())
+    tau_max = model.sea.tau_max
+    nominal = K_PJ.copy()
+    contact = K_PJ.copy()
+    contact[[3, 5]] = [50.0, 20.0]
+    ledger, K_e1 = [], []
+    t = 0.0
+    for k in range(int(round(4.5 / DT))):
+        if k == int(2.5 / DT):
+            law.set_gain_targets({"K_PJ": contact}, t)
+        if k == int(3.0 / DT):
+            law.set_gain_targets({"K_PJ": nominal}, t)
+        out = law.step(t, x.measured(), traj.sample(t))
+        r = out.record
+        ledger.append(r["V"] + r["E_psi"] - r["E_deficit"])
+        K_e1.append(float(r["K_PJ"][3]))
+        x = plant.step(x, np.clip(out.tau, -tau_max, tau_max))
+        t += DT
+    ledger, K_e1 = np.array(ledger), np.array(K_e1)
+    assert K_e1[int(2.6 / DT)] == 50.0 and K_e1[-1] == pytest.approx(150.0)
+    assert 50.0 < K_e1[int(3.5 / DT)] < 150.0  # ramping back
+    assert r["E_released"] > 0.0
+    assert np.diff(ledger).max() < 1e-9
