@@ -103,15 +103,19 @@ def closed_loop_field(model, law, t, x, ref, tau_e, spring=None):
     return np.concatenate([dq, ddq, dth, ddth]), out
 
 
-def lyapunov(model, law, gains, t, x, ref):
-    """V (13) computed here, with th_d from the law's own conversion at t."""
+def lyapunov(model, law, gains, t, x, ref, theta_d_at=None):
+    """V (13) computed here, with th_d from the law's own conversion at t (or ``theta_d_at(t)``)."""
     n = model.n
     q, dq, th, dth = x[:n], x[n:2 * n], x[2 * n:3 * n], x[3 * n:]
     r = ref.sample(t)
-    law.conversion.evaluate(t, r)
+    if theta_d_at is None:
+        law.conversion.evaluate(t, r)
+        theta_d, dtheta_d = law.conversion.theta_d, law.conversion.dtheta_d
+    else:
+        theta_d, dtheta_d = theta_d_at(t)
     K, _ = gains.at(t)
-    th_E = law.conversion.theta_d - th
-    dth_e = dth - law.conversion.dtheta_d
+    th_E = theta_d - th
+    dth_e = dth - dtheta_d
     q_E = r.q - q
     M = model.mass_matrix(q)
     return 0.5 * (dq @ M @ dq + dth_e @ (model.sea.J * dth_e) + th_E @ (K[0] * th_E) + q_E @ (K[2] * q_E))
@@ -142,13 +146,31 @@ class RampingSchedule:
         return K + (t - self.t) * dK, dK
 
 
-def check_identity(model, vary_gains, spring=None, distribution="sign_l1", seed=0, n_states=N_STATES):
+def full_model_theta_d(model, law, ref, t0):
+    """th_d, th_d' of the full-model conversion along the flow from t0: the filter state moves
+    as phi(t) = phi(t0) + (t - t0) phi'(t0), and phi'(t) = D^-1 (ID(q_d(t)) - K phi(t))."""
+    c = law.conversion
+    phi0, dphi0 = c.phi.copy(), c.dphi.copy()
+    K, D = model.sea.K, model.sea.D
+
+    def at(t):
+        r = ref.sample(t)
+        phi = phi0 + (t - t0) * dphi0
+        ID = model.inverse_dynamics(r.q, r.dq, r.ddq)
+        return r.q + phi, r.dq + (ID - K * phi) / D
+
+    return at
+
+
+def check_identity(model, vary_gains, spring=None, distribution="sign_l1", seed=0, n_states=N_STATES,
+                   conversion=None):
     rng = np.random.default_rng(seed)
     gains = RampingSchedule(rng) if vary_gains == "schedule" else AnalyticGains(vary_gains)
     umvic = {"p_d": [math.inf] * 7, "pss_distribution": distribution, "log_energy": False}
     if spring is not None:
         umvic["spring"] = {"type": "cubic", "K3": spring.K3.tolist()}
-    law = UmvicController(model, params(**umvic), gains=None if vary_gains == "schedule" else gains)
+    law = UmvicController(model, params(**umvic), gains=None if vary_gains == "schedule" else gains,
+                          conversion=conversion)
     ref = SineRef(A=[0.2, 0.15, 0.2, 0.25, 0.3, 0.3, 0.3], w=[1.1, 0.9, 1.7, 1.3, 2.0, 1.5, 2.2],
                   ph=rng.uniform(0, 6.28, 7))
     n = model.n
@@ -172,7 +194,8 @@ def check_identity(model, vary_gains, spring=None, distribution="sign_l1", seed=
         rec = {k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in out.record.items()}
         assert rec["p_sl"] == pytest.approx(rec["p_sse"], rel=1e-12, abs=1e-12)  # unbounded PSS
         h = 1e-4
-        Vs = [lyapunov(model, law, gains, t + s * h, x + s * h * f, ref) for s in (-2, -1, 1, 2)]
+        thd = full_model_theta_d(model, law, ref, t) if conversion == "full_model" else None
+        Vs = [lyapunov(model, law, gains, t + s * h, x + s * h * f, ref, thd) for s in (-2, -1, 1, 2)]
         dV = (Vs[0] - 8 * Vs[1] + 8 * Vs[2] - Vs[3]) / (12 * h)
         dth_e = dth - rec["dtheta_d"]
         diss_q = dq @ (model.sea.D * dq)
@@ -198,6 +221,12 @@ def test_identity_time_varying_gains_eq38(model):
 def test_identity_gain_schedule_ramp_eq38(model):
     """The same with the real bring-up ramp of control/gains.py (K_PM' and K_PJ' up to ~130 Nm/rad/s)."""
     check_identity(model, vary_gains="schedule", seed=4)
+
+
+def test_identity_full_model_conversion(model):
+    """umvic_full_model: th_d = q_d + phi with the filter state phi; the identity checks that
+    th_d'' = q_d'' + D^-1 (ID' - K phi') is consistent with th_d' (ID' from model/derivatives.py)."""
+    check_identity(model, vary_gains=True, seed=6, conversion="full_model")
 
 
 def test_identity_nonlinear_spring_secant(model):
