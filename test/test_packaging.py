@@ -1,0 +1,89 @@
+"""The two install routes: colcon (robot PC, `ros2 run`) and the pip venv (`make venv`)."""
+
+import importlib
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from catkin_pkg.package import parse_package
+
+ROOT = Path(__file__).resolve().parent.parent
+PACKAGE_FILES = ("package.xml", "setup.py", "setup.cfg", "pyproject.toml", "resource", "umvic_ros", "config", "urdf")
+REQUIRED_EXEC_DEPENDS = {
+    "rclpy", "std_msgs", "std_srvs", "sensor_msgs", "geometry_msgs", "trajectory_msgs",
+    "diagnostic_msgs", "python3-numpy", "python3-yaml", "pinocchio",
+}
+
+
+def console_scripts() -> dict[str, str]:
+    """name -> 'module:function', read from setup.py without running setuptools."""
+    import ast
+
+    tree = ast.parse((ROOT / "setup.py").read_text())
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Dict):
+            for k, v in zip(node.keys, node.values):
+                if isinstance(k, ast.Constant) and k.value == "console_scripts":
+                    return dict(
+                        (s.split("=")[0].strip(), s.split("=")[1].strip()) for s in ast.literal_eval(v)
+                    )
+    raise AssertionError("no console_scripts in setup.py")
+
+
+def test_package_xml_declares_the_ros_dependencies():
+    pkg = parse_package(str(ROOT / "package.xml"))
+    assert pkg.package_format == 3
+    assert pkg.name == "umvic_ros"
+    assert pkg.get_build_type() == "ament_python"
+    assert REQUIRED_EXEC_DEPENDS <= {d.name for d in pkg.exec_depends}
+
+
+def test_every_console_script_resolves_to_a_main():
+    scripts = console_scripts()
+    assert {"umvic_controller", "sea_arm_sim", "umvic_experiment", "umvic_plot", "umvic_bench"} <= set(scripts)
+    for name, target in scripts.items():
+        module, func = target.split(":")
+        assert callable(getattr(importlib.import_module(module), func)), name
+        assert (Path(sys.prefix) / "bin" / name).exists(), f"{name} not installed in the venv's bin"
+
+
+@pytest.mark.timeout(300)
+def test_colcon_build_installs_the_ros2_run_layout(tmp_path):
+    """`colcon build` of the package alone: scripts in lib/umvic_ros (where `ros2 run` looks),
+    config/ and urdf/ in share/umvic_ros, the ament index marker, and the installed package
+    finds its data through the ament index."""
+    colcon = Path(sys.prefix) / "bin" / "colcon"
+    src = tmp_path / "ws" / "src" / "umvic_ros"
+    src.mkdir(parents=True)
+    for name in PACKAGE_FILES:
+        p = ROOT / name
+        if p.is_dir():
+            shutil.copytree(p, src / name, ignore=shutil.ignore_patterns("__pycache__", "*.egg-info"))
+        else:
+            shutil.copy2(p, src / name)
+    ws = tmp_path / "ws"
+    r = subprocess.run([str(colcon), "build"], cwd=ws, capture_output=True, text=True, timeout=280)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    inst = ws / "install" / "umvic_ros"
+    for name in console_scripts():
+        assert (inst / "lib" / "umvic_ros" / name).is_file(), name
+    share = inst / "share" / "umvic_ros"
+    assert (share / "config" / "sea_arm.yaml").is_file()
+    assert (share / "urdf" / "baxter_left_arm.urdf").is_file()
+    assert (inst / "share" / "ament_index" / "resource_index" / "packages" / "umvic_ros").is_file()
+    site = next(inst.glob("lib/python3*/site-packages"))
+    env = dict(os.environ, PYTHONPATH=str(site), AMENT_PREFIX_PATH=str(inst))
+    env.pop("UMVIC_ROS_SHARE", None)
+    code = (
+        "import umvic_ros, umvic_ros.paths as p\n"
+        "from umvic_ros.model import ArmModel\n"
+        "print(umvic_ros.__file__); print(p.share_dir()); ArmModel()\n"
+    )
+    r = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    pkg_file, share_dir = r.stdout.split()
+    assert pkg_file.startswith(str(site)), "the installed copy must be the one imported"
+    assert Path(share_dir) == share
