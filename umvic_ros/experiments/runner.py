@@ -47,6 +47,10 @@ from umvic_ros.paths import config_path
 SIM_NODE = "sea_arm_sim"
 #: per-step topics of the simulator: one message per step in both modes
 SIM_STEP_TOPICS = (T.JOINT_STATES, T.MOTOR_STATES, T.WRENCH, T.CLOCK)
+#: nice increment of the sim and controller processes in lockstep (see run_experiment)
+LOCKSTEP_NICE = 10
+#: after the simulator ended, wait until the recorder got nothing new for this long (s)
+CATCH_UP_QUIET_S = 4.0
 _SIM_DONE = re.compile(r"sea_arm_sim: (\d+) steps, sim time ([0-9.]+) s, ([0-9.]+) steps per wall second")
 
 
@@ -75,13 +79,13 @@ def world_hash(world: str) -> str:
 class Proc:
     """One child process in its own session, output to a log file."""
 
-    def __init__(self, name: str, cmd: Sequence[str], log: Path, env: dict):
+    def __init__(self, name: str, cmd: Sequence[str], log: Path, env: dict, nice: int = 0):
         self.name = name
         self.cmd = list(cmd)
         self.log = log
         self._fh = open(log, "wb")
         self.popen = subprocess.Popen(self.cmd, stdout=self._fh, stderr=subprocess.STDOUT, env=env,
-                                      start_new_session=True)
+                                      start_new_session=True, preexec_fn=(lambda: os.nice(nice)) if nice else None)
 
     @property
     def pid(self) -> int:
@@ -205,6 +209,10 @@ def run_experiment(exp: Experiment, out: Path | str, *, domain_id: int, figures:
         "description": exp.description,
     }
     env = _ros_env(domain_id)
+    # lockstep is deterministic at any speed: the two nodes run at a lower CPU priority than
+    # the recorder, so that on a loaded machine the recorder keeps up (a simulator that exits
+    # takes its samples not yet delivered with it); realtime runs keep the normal priority
+    nice = LOCKSTEP_NICE if exp.mode == T.LOCKSTEP else 0
     wall_timeout = exp.wall_timeout or max(120.0, 40.0 * exp.duration)
     procs: list[Proc] = []
     t_start = time.monotonic()
@@ -223,7 +231,7 @@ def run_experiment(exp: Experiment, out: Path | str, *, domain_id: int, figures:
         _wait_for(lambda: ready.exists(), 30.0, [rec], "the recorder's subscriptions")
         ctl = Proc(CONTROLLER_NODE, node_command("umvic_controller", "umvic_ros.nodes.controller_node")
                    + ["--ros-args", "--params-file", str(ctl_file), "-p", "use_sim_time:=true"],
-                   out / "logs" / f"{CONTROLLER_NODE}.log", env)
+                   out / "logs" / f"{CONTROLLER_NODE}.log", env, nice=nice)
         procs.append(ctl)
         # DDS discovery between a running participant and a new one took 1-3 s on this machine:
         # the simulator starts only once the recorder has matched every controller publisher,
@@ -232,7 +240,7 @@ def run_experiment(exp: Experiment, out: Path | str, *, domain_id: int, figures:
         wanted = [s.resolved(CONTROLLER_NODE) for s in T.CONTROLLER_OUTPUTS + T.CONTROLLER_SIGNALS]
         _wait_for(lambda: _matched(status, wanted), 60.0, [rec, ctl], "the recorder to match the controller")
         sim = Proc(SIM_NODE, node_command("sea_arm_sim", "umvic_ros.nodes.sim_node")
-                   + ["--ros-args", "--params-file", str(sim_file)], out / "logs" / f"{SIM_NODE}.log", env)
+                   + ["--ros-args", "--params-file", str(sim_file)], out / "logs" / f"{SIM_NODE}.log", env, nice=nice)
         procs.append(sim)
         log(f"umvic_experiment: {exp.name}: world {exp.world}, controller {meta['controller']}, {exp.mode}, "
             f"{exp.duration:g} s sim time (ROS_DOMAIN_ID {domain_id}, logs in {out / 'logs'})")
@@ -241,6 +249,16 @@ def run_experiment(exp: Experiment, out: Path | str, *, domain_id: int, figures:
             raise RunError(f"{SIM_NODE} exited with {sim.poll()}:\n{sim.tail()}")
         m = _SIM_DONE.search(sim.log.read_text(errors="replace"))
         sim_line = m.groups() if m else None
+        if sim_line is not None:
+            # let the recorder catch up: in lockstep until it has one message per step on the
+            # sim's streams and torque_command (reliable repairs wait for ~3 s heartbeats), in
+            # realtime (best effort: no repairs) until the sim's streams are quiet
+            steps = int(sim_line[0])
+            watched = [spec.resolved(CONTROLLER_NODE) for spec in SIM_STEP_TOPICS + (T.TORQUE_COMMAND,)]
+            if exp.mode == T.LOCKSTEP:
+                _wait_recorded(status, watched, steps, CATCH_UP_QUIET_S, [rec, ctl])
+            else:
+                _wait_recorded(status, watched[:len(SIM_STEP_TOPICS)], None, 0.5, [rec, ctl])
         rc = rec.stop(timeout=120.0)
         if rc != 0:
             raise RunError(f"recorder exited with {rc}:\n{rec.tail()}")
@@ -285,6 +303,32 @@ def run_experiment(exp: Experiment, out: Path | str, *, domain_id: int, figures:
         figs = plot_run(run, out / "figures")
     return RunResult(out=out, bag=bag, metrics_path=metrics_path, metrics=metrics, figures=figs,
                      wall_time_s=wall)
+
+
+def _received(status: Path) -> dict[str, int]:
+    try:
+        return json.loads(status.read_text())["received"]
+    except (OSError, ValueError, KeyError):
+        return {}
+
+
+def _wait_recorded(status: Path, topics: Sequence[str], expect: int | None, quiet: float,
+                   watch: Sequence[Proc]) -> None:
+    """Until each of ``topics`` has ``expect`` messages received, or none of them got a new
+    message for ``quiet`` s."""
+    last, t_change = None, time.monotonic()
+    while True:
+        rx = _received(status)
+        got = [rx.get(k, 0) for k in topics]
+        if expect is not None and all(n >= expect for n in got):
+            return
+        if got != last:
+            last, t_change = got, time.monotonic()
+        elif time.monotonic() - t_change > quiet:
+            return
+        if any(p.poll() is not None for p in watch):
+            return
+        time.sleep(0.1)
 
 
 def _matched(status: Path, topics: Sequence[str]) -> bool:

@@ -113,7 +113,8 @@ def fig_tracking(run: Run) -> Figure | None:
         ae.set_ylabel("q - q_d [mrad]")
         if len(err):
             rms = float(np.sqrt(np.mean(err**2)))
-            ae.text(0.99, 0.9, f"rms {rms:.2f} mrad", transform=ae.transAxes, ha="right", va="top", fontsize=7)
+            ae.text(0.99, 0.95, f"rms {rms:.2f} mrad", transform=ae.transAxes, ha="right", va="top", fontsize=7,
+                    bbox={"facecolor": "white", "alpha": 0.8, "edgecolor": "none", "pad": 1.5})
         _shade(ax, spans, label=i == 0)
         _shade(ae, spans)
     axes[0][0].legend(loc="upper right", ncol=3)

@@ -1,0 +1,118 @@
+"""umvic_experiment end to end over real DDS: sea_arm_sim and umvic_controller as separate
+processes plus the recorder. In lockstep the bag, read back with rosbags, holds every torque
+command the controller published (counted by the simulator, which applies exactly one per
+step, and by the DDS sequence numbers); in realtime the loss is measured and reported. Every
+process is gone afterwards, also when the run fails."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+
+import numpy as np
+import pytest
+from rosbags.rosbag2 import Reader
+
+from umvic_ros.bags import typestore
+from umvic_ros.bags.run import Run
+from umvic_ros.experiments.config import load_experiment
+from umvic_ros.experiments.runner import RunError, run_experiment
+from umvic_ros.nodes import topics as T
+
+#: this test process's ROS domain ids: 3 consecutive ids in 50..79 (engineer E's range)
+DOMAIN = 50 + (os.getpid() % 10) * 3
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+
+
+def _alive(out) -> list[str]:
+    """Processes whose command line names the run directory (all of a run's processes do)."""
+    res = subprocess.run(["pgrep", "-af", str(out)], capture_output=True, text=True)
+    return [line for line in res.stdout.splitlines() if "pgrep" not in line]
+
+
+@pytest.fixture(scope="module")
+def lockstep_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("smoke")
+    exp = load_experiment("smoke")
+    res = run_experiment(exp, out, domain_id=DOMAIN, log=lambda s: None)
+    yield res
+    assert _alive(out) == []
+
+
+@pytest.mark.timeout(180)
+def test_lockstep_records_every_torque_command(lockstep_run):
+    res = lockstep_run
+    m = res.metrics
+    steps = m["sim_steps"]
+    dt = 5e-4
+    assert steps == round(load_experiment("smoke").duration / dt)
+    # read back with rosbags alone: every torque_command, and a stamped one for every state
+    store = typestore()
+    stamps, commands = [], 0
+    with Reader(res.bag) as reader:
+        conns = [c for c in reader.connections if c.topic in ("/torque_command", "/torque_command_stamped")]
+        for conn, _, data in reader.messages(connections=conns):
+            msg = store.deserialize_cdr(data, conn.msgtype)
+            if conn.topic == "/torque_command":
+                commands += 1
+                assert len(msg.data) == 7 and np.all(np.isfinite(msg.data))
+            else:
+                stamps.append(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
+    assert commands == steps
+    assert m["messages_published"]["/torque_command"] == steps      # controller's DDS sequence
+    assert m["messages_recorded"]["/torque_command"] == steps
+    # one command per state, for the states at k dt, k = 0 .. steps - 1, none missing or repeated
+    assert sorted(stamps) == [round(k * dt * 1e9) for k in range(steps)]
+    for name, lost in m["messages_lost"].items():
+        assert lost in (0, None), (name, lost)
+    # the controller's own step counter agrees
+    run = Run(res.bag)
+    assert run.joint_states(T.SIG_TIMING).value("steps")[-1] == steps
+
+
+@pytest.mark.timeout(180)
+def test_lockstep_metrics_and_figures(lockstep_run):
+    res = lockstep_run
+    m = json.loads(res.metrics_path.read_text())
+    for key in ("experiment", "world", "world_hash", "controller", "duration_s", "energy_store_clamps",
+                "pss_power_delivered_frac", "trigger_events", "messages_published", "messages_recorded"):
+        assert key in m, key
+    assert (m["experiment"], m["world"], m["controller"], m["mode"]) == ("smoke", "free", "umvic", "lockstep")
+    assert m["world_hash"] == m["world_hash_sim"] and len(m["world_hash"]) == 64
+    assert m["duration_s"] == pytest.approx(1.0 - 5e-4)
+    for j in ("left_s0", "left_s1", "left_e0", "left_e1", "left_w0", "left_w1", "left_w2"):
+        pj = m["joints"][j]
+        assert pj["max_abs_torque_Nm"] <= pj["tau_max_Nm"] + 1e-9
+        assert pj["max_abs_torque_cmd_Nm"] >= 0 and pj["saturation_samples"] >= 0
+        assert pj["rms_error_rad"] < 0.05   # bring-up from rest: small, but not zero
+    assert m["trigger_events"] == 0          # free world: nothing to touch
+    for name, path in res.figures.items():
+        assert path is not None and path.stat().st_size > 10_000, name
+    assert (res.out / "params" / "umvic_controller.yaml").is_file()
+
+
+@pytest.mark.timeout(180)
+def test_realtime_loss_is_measured(tmp_path):
+    exp = load_experiment("smoke").with_options(mode="realtime", duration=0.5)
+    res = run_experiment(exp, tmp_path, domain_id=DOMAIN + 1, figures=False, log=lambda s: None)
+    m = res.metrics
+    assert m["mode"] == "realtime"
+    steps = m["sim_steps"]
+    assert steps == 1000
+    for spec in (T.JOINT_STATES, T.TORQUE_COMMAND, T.SIG_Q_D):
+        name = spec.resolved()
+        pub, rec, lost = m["messages_published"][name], m["messages_recorded"][name], m["messages_lost"][name]
+        assert pub is not None and rec <= pub and lost == pub - rec, (name, pub, rec, lost)
+    assert m["messages_published"]["/joint_states"] == steps
+    assert _alive(tmp_path) == []
+
+
+@pytest.mark.timeout(120)
+def test_refused_parameters_fail_fast_and_leave_nothing(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("world: free\nduration: 1.0\ncontroller_params:\n  gains:\n"
+                   "    K_PJ: [-1.0, 300.0, 300.0, 300.0, 80.0, 80.0, 80.0]\n")
+    with pytest.raises(RunError, match="umvic_controller exited"):
+        run_experiment(load_experiment(bad), tmp_path / "run", domain_id=DOMAIN + 2, log=lambda s: None)
+    assert _alive(tmp_path) == []
