@@ -80,6 +80,7 @@ import yaml
 
 from umvic_ros.control.config import ConfigError, flatten, load_config
 from umvic_ros.control.interface import MeasuredState, Reference, make_controller
+from umvic_ros.control.task import with_task
 from umvic_ros.control.trigger import ContactTrigger, TriggerConfig
 from umvic_ros.nodes import topics as T
 from umvic_ros.nodes.conversions import (
@@ -482,6 +483,8 @@ class ControlLoop:
             self._restart(t, state)
         if self.state != RUN:
             return self._unsafe(stamp_ns, t, dt, None)
+        if self.hold_ref is None and hasattr(self.traj, "observe"):  # control/task.py: switch on measured q
+            self.traj.observe(t, state.q)
         ref = self.hold_ref.sample(t) if self.hold_ref is not None else self.traj.sample(t)
         try:
             out = self.controller.step(t, state, ref)
@@ -502,7 +505,7 @@ class ControlLoop:
     def _restart(self, t: float, state: MeasuredState) -> None:
         """Start the law at the measured pose: gains ramp in, trajectory from q."""
         self.controller.reset(t, state)
-        self.traj = make_reference_trajectory(self.cfg, state.q.copy(), t)
+        self.traj = with_task(self.cfg.config, self.model, make_reference_trajectory(self.cfg, state.q.copy(), t))
         self.hold_ref = HoldTrajectory(state.q.copy()) if self.hold_ref is not None else None
         if self.state != START:
             self.count("safety.recoveries")
@@ -514,19 +517,21 @@ class ControlLoop:
             self.controller.set_gain_targets({"K_PJ": self.trigger.targets()}, t)
 
     def _limit(self, tau: np.ndarray, dt: float) -> np.ndarray:
+        """Clamp to the torque limit, then limit the change from the previous command to
+        torque_rate_max * dt (dt <= 0, e.g. the first step, counts as one nominal period
+        1 / loop.rate_hz)."""
         lim = self.cfg.torque_limit
         c = np.clip(tau, -lim, lim)
         if np.any(c != tau):
             self.saturations += 1
-        if self.tau_prev is not None and dt > 0:
+        if self.tau_prev is not None:
+            if dt <= 0.0:
+                dt = 1.0 / self.cfg["loop.rate_hz"]
             step = self.cfg["safety.torque_rate_max"] * dt
             r = np.clip(c, self.tau_prev - step, self.tau_prev + step)
             if np.any(r != c):
                 self.rate_limited += 1
-            c = r
-        elif self.tau_prev is not None:  # dt == 0: no change allowed
-            c = self.tau_prev.copy()
-        c = np.clip(c, -lim, lim)
+            c = np.clip(r, -lim, lim)
         self.tau_prev = c
         return c
 
