@@ -11,10 +11,11 @@ Layout of the output directory::
     DIR/logs/*.log           stdout + stderr of each process
 
 Order: the recorder starts first (its subscriptions exist before any publisher), then the
-controller, then the simulator, which in lockstep publishes its first state only once the
-controller listens and ends itself after ``duration`` s of sim time. Then the recorder drains
-(until the per-step streams are quiet) and closes the bag, and the controller is stopped with
-SIGINT. Every process runs in its own session and is killed (SIGINT, SIGTERM, SIGKILL) on any
+controller; once the recorder has matched every controller publisher, the simulator, which in
+lockstep publishes its first state only once the controller listens and ends itself after
+``duration`` s of sim time. The runner then waits until the recorder has caught up (lockstep:
+one message per step on the sim's streams and torque_command), stops the controller with
+SIGINT, and the recorder drains (until the per-step streams are quiet) and closes the bag. Every process runs in its own session and is killed (SIGINT, SIGTERM, SIGKILL) on any
 way out, so a failed or interrupted run leaves nothing behind. A process that exits early
 fails the run with the end of its log.
 
@@ -259,10 +260,12 @@ def run_experiment(exp: Experiment, out: Path | str, *, domain_id: int, figures:
                 _wait_recorded(status, watched, steps, CATCH_UP_QUIET_S, [rec, ctl])
             else:
                 _wait_recorded(status, watched[:len(SIM_STEP_TOPICS)], None, 0.5, [rec, ctl])
+        # the controller first (in realtime its timer loop would go on publishing), then the
+        # recorder, which drains until the streams are quiet
+        ctl.stop()
         rc = rec.stop(timeout=120.0)
         if rc != 0:
             raise RunError(f"recorder exited with {rc}:\n{rec.tail()}")
-        ctl.stop()
     finally:
         for p in reversed(procs):
             p.stop(timeout=5.0)

@@ -24,7 +24,7 @@ Stopping: SIGINT or SIGTERM (or ``--duration`` seconds of sim time on ``/clock``
 ``--idle-timeout`` wall seconds without any stream message once recording started) ends
 subscription intake after a drain: the recorder keeps taking messages until no message of a
 per-step stream (``TopicSpec.stream``; not the periodic /diagnostics) arrived for ``--drain``
-s (default 0.5), then closes the bag. Exit code 0 when the bag was closed.
+s (default 0.5; at most ``--drain-max`` s), then closes the bag. Exit code 0 when the bag was closed.
 """
 
 from __future__ import annotations
@@ -197,6 +197,7 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     ap.add_argument("--idle-timeout", type=float, default=0.0,
                     help="stop after this many wall seconds without a message, once one arrived (0: never)")
     ap.add_argument("--drain", type=float, default=0.5, help="quiet time (s) that ends the drain at stop")
+    ap.add_argument("--drain-max", type=float, default=10.0, help="longest drain (s), for publishers that never stop")
     ap.add_argument("--stats", help="write the per-topic statistics to this JSON file")
     ap.add_argument("--ready-file", help="touch this file once the subscriptions exist")
     ap.add_argument("--status-file", help="keep this JSON file updated with the matched publishers per topic")
@@ -269,8 +270,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             if args.idle_timeout > 0 and rec.last_rx and time.monotonic() - rec.last_rx > args.idle_timeout:
                 reason["why"] = "idle"
                 break
-        # drain: keep taking until quiet
-        while rec.last_rx and time.monotonic() - rec.last_rx < args.drain:
+        # drain: keep taking until quiet (at most --drain-max s)
+        t_drain = time.monotonic()
+        while (rec.last_rx and time.monotonic() - rec.last_rx < args.drain
+               and time.monotonic() - t_drain < args.drain_max):
             time.sleep(0.02)
         spinning.clear()
         spinner.join()
