@@ -70,9 +70,8 @@ def write_run_bag(path, *, rate_hz=400.0, duration_s=3.0, drop_every=0) -> Synth
             if not (drop_every and k % drop_every == 0):
                 bag.write("/torque_command", ns, bm.float_array(tau[k]))
             bag.write("/torque_command_stamped", ns, bm.joint_state(tk, JOINTS, q[k], np.zeros(n), tau[k]))
-            if hasattr(T, "SIG_TAU"):
-                flags = (np.abs(tau_law[k]) > TAU_MAX).astype(float)
-                bag.write("/umvic_controller/tau", ns, bm.joint_state(tk, JOINTS, tau[k], flags, tau_law[k]))
+            flags = (np.abs(tau_law[k]) > TAU_MAX).astype(float)
+            bag.write("/umvic_controller/tau", ns, bm.joint_state(tk, JOINTS, tau[k], flags, tau_law[k]))
             bag.write("/umvic_controller/q_d", ns, bm.joint_state(tk, JOINTS, q_d[k]))
             bag.write("/umvic_controller/theta_d", ns, bm.joint_state(tk, JOINTS, q_d[k] + 0.01))
             tau_pss = P_D * np.sin(2 * np.pi * 2.0 * t[k]) * 0.8

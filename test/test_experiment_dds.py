@@ -2,12 +2,12 @@
 processes plus the recorder. In lockstep the bag, read back with rosbags, holds every torque
 command the controller published (counted by the simulator, which applies exactly one per
 step, and by the DDS sequence numbers); in realtime the loss is measured and reported. Every
-process is gone afterwards, also when the run fails."""
+process is gone afterwards, also when the run fails. ROS domain: conftest's ``ros_domain``
+(set UMVIC_ROS_DOMAIN_RANGE=50-79 to run them in engineer E's range)."""
 
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 
 import numpy as np
@@ -20,9 +20,6 @@ from umvic_ros.experiments.config import load_experiment
 from umvic_ros.experiments.runner import RunError, run_experiment
 from umvic_ros.nodes import topics as T
 
-#: this test process's ROS domain ids: 3 consecutive ids in 50..79 (engineer E's range)
-DOMAIN = 50 + (os.getpid() % 10) * 3
-os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 
 
 def _alive(out) -> list[str]:
@@ -32,10 +29,10 @@ def _alive(out) -> list[str]:
 
 
 @pytest.fixture(scope="module")
-def lockstep_run(tmp_path_factory):
+def lockstep_run(tmp_path_factory, ros_domain):
     out = tmp_path_factory.mktemp("smoke")
     exp = load_experiment("smoke")
-    res = run_experiment(exp, out, domain_id=DOMAIN, log=lambda s: None)
+    res = run_experiment(exp, out, domain_id=ros_domain, log=lambda s: None)
     yield res
     assert _alive(out) == []
 
@@ -93,9 +90,9 @@ def test_lockstep_metrics_and_figures(lockstep_run):
 
 
 @pytest.mark.timeout(180)
-def test_realtime_loss_is_measured(tmp_path):
+def test_realtime_loss_is_measured(tmp_path, ros_domain):
     exp = load_experiment("smoke").with_options(mode="realtime", duration=0.5)
-    res = run_experiment(exp, tmp_path, domain_id=DOMAIN + 1, figures=False, log=lambda s: None)
+    res = run_experiment(exp, tmp_path, domain_id=ros_domain, figures=False, log=lambda s: None)
     m = res.metrics
     assert m["mode"] == "realtime"
     steps = m["sim_steps"]
@@ -109,10 +106,10 @@ def test_realtime_loss_is_measured(tmp_path):
 
 
 @pytest.mark.timeout(120)
-def test_refused_parameters_fail_fast_and_leave_nothing(tmp_path):
+def test_refused_parameters_fail_fast_and_leave_nothing(tmp_path, ros_domain):
     bad = tmp_path / "bad.yaml"
     bad.write_text("world: free\nduration: 1.0\ncontroller_params:\n  gains:\n"
                    "    K_PJ: [-1.0, 300.0, 300.0, 300.0, 80.0, 80.0, 80.0]\n")
     with pytest.raises(RunError, match="umvic_controller exited"):
-        run_experiment(load_experiment(bad), tmp_path / "run", domain_id=DOMAIN + 2, log=lambda s: None)
+        run_experiment(load_experiment(bad), tmp_path / "run", domain_id=ros_domain, log=lambda s: None)
     assert _alive(tmp_path) == []

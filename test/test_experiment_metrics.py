@@ -11,7 +11,6 @@ import pytest
 from run_bag import JOINTS, TAU_MAX, write_run_bag
 from umvic_ros.bags.run import Run
 from umvic_ros.experiments.metrics import compute_metrics, match_stamps
-from umvic_ros.nodes import topics as T
 
 REQUIRED = {"experiment", "world", "world_hash", "controller", "duration_s", "joints",
             "energy_store_clamps", "pss_power_delivered_frac", "trigger_events",
@@ -43,8 +42,6 @@ def test_keys_and_known_numbers(synthetic):
         assert pj["max_abs_torque_Nm"] <= TAU_MAX[i] + 1e-12
     assert m["joints"]["left_w2"]["max_abs_torque_Nm"] == pytest.approx(15.0)
     # the law's output before the clamp, and the steps where the clamp acted (~/tau)
-    if not hasattr(T, "SIG_TAU"):  # until nodes/topics.py declares ~/tau
-        return
     assert m["torque_cmd_source"] == "/umvic_controller/tau" and m["signal_samples"] == syn.steps
     for i, j in enumerate(JOINTS):
         assert m["joints"][j]["max_abs_torque_cmd_Nm"] == pytest.approx(syn.max_tau_law[i])
