@@ -239,3 +239,50 @@ def test_parameter_updates_refused_with_reason_and_valid_one_ramps(model, base):
     assert lp.cfg.gains["K_PJ"][0] == 250.0 and lp.trigger.K_PJ_nominal[0] == 250.0
     assert lp.try_update({"torque_scale": 0.5}) is None
     assert lp.cfg["torque_scale"] == 0.5
+
+
+def test_spring_torque_source_tracks_like_motor_states(model, base):
+    # Baxter-style input: no motor_states; th = q + tau_s / K, th' filtered (nodes/conversions.py)
+    params = short_params(base, motor_state_source="spring_torque")
+    lp, outs, states = closed_loop(model, params, 3000)
+    assert lp.counts == {} and lp.state == RUN
+    q = np.array([x.q for x in states])
+    qd = np.array([o.signals["q_d"][0] for o in outs])
+    ref = short_params(base)
+    _, outs_m, states_m = closed_loop(model, ref, 3000)
+    err_s = np.abs(q - qd)[2000:].max()
+    err_m = np.abs(np.array([x.q for x in states_m]) - np.array([o.signals["q_d"][0] for o in outs_m]))[2000:].max()
+    assert err_s < 2.0 * err_m + 1e-3, (err_s, err_m)
+
+
+def test_hold_service_freezes_the_reference_and_resume_restarts(model, base):
+    params = short_params(base)
+    lp = ControlLoop(model, params)
+    pl = SpongPlant(model, dt=5e-4, substeps=1)
+    x = pl.at_rest(HOME + OFFSET)
+    K = np.asarray(model.sea.K)
+    qd = []
+    for k in range(1600):
+        if k == 800:
+            assert lp.hold().startswith("holding")
+        if k == 1200:
+            assert "restarted" in lp.resume()
+        o = feed(lp, *state_msgs(k * DT_NS, x, K))
+        qd.append(o.signals["q_d"][0].copy())
+        x = pl.step(x, np.asarray(o.tau))
+    qd = np.array(qd)
+    assert np.abs(qd[801:1200] - qd[801]).max() == 0.0            # frozen while held
+    assert np.abs(qd[799] - qd[700]).max() > 1e-3                 # it was moving (homing)
+    np.testing.assert_allclose(qd[1200], x.q, atol=0.05)           # resumed from the measured pose
+
+
+def test_refused_trajectory_does_not_crash_and_commands_stay_safe(model, base):
+    # a start pose from which the configured reference leaves the joint limits: refused, safe state
+    # (no home: the pattern is centred on the measured pose; s1 at 0.95 + 0.2 rad leaves the limit)
+    params = short_params(base, **{"trajectory.home": []})
+    pl = SpongPlant(model, dt=5e-4, substeps=1)
+    lp, outs, states = closed_loop(model, params, 50, x0=pl.at_rest(np.array([0.0, 0.95, 0.0, 1.7, 0.0, 0.3, 0.0])))
+    assert lp.counts.get("trajectory.refused", 0) >= 1 and lp.state != RUN
+    assert "restart refused" in lp.last_error
+    for o in outs:
+        assert np.all(np.isfinite(o.tau)) and np.all(np.abs(o.tau) <= np.asarray(model.sea.tau_max))

@@ -80,7 +80,14 @@ import yaml
 
 from umvic_ros.control.config import ConfigError, flatten, load_config
 from umvic_ros.control.interface import MeasuredState, Reference, make_controller
-from umvic_ros.control.task import with_task
+try:  # control/task.py (task switching on the measured pose), added to this node by its author
+    from umvic_ros.control.task import with_task
+except ModuleNotFoundError as _e:  # not in this checkout yet: plain trajectories
+    if _e.name != "umvic_ros.control.task":
+        raise
+
+    def with_task(config, model, traj):
+        return traj
 from umvic_ros.control.trigger import ContactTrigger, TriggerConfig
 from umvic_ros.nodes import topics as T
 from umvic_ros.nodes.conversions import (
@@ -281,6 +288,7 @@ class ControlLoop:
         # telemetry
         self.timing = {"period": 0.0, "compute": 0.0, "state_age": 0.0, "stamp_age": 0.0}
         self.missed = 0
+        self.cycles = 0  # timer mode: deadlines passed
         self.stats: dict[str, deque] = {k: deque(maxlen=4000) for k in ("period", "compute", "state_age")}
         self._decim = 0
 
@@ -480,7 +488,15 @@ class ControlLoop:
         if self.tau_prev is None:  # bring-up: the rate limit starts from the measured torque
             self.tau_prev = np.clip(self._js["tau_s"], -self.tau_max, self.tau_max) if self._js else np.zeros(self.n)
         if self.state == START or (self.state in (HOLD, TERMINAL) and self.valid_run >= self.cfg["safety.recovery_samples"]):
-            self._restart(t, state)
+            try:
+                self._restart(t, state)
+            except (ValueError, KeyError) as e:  # e.g. TrajectoryError: the reference from this pose is refused
+                self.count("trajectory.refused")
+                self.last_error = f"restart refused: {e}"
+                self.valid_run = 0  # retried after recovery_samples valid samples
+                if self.state == START:
+                    self.state = TERMINAL
+                return self._unsafe(stamp_ns, t, dt, self.last_error)
         if self.state != RUN:
             return self._unsafe(stamp_ns, t, dt, None)
         if self.hold_ref is None and hasattr(self.traj, "observe"):  # control/task.py: switch on measured q
@@ -793,7 +809,8 @@ class ControlLoop:
             loop = {
                 "mode": self.cfg["loop.mode"], "state": self.state, "steps": str(self.steps),
                 "missed_deadlines": str(self.missed),
-                "missed_pct": f"{100.0 * self.missed / max(self.steps, 1):.3f}",
+                "cycles": str(self.cycles),
+                "missed_pct": f"{100.0 * self.missed / max(self.cycles + self.missed, 1):.3f}",
                 "period_ms_p50": pct(self.stats["period"], 50), "period_ms_p99": pct(self.stats["period"], 99),
                 "compute_ms_p50": pct(self.stats["compute"], 50), "compute_ms_p99": pct(self.stats["compute"], 99),
                 "state_age_ms_p50": pct(self.stats["state_age"], 50), "state_age_ms_p99": pct(self.stats["state_age"], 99),
@@ -981,7 +998,7 @@ def make_node(args=None):
             period = int(round(1e9 / lp.cfg["loop.rate_hz"]))
             deadline = time.monotonic_ns() + period
             clock = self.get_clock()
-            while not self._stop.is_set():
+            while not self._stop.is_set() and self.context.ok():
                 now = time.monotonic_ns()
                 if now < deadline:
                     rem = deadline - now
@@ -989,8 +1006,14 @@ def make_node(args=None):
                         time.sleep((rem - 100_000) * 1e-9)
                     while time.monotonic_ns() < deadline:
                         pass
-                out = lp.timer_step(clock.now().nanoseconds, time.monotonic_ns())
-                self._publish(out)
+                lp.cycles += 1
+                try:
+                    out = lp.timer_step(clock.now().nanoseconds, time.monotonic_ns())
+                    self._publish(out)
+                except Exception as e:  # never let the loop thread die silently
+                    lp.count("loop.exceptions")
+                    lp.last_error = f"loop: {type(e).__name__}: {e}"
+                    self.get_logger().error(lp.last_error, throttle_duration_sec=1.0)
                 deadline += period
                 late = time.monotonic_ns() - deadline
                 if late > 0:  # this step ended after the next deadline: missed

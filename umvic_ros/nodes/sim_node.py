@@ -133,7 +133,9 @@ def make_node():
             self.lock = threading.Lock()
             self.counts = {"steps": 0, "bad_commands": 0, "unmatched_stamps": 0, "missed_deadlines": 0,
                            "commands": 0}
-            self.tau = np.zeros(len(self.names))
+            # until the first command: the motor torque of the static equilibrium the sim was reset
+            # to (K (th - q) = g(q)), as a robot holds its pose before a controller takes over
+            self.tau = np.array(self.sim.sensors().tau_s, dtype=float)
             self.last_error = ""
             self._events_json = None
             self.pending_stamp: int | None = None
