@@ -286,3 +286,45 @@ def test_refused_trajectory_does_not_crash_and_commands_stay_safe(model, base):
     assert "restart refused" in lp.last_error
     for o in outs:
         assert np.all(np.isfinite(o.tau)) and np.all(np.abs(o.tau) <= np.asarray(model.sea.tau_max))
+
+
+def test_reference_topic_replaces_the_trajectory_and_bad_ones_are_refused(model, base):
+    from builtin_interfaces.msg import Duration
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+    params = short_params(base)
+    lp = ControlLoop(model, params)
+    pl = SpongPlant(model, dt=5e-4, substeps=1)
+    x = pl.at_rest(HOME + OFFSET)
+    K = np.asarray(model.sea.K)
+    target = HOME + np.array([0.0, 0.05, 0.0, -0.1, 0.0, 0.05, 0.0])
+    perm = [3, 0, 6, 1, 5, 2, 4]
+
+    def traj_msg(pos):
+        m = JointTrajectory()
+        m.joint_names = [JOINTS[i] for i in perm] + ["head_pan"]
+        p = JointTrajectoryPoint()
+        p.positions = [float(pos[i]) for i in perm] + [0.0]
+        p.time_from_start = Duration(sec=0, nanosec=500_000_000)
+        m.points = [p]
+        return m
+
+    qd = []
+    for k in range(3400):
+        if k == 1000:
+            bad = target.copy()
+            bad[2] = math.nan
+            lp.on_reference(traj_msg(bad), 0)
+            assert lp.counts["reference.reference_nonfinite"] == 1 and lp.ext_traj is None
+            lp.on_reference(traj_msg(target + np.r_[0, 5.0, 0, 0, 0, 0, 0]), 0)  # s1 beyond its limit
+            assert lp.counts["reference.reference_out_of_limits"] == 1 and lp.ext_traj is None
+            lp.on_reference(traj_msg(target), 0)
+            assert lp.counts["reference.accepted"] == 1
+        o = feed(lp, *state_msgs(k * DT_NS, x, K))
+        qd.append(o.signals["q_d"][0].copy())
+        x = pl.step(x, np.asarray(o.tau))
+    qd = np.array(qd)
+    # continuous at the switch (starts from the reference in use), reaches the target at +0.5 s, holds
+    assert np.abs(qd[1000] - qd[999]).max() < 1e-3
+    np.testing.assert_allclose(qd[1999 + 1:], np.tile(target, (qd.shape[0] - 2000, 1)), atol=1e-12)
+    assert np.abs(x.q - target).max() < 5e-3

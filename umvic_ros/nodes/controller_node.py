@@ -93,6 +93,7 @@ from umvic_ros.nodes import topics as T
 from umvic_ros.nodes.conversions import (
     InputError,
     JointMatcher,
+    JointTrajectoryReference,
     SpringTorqueMotorEstimate,
     fill_float64_array,
     fill_joint_state,
@@ -262,6 +263,7 @@ class ControlLoop:
         self.epoch_ns: int | None = None
         self.traj = None
         self.hold_ref = None  # ~/hold
+        self.ext_traj = None  # from the reference topic
         self.tau_prev: np.ndarray | None = None
         self.t_prev: float | None = None
         self.q_last: np.ndarray | None = None
@@ -391,6 +393,24 @@ class ControlLoop:
             self._wr = entry
             return self._try_state_step()
 
+    def on_reference(self, msg, recv_ns: int) -> None:
+        """A JointTrajectory replaces the reference from the next step (validated first)."""
+        with self.lock:
+            if self.state != RUN or self.t_prev is None:
+                self.count("reference.not_running")
+                return
+            t = self.t_prev
+            stamp = stamp_to_ns(msg.header.stamp)
+            t0 = t if stamp == 0 else self.t_of(stamp)
+            current = (self.ext_traj or self.traj).sample(t)
+            try:
+                self.ext_traj = JointTrajectoryReference(msg, self.matcher, t0, current, self.model.q_min,
+                                                         self.model.q_max, self.model.dq_max)
+                self.count("reference.accepted")
+            except InputError as e:
+                self.count(f"reference.{e.kind}")
+                self.last_error = f"reference: {e}"
+
     # ------------------------------------------------------------------ state assembly
     def _ready(self) -> bool:
         js = self._js
@@ -501,7 +521,10 @@ class ControlLoop:
             return self._unsafe(stamp_ns, t, dt, None)
         if self.hold_ref is None and hasattr(self.traj, "observe"):  # control/task.py: switch on measured q
             self.traj.observe(t, state.q)
-        ref = self.hold_ref.sample(t) if self.hold_ref is not None else self.traj.sample(t)
+        if self.hold_ref is not None:
+            ref = self.hold_ref.sample(t)
+        else:
+            ref = (self.ext_traj or self.traj).sample(t)
         try:
             out = self.controller.step(t, state, ref)
             tau_law = np.array(out.tau, dtype=float)
@@ -523,6 +546,7 @@ class ControlLoop:
         self.controller.reset(t, state)
         self.traj = with_task(self.cfg.config, self.model, make_reference_trajectory(self.cfg, state.q.copy(), t))
         self.hold_ref = HoldTrajectory(state.q.copy()) if self.hold_ref is not None else None
+        self.ext_traj = None  # a restart starts from the measured pose with the parameter trajectory
         if self.state != START:
             self.count("safety.recoveries")
         self.state = RUN
@@ -961,6 +985,7 @@ def make_node(args=None):
             self.sub_js = sub(T.JOINT_STATES, lambda m: self._publish(lp.on_joint_state(m, time.monotonic_ns())))
             self.sub_ms = sub(T.MOTOR_STATES, lambda m: self._publish(lp.on_motor_state(m, time.monotonic_ns())))
             self.sub_wr = sub(T.WRENCH, lambda m: self._publish(lp.on_wrench(m, time.monotonic_ns())))
+            self.sub_ref = sub(T.REFERENCE, lambda m: lp.on_reference(m, time.monotonic_ns()))
             for srv, fn in (("~/hold", lp.hold), ("~/resume", lp.resume), ("~/reset_trigger", lp.reset_trigger),
                             ("~/tare_wrench", lp.tare_wrench)):
                 self.create_service(Trigger, srv, self._service(fn))
@@ -1011,6 +1036,8 @@ def make_node(args=None):
                     out = lp.timer_step(clock.now().nanoseconds, time.monotonic_ns())
                     self._publish(out)
                 except Exception as e:  # never let the loop thread die silently
+                    if not self.context.ok():  # shutting down
+                        break
                     lp.count("loop.exceptions")
                     lp.last_error = f"loop: {type(e).__name__}: {e}"
                     self.get_logger().error(lp.last_error, throttle_duration_sec=1.0)
