@@ -328,3 +328,41 @@ def test_reference_topic_replaces_the_trajectory_and_bad_ones_are_refused(model,
     assert np.abs(qd[1000] - qd[999]).max() < 1e-3
     np.testing.assert_allclose(qd[1999 + 1:], np.tile(target, (qd.shape[0] - 2000, 1)), atol=1e-12)
     assert np.abs(x.q - target).max() < 5e-3
+
+
+def test_timer_mode_steps_on_the_clock_and_goes_stale(model, base):
+    params = short_params(base, **{"loop.mode": "timer", "loop.stale_timeout": 0.004, "safety.hold_time": 0.01})
+    lp = ControlLoop(model, params)
+    pl = SpongPlant(model, dt=5e-4, substeps=1)
+    x = pl.at_rest(HOME + OFFSET)
+    K = np.asarray(model.sea.K)
+    assert lp.timer_step(0, 0) is None  # no state yet
+    outs = []
+    for k in range(200):  # state and timer in step, wall = ROS clock here
+        now = k * DT_NS
+        assert feed(lp, *state_msgs(now, x, K), recv_ns=now) is None  # timer mode: callbacks do not step
+        o = lp.timer_step(now, now)
+        outs.append(o)
+        x = pl.step(x, np.asarray(o.tau))
+    assert lp.state == RUN and lp.steps == 200 and lp.counts == {}
+    # the state stops; the timer goes on: stale after 4 ms, hold g(q_last), terminal 10 ms later
+    last = 199 * DT_NS
+    states = []
+    for k in range(1, 60):
+        now = last + k * DT_NS
+        o = lp.timer_step(now, now)
+        states.append(lp.state)
+        assert np.all(np.isfinite(o.tau))
+    assert states[6] == RUN and states[9] == HOLD and states[-1] == TERMINAL
+    assert np.all(o.tau == 0.0)
+
+
+def test_sim_export_mjcf_needs_no_ros(tmp_path):
+    import subprocess
+    import sys
+
+    out = tmp_path / "arm.xml"
+    r = subprocess.run([sys.executable, "-m", "umvic_ros.nodes.sim_node", "--export-mjcf", str(out), "--world", "bar"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert "<mujoco" in out.read_text()

@@ -302,7 +302,7 @@ def make_node():
 
 def main(args=None):
     argv = list(sys.argv[1:] if args is None else args)
-    if "--export-mjcf" in argv:
+    if "--export-mjcf" in argv or "--describe" in argv:  # no ROS: umvic_ros.sim.export
         return export_main(argv)
     import rclpy
 
