@@ -372,3 +372,18 @@ def test_permuted_and_extra_joint_names_give_the_same_torques(runs):
     assert list(b["rec"]["js_in"][0].name[-3:]) == EXTRA
     for s in common:
         assert list(ca[s].effort) == list(cb[s].effort), s * 1e-9
+
+
+@pytest.mark.timeout(120)
+@pytest.mark.parametrize("section, reason", [
+    ({"gains": {"K_PJ": [300.0, 300.0, 300.0, -1.0, 80.0, 80.0, 80.0]}}, "gains.K_PJ of left_e1"),
+    ({"trigger": {"forse_threshold": 3.0}}, "forse_threshold"),
+    ({"loop": {"mode": "fast"}}, "loop.mode"),
+])
+def test_controller_refuses_to_start_on_an_invalid_file(tmp_path, ros_domain, section, reason):
+    f = tmp_path / "bad.yaml"
+    f.write_text(yaml.safe_dump({"umvic_controller": {"ros__parameters": section}}))
+    r = subprocess.run([PY, "-m", "umvic_ros.nodes.controller_node", "--ros-args", "--params-file", str(f)],
+                       cwd=ROOT, capture_output=True, text=True, timeout=100)
+    assert r.returncode == 2, (r.returncode, r.stderr[-2000:])
+    assert "not starting" in r.stderr and reason in r.stderr, r.stderr[-2000:]
