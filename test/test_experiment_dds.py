@@ -61,10 +61,18 @@ def test_lockstep_records_every_torque_command(lockstep_run):
     assert m["messages_recorded"]["/torque_command"] == steps
     # one command per state, for the states at k dt, k = 0 .. steps - 1, none missing or repeated
     assert sorted(stamps) == [round(k * dt * 1e9) for k in range(steps)]
-    for name, lost in m["messages_lost"].items():
-        assert lost in (0, None), (name, lost)
-    # the controller's own step counter agrees
+    controller = [spec.resolved() for spec in T.CONTROLLER_OUTPUTS + T.CONTROLLER_SIGNALS]
+    for name in controller:   # the controller stays up until the recorder has everything
+        assert m["messages_lost"][name] == 0, (name, m["messages_lost"][name])
+    # the simulator exits right after its last step, taking samples not yet delivered with it
+    # (sea_arm_sim does not wait for acknowledgements): such a loss may only be a tail, and is
+    # reported as lost = published - recorded
     run = Run(res.bag)
+    js = run.joint_states(T.JOINT_STATES)
+    k = len(js)
+    assert m["messages_lost"]["/joint_states"] == steps - k
+    np.testing.assert_allclose(js.stamp, np.arange(k) * dt, atol=1e-9)
+    # the controller's own step counter agrees
     assert run.joint_states(T.SIG_TIMING).value("steps")[-1] == steps
 
 
@@ -77,7 +85,7 @@ def test_lockstep_metrics_and_figures(lockstep_run):
         assert key in m, key
     assert (m["experiment"], m["world"], m["controller"], m["mode"]) == ("smoke", "free", "umvic", "lockstep")
     assert m["world_hash"] == m["world_hash_sim"] and len(m["world_hash"]) == 64
-    assert m["duration_s"] == pytest.approx(1.0 - 5e-4)
+    assert 0.9 < m["duration_s"] <= 1.0 - 5e-4 + 1e-9   # the recorded states' span
     for j in ("left_s0", "left_s1", "left_e0", "left_e1", "left_w0", "left_w1", "left_w2"):
         pj = m["joints"][j]
         assert pj["max_abs_torque_Nm"] <= pj["tau_max_Nm"] + 1e-9

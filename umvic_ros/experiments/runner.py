@@ -48,8 +48,10 @@ from umvic_ros.paths import config_path
 SIM_NODE = "sea_arm_sim"
 #: per-step topics of the simulator: one message per step in both modes
 SIM_STEP_TOPICS = (T.JOINT_STATES, T.MOTOR_STATES, T.WRENCH, T.CLOCK)
-#: nice increment of the sim and controller processes in lockstep (see run_experiment)
+#: nice increments in lockstep of the sim and controller, and of the recorder (where permitted:
+#: a negative increment needs CAP_SYS_NICE), see run_experiment
 LOCKSTEP_NICE = 10
+RECORDER_NICE = -5
 #: after the simulator ended, wait until the recorder got nothing new for this long (s)
 CATCH_UP_QUIET_S = 4.0
 _SIM_DONE = re.compile(r"sea_arm_sim: (\d+) steps, sim time ([0-9.]+) s, ([0-9.]+) steps per wall second")
@@ -77,6 +79,14 @@ def world_hash(world: str) -> str:
     return hashlib.sha256(config_path("worlds", f"{world}.yaml").read_bytes()).hexdigest()
 
 
+def _nice(increment: int) -> None:
+    """os.nice in the child; a raise of priority that is not permitted is skipped."""
+    try:
+        os.nice(increment)
+    except OSError:
+        pass
+
+
 class Proc:
     """One child process in its own session, output to a log file."""
 
@@ -86,7 +96,7 @@ class Proc:
         self.log = log
         self._fh = open(log, "wb")
         self.popen = subprocess.Popen(self.cmd, stdout=self._fh, stderr=subprocess.STDOUT, env=env,
-                                      start_new_session=True, preexec_fn=(lambda: os.nice(nice)) if nice else None)
+                                      start_new_session=True, preexec_fn=(lambda: _nice(nice)) if nice else None)
 
     @property
     def pid(self) -> int:
@@ -211,8 +221,9 @@ def run_experiment(exp: Experiment, out: Path | str, *, domain_id: int, figures:
     }
     env = _ros_env(domain_id)
     # lockstep is deterministic at any speed: the two nodes run at a lower CPU priority than
-    # the recorder, so that on a loaded machine the recorder keeps up (a simulator that exits
-    # takes its samples not yet delivered with it); realtime runs keep the normal priority
+    # the recorder (and the recorder higher than other processes where permitted), so that on
+    # a loaded machine the recorder keeps up (a simulator that exits takes its samples not yet
+    # delivered with it); realtime runs keep the normal priority
     nice = LOCKSTEP_NICE if exp.mode == T.LOCKSTEP else 0
     wall_timeout = exp.wall_timeout or max(120.0, 40.0 * exp.duration)
     procs: list[Proc] = []
@@ -227,7 +238,7 @@ def run_experiment(exp: Experiment, out: Path | str, *, domain_id: int, figures:
                                 "--mode", exp.mode, "--meta", json.dumps(meta), "--controller-node", CONTROLLER_NODE,
                                 "--stats", str(out / "logs" / "recorder_stats.json"), "--ready-file", str(ready),
                                 "--status-file", str(status)],
-                   out / "logs" / "recorder.log", env)
+                   out / "logs" / "recorder.log", env, nice=RECORDER_NICE if nice else 0)
         procs.append(rec)
         _wait_for(lambda: ready.exists(), 30.0, [rec], "the recorder's subscriptions")
         ctl = Proc(CONTROLLER_NODE, node_command("umvic_controller", "umvic_ros.nodes.controller_node")
