@@ -48,6 +48,7 @@ setup(
             "umvic_experiment = umvic_ros.experiments.cli:main",
             "umvic_plot = umvic_ros.plots.cli:main",
             "umvic_bench = umvic_ros.bench.cli:main",
+            "umvic_report = umvic_ros.report.cli:main",
         ],
     },
 )

@@ -203,8 +203,36 @@ def test_bad_state_and_reference_are_refused(arm):
         ctrl.step(0.001, bad, Reference(Q0, z, z, z, z))
     with pytest.raises(ValueError, match="ref.d4q: shape"):
         ctrl.step(0.001, x, Reference(Q0, z, z, z, np.zeros(6)))
-    with pytest.raises(KeyError):
+    with pytest.raises(KeyError, match="K_PM"):  # only the trigger's K_PJ is mapped (to K_P)
+        ctrl.set_gain_targets({"K_PM": z})
+    with pytest.raises(ValueError, match="nominal gains.K_PJ"):  # no gains section: no factor
         ctrl.set_gain_targets({"K_PJ": z})
+
+
+def test_trigger_request_scales_K_P(arm):
+    """The trigger's K_PJ request scales ESP's K_P by k / K_PJ_nominal: decreases at once,
+    restores ramp (quintic, gains.ramp_time) back to exactly the frozen K_P, with K_P' = the
+    derivative of that ramp; reset forgets the request."""
+    nom = [300.0, 300.0, 300.0, 300.0, 80.0, 80.0, 80.0]
+    ctrl = make_controller("esp", arm, {"gains": {"K_PJ": nom, "ramp_time": 2.0}})
+    x = SpongPlant(arm).at_rest(Q0).measured()
+    ctrl.reset(0.0, x)
+    K_P = np.array(ctrl.cfg.K_P)
+    req = np.array(nom)
+    req[3], req[5] = 50.0, 10.0
+    ctrl.set_gain_targets({"K_PJ": req}, 3.0)
+    g = ctrl.gains_at(3.0)
+    np.testing.assert_allclose(g[1], K_P * np.where(np.arange(7) == 3, 50 / 300, np.where(np.arange(7) == 5, 1 / 8, 1)))
+    assert np.all(g[4] == 0.0)
+    ctrl.set_gain_targets({"K_PJ": np.array(nom)}, 4.0)
+    mid, h = ctrl.gains_at(5.0), 1e-6
+    assert K_P[3] / 6 < mid[1][3] < K_P[3]
+    num = (ctrl.gains_at(5.0 + h)[1] - ctrl.gains_at(5.0 - h)[1]) / (2 * h)
+    np.testing.assert_allclose(mid[4], num, rtol=1e-5, atol=1e-6)
+    np.testing.assert_array_equal(ctrl.gains_at(6.01)[1], K_P)
+    ctrl.set_gain_targets({"K_PJ": req}, 7.0)
+    ctrl.reset(7.5, x)
+    np.testing.assert_array_equal(ctrl.gains_at(20.0)[1], K_P)
 
 
 def test_reference_helper_is_consistent():

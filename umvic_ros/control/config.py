@@ -88,6 +88,7 @@ SECTION_MODULES = (
     "umvic_ros.control.pss",
     "umvic_ros.control.esp",
     "umvic_ros.control.trigger",
+    "umvic_ros.control.task",
     "umvic_ros.nodes.params",
 )
 

@@ -47,8 +47,18 @@ mapping's ``joints`` order, model order if absent), each key defaulting to the f
 values of ``config/controllers/esp.yaml``. ``ramp_time`` and ``ramp_from`` fall back to
 ``gains.ramp_time`` and ``gains.initial_scale`` when the mapping has them.
 Unknown keys, wrong lengths, non-finite or out-of-range values raise ``ValueError`` naming
-``esp.<key>`` (and the joint). ESP has no gains the contact trigger may change
-(``set_gain_targets`` raises ``KeyError``).
+``esp.<key>`` (and the joint).
+
+Contact trigger (issue 6: every controller gets the same trigger and safety layer). ESP has no
+K_PJ; its link-side stiffness analogue is K_P (the eta loop's stiffness, which with the spring
+sets the link error mode's stiffness K K_P / (K + K_P)). ``set_gain_targets({"K_PJ": k}, t)``
+scales K_P of each joint by the factor the request asks of the nominal ``gains.K_PJ``:
+K_P,i <- c_i K_P,i with c_i = k_i / K_PJ,i(nominal); so the trigger's contact values lower
+ESP's stiffness by the same factor as UMVIC's, and its restore gives back exactly the frozen
+K_P. Decreases apply at once, increases ramp over ``ramp_time`` along the same quintic (their
+K_P' enters the recorded ``P_ramp`` term of V'); K_D and D_q are not changed. Other gain names
+raise ``KeyError``; a request without a nominal ``gains.K_PJ`` in the parameters raises
+``ValueError``.
 
 Measured (test/esp_tuning.py; reference plant with D > 0, Baxter limits clamped, sensors of
 config/worlds/free.yaml): RMS tracking error s1 / e1 2.7e-5 / 3.6e-5 rad on the slow and
@@ -182,6 +192,22 @@ def _check(what: str, arrays, keys, n: int, names) -> list:
     return out
 
 
+def _nominal_K_PJ(model, params: Mapping | None) -> np.ndarray | None:
+    """The nominal ``gains.K_PJ`` (model order, > 0) of the parameter mapping, None if absent."""
+    gains = (params or {}).get("gains")
+    if not isinstance(gains, Mapping) or gains.get("K_PJ") is None:
+        return None
+    names = list(model.joint_names)
+    order = list((params or {}).get("joints") or names)
+    arr = np.array(gains["K_PJ"], dtype=float).reshape(-1)
+    if arr.shape != (len(order),) or sorted(order) != sorted(names):
+        raise ValueError(f"gains.K_PJ: {arr.size} values for the joints {order}")
+    out = arr[[order.index(j) for j in names]]
+    if not np.all(np.isfinite(out)) or np.any(out <= 0):
+        raise ValueError(f"gains.K_PJ: {out.tolist()} must be finite and > 0 for the trigger's factor on K_P")
+    return out
+
+
 _STATE_KEYS = ("q", "dq", "theta", "dtheta")
 _REF_KEYS = ("q", "dq", "ddq", "d3q", "d4q")
 
@@ -209,6 +235,50 @@ class EspController(Controller):
         self._tau_prev = None
         self._pm, self._pd = model.model, model.model.createData()
         self._nominal = None  # (1, K_P, K_D, D_q, 0, 0, 0) after the ramp (read-only arrays)
+        self._K_PJ_nominal = _nominal_K_PJ(model, params)
+        self._contact_reset()
+
+    # ------------------------------------------------------- contact trigger
+    def _contact_reset(self) -> None:
+        one = np.ones(self.n)
+        self._c_from, self._c_to, self._c_t0 = one.copy(), one.copy(), np.full(self.n, -np.inf)
+        self._contact_idle = True
+
+    def contact_scale(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """(c, c') per joint at time t: the factor on K_P asked by the trigger (module docstring)."""
+        T = self.cfg.ramp_time
+        c, dc = self._c_to.copy(), np.zeros(self.n)
+        for i in np.flatnonzero(self._c_from != self._c_to):
+            if T <= 0.0 or t >= self._c_t0[i] + T:
+                continue
+            sv, ds, _ = _smoothstep((t - self._c_t0[i]) / T)
+            c[i] = self._c_from[i] + (self._c_to[i] - self._c_from[i]) * sv
+            dc[i] = (self._c_to[i] - self._c_from[i]) * ds / T
+        if np.all(self._c_to == 1.0) and np.all(c == 1.0):  # restored: back to the nominal fast path
+            self._contact_reset()
+        return c, dc
+
+    def set_gain_targets(self, targets: Mapping[str, np.ndarray], t: float | None = None) -> None:
+        """The trigger's ``{"K_PJ": array (model order)}`` as a K_P factor (module docstring)."""
+        unknown = sorted(set(targets) - {"K_PJ"})
+        if unknown:
+            raise KeyError(f"esp has no adjustable gains {unknown} (only the trigger's K_PJ, mapped to K_P)")
+        if "K_PJ" not in targets:
+            return
+        if self._K_PJ_nominal is None:
+            raise ValueError("esp: a K_PJ request needs the nominal gains.K_PJ in the parameters")
+        k = np.asarray(targets["K_PJ"], dtype=float).reshape(-1)
+        if k.shape != (self.n,) or not np.all(np.isfinite(k)) or np.any(k < 0):
+            raise ValueError(f"esp: K_PJ request {k.tolist()} must be {self.n} finite values >= 0")
+        tt = float(t) if t is not None else (self._t_prev if self._t_prev is not None else 0.0)
+        want = k / self._K_PJ_nominal
+        c, _ = self.contact_scale(tt)
+        for i in range(self.n):
+            if want[i] < c[i]:  # decreases at once
+                self._c_from[i] = self._c_to[i] = want[i]
+            elif want[i] > c[i]:  # increases ramp from the present value
+                self._c_from[i], self._c_to[i], self._c_t0[i] = c[i], want[i], tt
+        self._contact_idle = bool(np.all(self._c_to == 1.0) and np.all(self._c_from == 1.0))
 
     # ------------------------------------------------------------------ gains
     def gains_at(self, t: float):
@@ -219,13 +289,19 @@ class EspController(Controller):
                 z = np.zeros(self.n)
                 z.setflags(write=False)
                 self._nominal = (1.0, c.K_P, c.K_D, c.D_q, z, z, z)
-            return self._nominal
-        s, ds, dds = _smoothstep((t - self._t0) / c.ramp_time)
-        ds /= c.ramp_time
-        dds /= c.ramp_time**2
-        f0 = c.ramp_from
-        w, dw, ddw = f0 + (1.0 - f0) * s, (1.0 - f0) * ds, (1.0 - f0) * dds
-        return s, c.K_P * w, c.K_D * w, c.D_q * w, c.K_P * dw, c.D_q * dw, c.D_q * ddw
+            if self._contact_idle:
+                return self._nominal
+            s, w, dw, ddw = 1.0, 1.0, 0.0, 0.0
+        else:
+            s, ds, dds = _smoothstep((t - self._t0) / c.ramp_time)
+            ds /= c.ramp_time
+            dds /= c.ramp_time**2
+            f0 = c.ramp_from
+            w, dw, ddw = f0 + (1.0 - f0) * s, (1.0 - f0) * ds, (1.0 - f0) * dds
+        if self._contact_idle:
+            return s, c.K_P * w, c.K_D * w, c.D_q * w, c.K_P * dw, c.D_q * dw, c.D_q * ddw
+        cs, dcs = self.contact_scale(t)  # the trigger's factor on K_P (set_gain_targets)
+        return (s, c.K_P * w * cs, c.K_D * w, c.D_q * w, c.K_P * (dw * cs + w * dcs), c.D_q * dw, c.D_q * ddw)
 
     # --------------------------------------------------------------- estimates
     def _model_estimates(self, st: MeasuredState):
@@ -240,6 +316,7 @@ class EspController(Controller):
         self._t0 = float(t)
         self._t_prev = float(t)
         self._tau_prev = None
+        self._contact_reset()
         ddq, d3q = self._model_estimates(st)
         self._f_acc.reset(st.dq, ddq)
         self._f_jerk.reset(ddq, d3q)

@@ -1,0 +1,219 @@
+"""Build DIR/report.md: run the full set (or read finished runs), evaluate the claims
+(experiments/claims.py), their robustness (experiments/robustness.py) and write the table
+paper claim | simulated figure | holds / fragile / does not hold, the figures beside it, and for
+every claim that does not hold (or is fragile) what was investigated and what was found.
+
+Layout::
+
+    DIR/report.md
+    DIR/claims.json            the table rows + robustness results (machine-readable)
+    DIR/runs/KEY/metrics.json  one per job (robustness.py names the keys)
+    DIR/runs/KEY/figures/*.png the shipped runs' figures (plots.plot_run)
+    DIR/runs/KEY/tau_cmd.npz   the law's torque per step (windowed comparisons)
+
+Diagnostic jobs (``DIAGNOSTICS``) are runs made only to explain a claim that does not hold;
+they change one thing each, are labelled as such in the report, and never enter the table.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import os
+import platform
+import time
+from pathlib import Path
+from typing import Iterable, Mapping
+
+from umvic_ros.experiments import claims as C
+from umvic_ros.experiments import robustness as R
+
+#: job key -> what the diagnostic changes (explanations only; not in the table)
+DIAGNOSTICS: dict[str, str] = {
+    "bar_button_ic2#contact_K_PJ=10.0:1.0": "IC2 with the contact K_PJ of e1/w1 at 10 / 1 Nm/rad instead of 50 / 10 "
+                                           "(is the dropped K_PJ what keeps the hand from yielding?)",
+    "hbi4#accel_source=filtered": "HBI4 with esp's accel_source: filtered (q'', q''' by differentiating the "
+                                  "MEASURED q', the option config/controllers/esp.yaml scanned in free motion) "
+                                  "instead of model (q'', q''' from the contact-free model)",
+}
+
+WORLD_RULE = (
+    "Worlds are frozen: config/worlds/*.yaml hold placement RULES (bar: touching the hand segment at 50 % of "
+    "the nominal upward path; button: at the end of that path, press force by the fixed-gain probe rule between "
+    "the IC2/IC3 trigger thresholds; person: against the mid-forearm), written and hashed before any controller "
+    "was run; no world file was edited for these runs. Each run records world_hash (sha256 of the file) and "
+    "effective_world_hash (file + overrides); the only overrides are the robustness variants' "
+    "+-10 % button press force. ESP's gains are the frozen free-motion values of config/controllers/esp.yaml.")
+
+
+def _fmt(x, nd=3) -> str:
+    if x is None:
+        return "-"
+    if isinstance(x, bool):
+        return "yes" if x else "no"
+    if isinstance(x, float):
+        return f"{x:.{nd}g}"
+    return str(x)
+
+
+def summary(row: dict) -> str:
+    """One-line 'simulated figure' of a table row."""
+    m, cid = row.get("measured"), row["id"]
+    if m is None:
+        return "not run"
+    if cid.startswith("ic"):
+        return (f"passed_bar {_fmt(m.get('passed_bar'))}, button_pressed {_fmt(m.get('button_pressed'))}, "
+                f"switch at {_fmt(m.get('task_switch_time_s'))} s, peak contact {_fmt(m.get('peak_contact_force_N'))} N, "
+                f"trigger events {_fmt(m.get('trigger_events'))}")
+    if cid == "full_model":
+        parts = [f"{k.split('/')[0].replace('track_', '')} {k.split('/')[1].replace('left_', '')}: "
+                 f"{v['umvic_rad'] * 1e3:.2f} vs {v['full_model_rad'] * 1e3:.2f} mrad (x{v['ratio']:.2f})"
+                 for k, v in m.items() if v.get("ratio") is not None]
+        return "RMS error umvic vs full model: " + "; ".join(parts)
+    if cid in ("impact_esp", "impact_umvic"):
+        fw = ((row.get("robustness") or {}).get("free_world") or {})
+        return (f"peak commanded w1 torque in the 50 ms after first contact: {_fmt(m.get('peak_cmd_w1_Nm'))} Nm "
+                f"(same window, free world: {_fmt(fw.get('peak_cmd_w1_free_Nm'))} Nm; limit 15 Nm)")
+    if cid == "impact_slow":
+        return "; ".join(f"{k}: {_fmt((v or {}).get('peak_cmd_w1_Nm'))} Nm" for k, v in m.items())
+    if cid == "pss_bounds":
+        return "; ".join(f"{k}: max(|tau_PSS| - p_d) = {_fmt((v or {}).get('max_excess_Nm'))} Nm" for k, v in m.items())
+    if cid == "phri":
+        return "; ".join(f"{k}: trigger events {_fmt((v or {}).get('trigger_events'))}, recovery "
+                         f"{_fmt((v or {}).get('recovery_times_s'))} s" for k, v in m.items())
+    return json.dumps(m)[:200]
+
+
+def _figs(rel_runs: str, runs_dir: Path, keys: Iterable[str], names=("tracking", "gains", "contact", "torques")) -> str:
+    out = []
+    for k in keys:
+        for n in names:
+            p = runs_dir / k / "figures" / f"{n}.png"
+            if p.is_file():
+                out.append(f"[{k}/{n}]({rel_runs}/{k}/figures/{n}.png)")
+    return " ".join(out) or "-"
+
+
+def investigation(row: dict, metrics: Mapping[str, dict], rob: Mapping) -> list[str]:
+    """What was looked at and what it showed, from the runs' numbers (claims that do not hold)."""
+    cid = row["id"]
+    lines = []
+    r = rob.get(cid) or {}
+    if r.get("variants"):
+        vs = ", ".join(f"{v['job'].split('#')[1]}: {_fmt(v['holds'])}" for v in r["variants"])
+        lines.append(f"Robustness variants (claim holds?): {vs}; flips: {r.get('flips') or 'none'}.")
+    if cid.startswith("ic"):
+        m = metrics.get(C.TABLE[cid][2][0]) or {}
+        j = m.get("joints") or {}
+        sat = {k.replace("left_", ""): v.get("saturation_samples") for k, v in j.items() if v.get("saturation_samples")}
+        dev = {k.replace("left_", ""): round((v.get("rms_error_contact_rad") or 0) * 1e3, 1) for k, v in j.items()
+               if k in C.TRACKED}
+        lines.append(f"Shipped run: first contact {_fmt(m.get('first_contact_time_s'))} s, contact spans "
+                     f"{_fmt(m.get('contact_intervals_s'))}, peak true contact force {_fmt(m.get('peak_contact_force_N'))} N, "
+                     f"RMS q - q_d during contact (mrad) {dev}, clamped command samples {sat or 'none'}; "
+                     f"wrist-beyond-bar switch {_fmt(m.get('task_switch_time_s'))}.")
+        sw = (rob.get("threshold_sweep") or {}).get("rows") or []
+        if sw:
+            lines.append("Threshold sweep (force_threshold N: passed_bar / button_pressed): " + ", ".join(
+                f"{s['force_threshold_N']:g}: {_fmt(s['passed_bar'])}/{_fmt(s['button_pressed'])}" for s in sw) + ".")
+        d = metrics.get("bar_button_ic2#contact_K_PJ=10.0:1.0")
+        if d:
+            dj = d.get("joints") or {}
+            lines.append(
+                "Diagnostic (not a claim): " + DIAGNOSTICS["bar_button_ic2#contact_K_PJ=10.0:1.0"] + f" -> passed_bar "
+                f"{_fmt(d.get('passed_bar'))}, button_pressed {_fmt(d.get('button_pressed'))}, RMS q - q_d during "
+                f"contact w1 {_fmt((dj.get('left_w1') or {}).get('rms_error_contact_rad'))} rad vs "
+                f"{_fmt((j.get('left_w1') or {}).get('rms_error_contact_rad'))} rad shipped.")
+    if cid in ("impact_esp", "impact_umvic", "impact_slow"):
+        fw = r.get("free_world") or {}
+        if fw:
+            lines.append(f"Same controller, same speed, free world, same 50 ms window: {_fmt(fw.get('peak_cmd_w1_free_Nm'))} Nm "
+                         f"(bar run {_fmt(fw.get('peak_cmd_w1_bar_Nm'))} Nm; excess due to the impact "
+                         f"{_fmt(fw.get('impact_excess_Nm'))} Nm).")
+        for k in C.TABLE[cid][2]:
+            m = metrics.get(k) or {}
+            w = (m.get("joints") or {}).get(C.WRIST) or {}
+            lines.append(f"{k}: max |commanded w1| over the whole run {_fmt(w.get('max_abs_torque_cmd_Nm'))} Nm, clamped "
+                         f"samples {_fmt(w.get('saturation_samples'))}, first contact {_fmt(m.get('first_contact_time_s'))} s, "
+                         f"passed_bar {_fmt(m.get('passed_bar'))}.")
+        d = metrics.get("hbi4#accel_source=filtered")
+        if d and cid == "impact_esp":
+            imp = (d.get("impact") or {}).get("peak_cmd_Nm") or {}
+            w = (d.get("joints") or {}).get(C.WRIST) or {}
+            lines.append("Diagnostic (not a claim): " + DIAGNOSTICS["hbi4#accel_source=filtered"] + f" -> peak commanded "
+                         f"w1 in the impact window {_fmt(imp.get(C.WRIST))} Nm, whole run {_fmt(w.get('max_abs_torque_cmd_Nm'))} "
+                         f"Nm, clamped samples {_fmt(w.get('saturation_samples'))}.")
+    if cid == "full_model":
+        for k in ("track_slow@motor_pd", "track_slow@esp", "track_fast@motor_pd", "track_fast@esp"):
+            m = metrics.get(k)
+            if m:
+                lines.append(f"{k}: RMS error (mrad) " + ", ".join(
+                    f"{j.replace('left_', '')} {m['joints'][j]['rms_error_rad'] * 1e3:.2f}" for j in C.TRACKED) + ".")
+    return lines
+
+
+def write_report(out: Path, metrics: Mapping[str, dict], rows: list[dict], rob: Mapping, meta: Mapping) -> Path:
+    runs_dir = out / "runs"
+    L = ["# UMVIC paper, section VI, re-run in simulation", ""]
+    L.append(f"Generated {meta.get('date')} by `{meta.get('command')}`; {meta.get('jobs')} runs "
+             f"(in-process lockstep harness, umvic_ros/experiments/harness.py: the same sim, ControlLoop and "
+             f"controllers as umvic_experiment), wall time of the set {_fmt(meta.get('wall_time_s'), 4)} s on "
+             f"{meta.get('machine')}" + (f"; durations reduced to {meta['duration']} s" if meta.get("duration") else "")
+             + ".")
+    L += ["", "World-freezing rule: " + WORLD_RULE, ""]
+    L += ["| # | paper claim | paper figure | simulated figure | verdict | figures |", "|---|---|---|---|---|---|"]
+    for r in rows:
+        figs = _figs("runs", runs_dir, [k for k in C.TABLE[r["id"]][2] if "@" not in k])
+        L.append(f"| {r['id']} | {r['claim']} | {r['figure']} | {summary(r)} | **{r['verdict']}** | {figs} |")
+    L.append("")
+    bad = [r for r in rows if r["verdict"] in ("does not hold", "fragile")]
+    if bad:
+        L += ["## Claims that do not hold (or are fragile): what was investigated, what was found", ""]
+        for r in bad:
+            L += [f"### {r['id']}: {r['claim']} ({r['verdict']})", ""]
+            L += [f"- {x}" for x in investigation(r, metrics, rob)]
+            L.append("")
+    sw = (rob.get("threshold_sweep") or {}).get("rows") or []
+    if sw:
+        L += ["## Threshold sweep (bar_button)", "", "| force_threshold N | passed_bar | button_pressed | peak contact N | run |",
+              "|---|---|---|---|---|"]
+        L += [f"| {s['force_threshold_N']:g} | {_fmt(s['passed_bar'])} | {_fmt(s['button_pressed'])} | "
+              f"{_fmt(s['peak_contact_force_N'])} | {s['job']} |" for s in sw]
+        L.append("")
+    L += ["## Runs", "", "| run | world | controller | world_hash | wall s | key figures |", "|---|---|---|---|---|---|"]
+    for k, m in sorted(metrics.items()):
+        L.append(f"| {k} | {m.get('world')} | {m.get('controller')} | {str(m.get('world_hash'))[:12]} | "
+                 f"{_fmt(m.get('wall_time_s'))} | passed_bar {_fmt(m.get('passed_bar'))}, button {_fmt(m.get('button_pressed'))}, "
+                 f"first contact {_fmt(m.get('first_contact_time_s'))} s, trigger events {_fmt(m.get('trigger_events'))} |")
+    L.append("")
+    p = out / "report.md"
+    p.write_text("\n".join(L))
+    return p
+
+
+def build(out: Path | str, *, run: bool = True, jobs: list[str] | None = None, duration: float | None = None,
+          workers: int = 2, figures: bool = True, diagnostics: bool = True, command: str = "umvic_report",
+          log=print) -> dict:
+    """Run (or read) the set, evaluate and write the report; returns {rows, robustness, report, wall_time_s}."""
+    out = Path(out)
+    runs_dir = out / "runs"
+    runs_dir.mkdir(parents=True, exist_ok=True)
+    keys = list(jobs) if jobs is not None else R.all_jobs() + (list(DIAGNOSTICS) if diagnostics else [])
+    t0 = time.monotonic()
+    status = {}
+    if run:
+        log(f"umvic_report: {len(keys)} runs on {workers} workers into {runs_dir}")
+        status = R.run_jobs(keys, runs_dir, workers=workers, duration=duration,
+                            figures_for=(R.NOMINAL if figures else ()), log=log)
+    wall = time.monotonic() - t0
+    metrics = R.read_metrics(runs_dir)
+    rob = R.evaluate(metrics, runs_dir)
+    rows = C.evaluate_claims(metrics, rob)
+    meta = {"date": _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"), "command": command,
+            "jobs": len(metrics), "wall_time_s": round(wall, 1) if run else None,
+            "machine": f"{platform.machine()}, {os.cpu_count()} cores, {workers} workers",
+            "duration": duration, "failed": {k: v["error"] for k, v in status.items() if v.get("error")}}
+    (out / "claims.json").write_text(json.dumps({"rows": rows, "robustness": rob, "meta": meta}, indent=1,
+                                                default=str))
+    rep = write_report(out, metrics, rows, rob, meta)
+    return {"rows": rows, "robustness": rob, "report": rep, "wall_time_s": wall, "meta": meta}
