@@ -15,8 +15,8 @@ from __future__ import annotations
 import argparse
 import sys
 
-#: the default covers the first push (5-7 s) and the restore of the gains after it
-DEMO_DURATION_S = 10.0
+#: the default covers the first push (5-7 s) and the restore ramp of the gains after it
+DEMO_DURATION_S = 11.5
 
 
 def summary(metrics: dict) -> list[str]:
