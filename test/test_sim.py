@@ -2,6 +2,7 @@
 export. Each test states the behaviour it pins down and fails if that behaviour breaks."""
 
 import hashlib
+import json
 import subprocess
 import sys
 
@@ -313,3 +314,77 @@ def test_truth_energies_are_those_of_the_current_state(arm):
     assert t["T_motor"] == pytest.approx(0.5 * float(arm.sea.J @ t["dtheta"] ** 2), rel=1e-12)
     assert t["V_spring"] == pytest.approx(0.5 * float(arm.sea.K @ (t["theta"] - t["q"]) ** 2), rel=1e-12)
     assert t["T_link"] > 1e-4
+
+
+def test_preallocated_sensors_give_the_same_samples_and_fresh_ones_stay_put(arm):
+    """sensors(fresh=False) returns one reused Sensors whose arrays hold the same sample as
+    sensors() (same seed, same commands; noise + quantisation on); a fresh sample kept by
+    the caller is not changed by later steps."""
+    a, b = SeaArmSim("phri", seed=11, model=arm), SeaArmSim("phri", seed=11, model=arm)
+    kept = a.sensors()
+    kept_copy = [kept.q.copy(), kept.tau_s.copy(), kept.wrench.copy()]
+    pre = b.sensors(fresh=False)
+    for k in range(300):
+        s, p = a.sensors(), b.sensors(fresh=False)
+        assert p is pre
+        assert s.time == p.time
+        for f in ("q", "dq", "theta", "dtheta", "tau_s", "wrench"):
+            assert np.array_equal(getattr(s, f), getattr(p, f)), (k, f)
+        tau = arm.gravity(s.q) + 2.0 * np.sin(0.02 * k * np.arange(1, 8)) - 2.0 * s.dtheta
+        a.step(tau)
+        b.step(tau)
+    assert np.array_equal(a.d.qpos, b.d.qpos)
+    for x, y in zip((kept.q, kept.tau_s, kept.wrench), kept_copy):
+        assert np.array_equal(x, y)
+    assert not np.array_equal(kept.q, a.sensors().q)  # the arm moved
+
+
+def test_wrench_estimate_with_repeated_measured_q_is_the_direct_one(arm):
+    """The joint-torque wrench estimate reuses g, J and the factor while the (quantised)
+    measured q repeats; with the hand held against the bar (q repeats most samples, tau_s is
+    noisy every sample) and a tare in between, each sensed wrench equals the damped least
+    squares solution computed directly from that sample's q and tau_s (numpy, 1e-9)."""
+    sim = SeaArmSim("bar", model=arm)
+    w = sim.world
+    lam2 = float(w.data["sensors"]["wrench_dls_damping"])
+    sim.reset(w.path(0.45))
+    from umvic_ros.sim.probe import Probe
+
+    probe = Probe(sim)
+    q_d = w.path(0.6)
+    repeated, prev = 0, None
+    for k in range(1500):
+        if k == 700:
+            sim.tare_wrench()
+        s = sim.sensors()
+        if k > 600 and k % 5 == 0:
+            J = arm.frame_jacobian(s.q, sim._wrench_frame)
+            w_direct = np.linalg.solve(J @ J.T + lam2 * np.eye(6), J @ (arm.gravity(s.q) - s.tau_s)) - sim._tare
+            np.testing.assert_allclose(s.wrench, w_direct, rtol=0, atol=1e-9 * max(1.0, np.abs(w_direct).max()))
+        repeated += prev is not None and np.array_equal(prev, s.q)
+        prev = s.q
+        sim.step(probe.torque(q_d, s.theta, s.dtheta))
+    assert sim.events()["contact_bar"]
+    assert repeated > 750  # the reuse path really ran
+
+
+def test_huge_finite_commands_are_clamped_and_infinite_ones_rejected(arm):
+    s = SeaArmSim("free", model=arm)
+    s.step([1e200, -1e300, 0, 0, 0, 0, 0])
+    np.testing.assert_array_equal(s.truth()["tau_m_applied"], [50, -50, 0, 0, 0, 0, 0])
+    np.testing.assert_array_equal(s.clamp_count, [1, 1, 0, 0, 0, 0, 0])
+    for bad in (np.inf, -np.inf):
+        with pytest.raises(ValueError, match="left_w1"):
+            s.step([0, 0, 0, 0, 0, bad, 0])
+    np.testing.assert_array_equal(s.clamp_count, [1, 1, 0, 0, 0, 0, 0])
+    assert s.steps == 1
+
+
+def test_umvic_bench_sim_subcommand_writes_json(tmp_path):
+    from umvic_ros.bench.cli import main as bench_cli
+
+    out = tmp_path / "sim.json"
+    assert bench_cli(["sim", "--seconds", "0.02", "--case", "free_track", "--json", str(out)]) == 0
+    rows = json.loads(out.read_text())
+    assert [r["case"] for r in rows] == ["free_track"]
+    assert rows[0]["steps"] == 40 and rows[0]["realtime_factor_cpu"] > 0 and "loadavg_1min" in rows[0]

@@ -1,6 +1,8 @@
 """``umvic_bench``: benchmarks that print figures (console script, setup.py).
 
     umvic_bench step --json FILE [--n-steps N]     per-controller step time (bench/step.py)
+    umvic_bench sim [--seconds S] [--json FILE]    ROS-free simulator steps per second
+                                                   (umvic_ros.sim.bench; MuJoCo needed)
 
 Subcommands are modules with ``add_parser(subparsers)`` listed in ``SUBCOMMANDS``; ``loop`` and
 ``lockstep`` (the node loop and the two-process lockstep) are added there by their owners.
@@ -20,9 +22,28 @@ SUBCOMMANDS = (
 )
 
 
+def _add_sim_parser(sub) -> None:
+    """``umvic_bench sim``: umvic_ros.sim.bench, imported only when run (no MuJoCo on a robot PC)."""
+    p = sub.add_parser("sim", help="ROS-free simulator steps per second (umvic_ros.sim.bench)")
+    p.add_argument("--seconds", type=float, default=4.0, help="simulated seconds per case")
+    p.add_argument("--json", help="also write the figures to this file")
+    p.add_argument("--case", action="append", help="run only this case (repeatable; see python -m umvic_ros.sim.bench -h)")
+    p.add_argument("--repeat", type=int, help="run the cases this many times (median printed)")
+
+    def run(a):
+        from umvic_ros.sim.bench import main as sim_bench_main
+
+        argv = ["--seconds", str(a.seconds)] + (["--json", a.json] if a.json else [])
+        argv += [x for c in a.case or () for x in ("--case", c)] + (["--repeat", str(a.repeat)] if a.repeat else [])
+        return sim_bench_main(argv)
+
+    p.set_defaults(func=run)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="umvic_bench", description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
+    _add_sim_parser(sub)
     for name in SUBCOMMANDS:
         try:
             mod = importlib.import_module(name)

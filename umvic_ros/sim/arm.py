@@ -28,6 +28,7 @@ Worlds may change ``physics.substeps``/``integrator``.
 
 from __future__ import annotations
 
+import math
 from typing import Mapping
 
 import mujoco
@@ -36,8 +37,8 @@ import numpy as np
 from umvic_ros.model import ArmModel
 from umvic_ros.sim import perturbation as _pert
 from umvic_ros.sim.builder import ModelIndex, PlantParams, build_arm_spec
-from umvic_ros.sim.sensors import Sensors, SensorModel, WrenchSolver
-from umvic_ros.sim.worlds import World, add_world_objects, load_world, person_position
+from umvic_ros.sim.sensors import Quantiser, Sensors, SensorModel, WrenchSolver
+from umvic_ros.sim.worlds import PersonScript, World, add_world_objects, load_world
 
 #: link bodies moved by the seven joints (the targets of perturbation.link_mass as a number)
 LINK_BODIES = ("left_upper_shoulder", "left_lower_shoulder", "left_upper_elbow", "left_lower_elbow",
@@ -106,17 +107,6 @@ class SeaArmSim:
             self._latch_at = bt["travel"] - float(wd["button"]["latch_tolerance"])
         self._wrist_body = mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_BODY, "left_wrist")
         self._ctrl_in_order = bool(np.array_equal(self.ix.act_id, np.arange(self.n)))
-        ix = self.ix
-
-        def contiguous(a, b):
-            return bool(np.array_equal(a, b) and np.array_equal(a, np.arange(a[0], a[0] + self.n)))
-
-        # links come first in qpos/qvel and rotors next (hinges: qpos address == dof address)
-        if contiguous(ix.q_adr, ix.v_adr) and contiguous(ix.th_adr, ix.vth_adr):
-            self._slices = (slice(int(ix.q_adr[0]), int(ix.q_adr[0]) + self.n),
-                            slice(int(ix.th_adr[0]), int(ix.th_adr[0]) + self.n))
-        else:  # pragma: no cover - a different model layout
-            self._slices = (ix.q_adr, ix.th_adr)
         self._bar = None
         if "bar" in self.world.resolved:
             b = self.world.resolved["bar"]
@@ -130,7 +120,44 @@ class SeaArmSim:
         self._hand_id = mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_BODY, wd["sensors"]["wrench_frame"])
         self._wrench_solve = WrenchSolver(float(wd["sensors"]["wrench_dls_damping"]))
         self._cforce = np.zeros(6)
+        self._cforce3 = self._cforce[:3]
+        self._init_fast_path()
         self.reset()
+
+    def _init_fast_path(self) -> None:
+        """Preallocated buffers and cached MuJoCo views of the stepping path (see ``step``,
+        ``sensors``, ``_update_events``); the arithmetic is the plain one's, operation for
+        operation, so results are bit-identical to computing them afresh."""
+        m, d, n, ix = self.m, self.d, self.n, self.ix
+        self._qpos, self._qvel, self._xpos = d.qpos, d.qvel, d.xpos  # views into d (stable)
+        self._ctrl = d.ctrl[:n] if self._ctrl_in_order else None
+        self._n_shape = (n,)
+
+        def selector(adr):  # a slice when the addresses are contiguous, else an index array
+            adr = np.asarray(adr)
+            if np.array_equal(adr, np.arange(adr[0], adr[0] + adr.size)):
+                return slice(int(adr[0]), int(adr[0]) + adr.size)
+            return adr  # pragma: no cover - a different model layout
+
+        # sensor state buffer, internal order q, theta, dq, dtheta, tau_s (sensors.STATE_BLOCKS)
+        self._pos_sel = selector(np.concatenate((ix.q_adr, ix.th_adr)))
+        self._vel_sel = selector(np.concatenate((ix.v_adr, ix.vth_adr)))
+        x = self._sx = np.zeros(5 * n)
+        self._sx_pos, self._sx_vel = x[: 2 * n], x[2 * n: 4 * n]
+        self._sx_q, self._sx_th, self._sx_tau = x[:n], x[n: 2 * n], x[4 * n:]
+        self._dl = np.zeros(n)
+        self._sw = np.zeros(6)  # sensed wrench
+        self._w_raw = np.zeros(6)
+        self._tau_e = np.zeros(n)
+        self._wq_key = None  # measured q of the cached g, J and factor (_raw_wrench_into)
+        self._K = self.params.K
+        self._sens = Sensors(0.0, x[:n], x[2 * n: 3 * n], x[n: 2 * n], x[3 * n: 4 * n], x[4 * n:], self._sw)
+        # contact classification per geom (python lists: cheap scalar lookups)
+        self._geom_body = [int(b) for b in m.geom_bodyid]
+        self._geom_arm = [bool(self._arm_body[b]) for b in self._geom_body]
+        self._geom_obj = [self._obj_of_geom.get(g, "world") for g in range(m.ngeom)]
+        self._mocap_pos = d.mocap_pos[self._mocap] if self._mocap is not None else None
+        self._person = PersonScript(self.world) if self._mocap is not None else None
 
     # ------------------------------------------------------------------ state
     @property
@@ -152,7 +179,7 @@ class SeaArmSim:
         d.qpos[ix.q_adr] = q
         d.qpos[ix.th_adr] = q
         if self._mocap is not None:
-            d.mocap_pos[self._mocap] = person_position(self.world, 0.0)
+            d.mocap_pos[self._mocap] = self._person(0.0)
         mujoco.mj_forward(m, d)
         need = d.qfrc_bias[ix.v_adr] - d.qfrc_passive[ix.v_adr]  # spring torque that holds q
         K, k3 = self.params.K, self.params.spring_cubic
@@ -163,7 +190,9 @@ class SeaArmSim:
         d.qpos[ix.th_adr] = q + delta
         mujoco.mj_forward(m, d)
         self.rng = np.random.default_rng(self.seed if seed is None else seed)
-        self.sensor_model = SensorModel(self._sensor_cfg, self.rng, self.n)
+        self.sensor_model = sm = SensorModel(self._sensor_cfg, self.rng, self.n)
+        self._quant_state = Quantiser(sm.state_step, self._sx)
+        self._quant_wrench = Quantiser(sm.wrench_step, self._sw)
         self.tau_applied = np.zeros(self.n)
         self.tau_requested = np.zeros(self.n)
         self.clamp_count = np.zeros(self.n, dtype=np.int64)  # steps with |tau| > tau_max, per joint
@@ -189,25 +218,27 @@ class SeaArmSim:
         Non-finite or wrongly sized commands raise ValueError (nothing is applied).
         ``clamp_count[i]`` counts the steps in which joint i's command was clamped.
         """
-        tau = np.asarray(tau_m, dtype=float)
-        if tau.shape != (self.n,):
+        tau = np.array(tau_m, dtype=float)  # a copy: it is kept as tau_requested
+        if tau.shape != self._n_shape:
             tau = tau.reshape(-1)
-            if tau.shape != (self.n,):
+            if tau.shape != self._n_shape:
                 raise ValueError(f"step: tau_m must have {self.n} values, got {tau.shape}")
-        if not np.isfinite(tau).all():
-            bad = [self.joint_names[i] for i in np.flatnonzero(~np.isfinite(tau))]
-            raise ValueError(f"step: non-finite motor torque for {bad}: {tau.tolist()}")
         applied = np.minimum(np.maximum(tau, self._neg_tau_max), self.tau_max)
-        self.clamp_count += applied != tau
-        self.tau_requested = tau.copy()
+        clamped = applied != tau
+        if clamped.any():  # some command clamped, or NaN/inf (NaN propagates, +-inf is clamped)
+            if not np.isfinite(tau).all():
+                bad = [self.joint_names[i] for i in np.flatnonzero(~np.isfinite(tau))]
+                raise ValueError(f"step: non-finite motor torque for {bad}: {tau.tolist()}")
+            self.clamp_count += clamped
+        self.tau_requested = tau
         self.tau_applied = applied
-        if self._ctrl_in_order:
-            self.d.ctrl[: self.n] = applied
-        else:
+        if self._ctrl is not None:
+            self._ctrl[:] = applied
+        else:  # pragma: no cover - a different model layout
             self.d.ctrl[self.ix.act_id] = applied
         if self._mocap is not None:
             # mocap target at the middle of the period (piecewise constant at control rate)
-            self.d.mocap_pos[self._mocap] = person_position(self.world, self.d.time + 0.5 * self.control_dt)
+            self._mocap_pos[:] = self._person(self.d.time + 0.5 * self.control_dt)
         mujoco.mj_step(self.m, self.d, self.substeps)
         self.steps += 1
         self._update_events()
@@ -223,34 +254,54 @@ class SeaArmSim:
         """
         m, d = self.m, self.d
         out = []
+        if not d.ncon:
+            return out
         con = d.contact  # struct-of-arrays view of the ncon active contacts
-        geom, frame, pos = con.geom, con.frame, con.pos
-        for i in range(d.ncon):
-            g1, g2 = geom[i]
-            b1, b2 = m.geom_bodyid[g1], m.geom_bodyid[g2]
-            if self._arm_body[b2] and not self._arm_body[b1]:
-                arm_b, obj_g, sign = int(b2), int(g1), 1.0
-            elif self._arm_body[b1] and not self._arm_body[b2]:
-                arm_b, obj_g, sign = int(b1), int(g2), -1.0
+        frame, pos = con.frame, con.pos
+        arm, obj_of, body = self._geom_arm, self._geom_obj, self._geom_body
+        for i, (g1, g2) in enumerate(con.geom.tolist()):
+            if arm[g2] and not arm[g1]:
+                arm_b, obj_g, sign = body[g2], g1, 1.0
+            elif arm[g1] and not arm[g2]:
+                arm_b, obj_g, sign = body[g1], g2, -1.0
             else:
                 continue
             mujoco.mj_contactForce(m, d, i, self._cforce)
-            f = frame[i].reshape(3, 3).T @ self._cforce[:3]
-            out.append((self._obj_of_geom.get(obj_g, "world"), arm_b, sign * f, pos[i].copy()))
+            f = frame[i].reshape(3, 3).T @ self._cforce3
+            out.append((obj_of[obj_g], arm_b, sign * f, pos[i].copy()))
         return out
 
     def _update_events(self) -> None:
         ev, d = self._events, self.d
-        if d.ncon:
+        ncon = d.ncon
+        if ncon:
             for k in self._contact_keys:
                 ev[k] = False
-            ftot = np.zeros(3)
-            for obj, _, f, _ in self._contacts():
+            m, cf, c3, arm, obj_of = self.m, self._cforce, self._cforce3, self._geom_arm, self._geom_obj
+            con = d.contact
+            frame_t = con.frame.reshape(-1, 3, 3).transpose(0, 2, 1)  # frame_t[i] is frame[i].reshape(3, 3).T
+            # total force on the arm: the sum of _contacts()'s forces in its order; a + (-1 f)
+            # is a - f exactly, and 0 + f is f up to the sign of a zero, which |.| ignores
+            ftot = None
+            for i, (g1, g2) in enumerate(con.geom.tolist()):
+                if arm[g2] and not arm[g1]:
+                    obj, neg = obj_of[g1], False
+                elif arm[g1] and not arm[g2]:
+                    obj, neg = obj_of[g2], True
+                else:
+                    continue
                 ev["contact_" + obj] = True
-                ftot += f
+                mujoco.mj_contactForce(m, d, i, cf)
+                f = frame_t[i] @ c3
+                if ftot is None:
+                    ftot = -f if neg else f
+                elif neg:
+                    ftot -= f
+                else:
+                    ftot += f
             ev["contact"] = True
             self._in_contact = True
-            fn = float(np.sqrt(ftot @ ftot))
+            fn = math.sqrt(ftot @ ftot) if ftot is not None else 0.0
             if fn > self.peak_contact_force:
                 self.peak_contact_force = fn
             if self.first_contact_time is None:
@@ -261,10 +312,10 @@ class SeaArmSim:
             ev["contact"] = False
             self._in_contact = False
         if self._bar is not None and not ev["bar_passed"]:
-            x, (c, nrm, r) = d.xpos[self._wrist_body], self._bar
-            ev["bar_passed"] = bool((x[0] - c[0]) * nrm[0] + (x[1] - c[1]) * nrm[1] + (x[2] - c[2]) * nrm[2] > r)
+            (x0, x1, x2), (c, nrm, r) = self._xpos[self._wrist_body].tolist(), self._bar
+            ev["bar_passed"] = (x0 - c[0]) * nrm[0] + (x1 - c[1]) * nrm[1] + (x2 - c[2]) * nrm[2] > r
         if self._button_qadr is not None and not ev["button_pressed"]:
-            ev["button_pressed"] = bool(d.qpos[self._button_qadr] >= self._latch_at)
+            ev["button_pressed"] = bool(self._qpos[self._button_qadr] >= self._latch_at)
 
     def events(self) -> dict:
         """World events from MuJoCo state only (a copy). ``bar_passed`` (left_wrist origin
@@ -295,16 +346,54 @@ class SeaArmSim:
             return self._wrench_solve(J, tau_e)
         return self.hand_wrench_true()
 
-    def sensors(self) -> Sensors:
-        """Measured signals (noise + quantisation of the world's ``sensors`` section)."""
-        d, n = self.d, self.n
-        q_sl, th_sl = self._slices
-        q, th = d.qpos[q_sl], d.qpos[th_sl]
-        x = np.concatenate((q, d.qvel[q_sl], th, d.qvel[th_sl], self._deflection_torque(q, th)))
-        x = self.sensor_model.state(x)
-        qm, tau_s = x[:n], x[4 * n:]
-        w = self.sensor_model.wrench(self._raw_wrench(qm, tau_s) - self._tare)
-        return Sensors(self.time, qm, x[n:2 * n], x[2 * n:3 * n], x[3 * n:4 * n], tau_s, w)
+    def _raw_wrench_into(self, out: np.ndarray, q: np.ndarray, tau_s: np.ndarray) -> np.ndarray:
+        """``_raw_wrench`` written into ``out`` (preallocated scratch).
+
+        The joint-torque estimate's q-dependent part (g(q), J(q) and the factor of
+        J J^T + lam2 I) is recomputed only when the measured q differs from the last one
+        (bytewise): q is quantised, so it repeats whenever the arm is slow or at rest."""
+        if self._wrench_source == "joint_torque_estimate":
+            key = q.tobytes()
+            if key != self._wq_key:
+                self._wg = self.model.gravity(q)
+                self._wJ = self.model.frame_jacobian(q, self._wrench_frame)
+                self._wrench_solve.factor(self._wJ)
+                self._wq_key = key
+            np.subtract(self._wg, tau_s, self._tau_e)
+            return self._wrench_solve.solve_factored(out, self._wJ, self._tau_e)
+        out[:] = self.hand_wrench_true()
+        return out
+
+    def sensors(self, fresh: bool = True) -> Sensors:
+        """Measured signals (noise + quantisation of the world's ``sensors`` section).
+
+        ``fresh=False``: the same preallocated ``Sensors`` every call, its arrays overwritten by
+        the next call (for loops that use a sample before the next one; copy what you keep).
+        The samples are the same either way."""
+        x, d = self._sx, self.d
+        # state in the internal order q, theta, dq, dtheta, tau_s (two copies out of MuJoCo)
+        self._sx_pos[:] = self._qpos[self._pos_sel]
+        self._sx_vel[:] = self._qvel[self._vel_sel]
+        q, th = self._sx_q, self._sx_th
+        if self._cubic:
+            self._sx_tau[:] = self._deflection_torque(q, th)
+        else:
+            np.multiply(self._K, np.subtract(th, q, self._dl), self._sx_tau)
+        zs, zw = self.sensor_model.next_noise()
+        if zs is not None:
+            np.add(x, zs, x)
+        self._quant_state()
+        w = self._sw
+        np.subtract(self._raw_wrench_into(self._w_raw, q, self._sx_tau), self._tare, w)
+        if zw is not None:
+            np.add(w, zw, w)
+        self._quant_wrench()
+        t = float(d.time)
+        if not fresh:
+            self._sens.time = t
+            return self._sens
+        x, n = x.copy(), self.n
+        return Sensors(t, x[:n], x[2 * n: 3 * n], x[n: 2 * n], x[3 * n: 4 * n], x[4 * n:], w.copy())
 
     def tare_wrench(self) -> np.ndarray:
         """Zero the wrench at the present state (noise-free, i.e. as if averaged); returns it."""

@@ -32,7 +32,11 @@ _SIGNALS = ("q", "dq", "theta", "dtheta", "tau_s", "force", "torque")
 
 @dataclass
 class Sensors:
-    """One sample of what the robot measures (model joint order, fresh arrays)."""
+    """One sample of what the robot measures (model joint order).
+
+    ``SeaArmSim.sensors()`` returns fresh arrays (views into one fresh buffer per sample);
+    ``SeaArmSim.sensors(fresh=False)`` returns one preallocated ``Sensors`` whose arrays the
+    next call overwrites (copy what you keep)."""
 
     time: float
     q: np.ndarray
@@ -49,13 +53,54 @@ class Sensors:
         return MeasuredState(self.q, self.dq, self.theta, self.dtheta, self.wrench)
 
 
+#: Order of the simulator's internal state buffer, as blocks of n: q, theta, dq, dtheta, tau_s
+#: (positions and velocities are then two contiguous copies out of MuJoCo's qpos/qvel). The
+#: noise stream and the world file keep the signal order q, dq, theta, dtheta, tau_s.
+STATE_BLOCKS = (0, 2, 1, 3, 4)
+
+
+class Quantiser:
+    """In-place x <- round(x / step) * step on the entries with step > 0 of a bound buffer.
+
+    A contiguous run of quantised entries (the worlds quantise q and theta, adjacent in the
+    internal order) takes three in-place ufuncs on a view; any other pattern a boolean mask.
+    """
+
+    def __init__(self, step: np.ndarray, buf: np.ndarray):
+        mask = step > 0
+        idx = np.flatnonzero(mask)
+        self._view = self._mask = None
+        if idx.size and idx[-1] - idx[0] + 1 == idx.size:
+            self._view = buf[idx[0]: idx[-1] + 1]
+            self._step = step[idx[0]: idx[-1] + 1].copy()
+        elif idx.size:
+            self._buf, self._mask, self._step = buf, mask, step[mask]
+
+    def __call__(self) -> None:
+        v = self._view
+        if v is not None:  # np.rint is np.round's decimals=0 kernel, without its Python wrapper
+            np.divide(v, self._step, v)
+            np.rint(v, v)
+            np.multiply(v, self._step, v)
+        elif self._mask is not None:
+            x, mask = self._buf, self._mask
+            x[mask] = np.round(x[mask] / self._step) * self._step
+
+
 class SensorModel:
     """Noise + quantisation of each signal, from a world's ``sensors`` section.
 
-    ``state(x)`` treats the stacked (q, dq, theta, dtheta, tau_s) vector, ``wrench(w)`` the
-    (force, torque) vector; one Gaussian draw per call and signal group, so the random stream
-    (and hence a run) depends only on the seed and the number of calls.
+    Per sample (one ``SeaArmSim.sensors()`` call): x <- x + std * z, then quantisation, for the
+    stacked state (q, dq, theta, dtheta, tau_s) and, separately, the (force, torque) wrench.
+    z are standard normal draws in the fixed order "5 n state values, then 6 wrench values"
+    (a group with all std = 0 draws nothing), so the random stream (and hence a run) depends
+    only on the seed and the number of samples. The draws are taken ``BLOCK`` samples at a
+    time from the generator (numpy's Generator gives the same numbers for one draw of k m
+    values as for m draws of k, so this is the stream of drawing per sample), pre-scaled by
+    std and permuted into the simulator's internal order once per block.
     """
+
+    BLOCK = 256  # samples per generator call
 
     def __init__(self, cfg: dict, rng: np.random.Generator, n: int):
         self.rng = rng
@@ -73,28 +118,40 @@ class SensorModel:
 
         sk, ss = _SIGNALS[:5], [n] * 5
         wk, ws = _SIGNALS[5:], [3, 3]
-        self._state = self._prepare(vec(cfg["noise"], sk, ss), vec(cfg["quantisation"], sk, ss))
-        self._wrench = self._prepare(vec(cfg["noise"], wk, ws), vec(cfg["quantisation"], wk, ws))
+        self.n = n
+        #: internal (buffer) index i holds signal-order entry perm[i]
+        self.perm = np.concatenate([np.arange(b * n, (b + 1) * n) for b in STATE_BLOCKS])
+        std_s = vec(cfg["noise"], sk, ss)
+        self.state_step = vec(cfg["quantisation"], sk, ss)[self.perm]  # internal order
+        std_w = vec(cfg["noise"], wk, ws)
+        self.wrench_step = vec(cfg["quantisation"], wk, ws)
+        self._std_s = std_s if std_s.any() else None
+        self._std_w = std_w if std_w.any() else None
+        self._width = (5 * n if self._std_s is not None else 0) + (6 if self._std_w is not None else 0)
+        self._zs = self._zw = None
+        self._k = self.BLOCK
 
-    @staticmethod
-    def _prepare(std, qz):
-        mask = qz > 0
-        return (std if std.any() else None, (mask, qz[mask]) if mask.any() else None)
+    def _refill(self) -> None:
+        z = self.rng.standard_normal((self.BLOCK, self._width))
+        ns = 0
+        if self._std_s is not None:
+            ns = 5 * self.n
+            self._zs = np.ascontiguousarray((z[:, :ns] * self._std_s)[:, self.perm])
+        if self._std_w is not None:
+            self._zw = z[:, ns:] * self._std_w
+        self._k = 0
 
-    def _apply(self, x, prep):
-        std, quant = prep
-        if std is not None:
-            x = x + self.rng.standard_normal(x.shape[0]) * std
-        if quant is not None:
-            mask, step = quant
-            x[mask] = np.round(x[mask] / step) * step
-        return x
-
-    def state(self, x: np.ndarray) -> np.ndarray:
-        return self._apply(x, self._state)
-
-    def wrench(self, w: np.ndarray) -> np.ndarray:
-        return self._apply(w, self._wrench)
+    def next_noise(self):
+        """(state noise in internal order or None, wrench noise or None) of the next sample."""
+        if not self._width:
+            return None, None
+        k = self._k
+        if k == self.BLOCK:
+            self._refill()
+            k = 0
+        self._k = k + 1
+        zs, zw = self._zs, self._zw
+        return (zs[k] if zs is not None else None), (zw[k] if zw is not None else None)
 
 
 class WrenchSolver:
@@ -103,13 +160,31 @@ class WrenchSolver:
     def __init__(self, lam2: float):
         if not (np.isfinite(lam2) and lam2 >= 0):
             raise ValueError(f"sensors.wrench_dls_damping must be >= 0, got {lam2}")
-        self._L = lam2 * np.eye(6)
-        self._w = np.zeros(6)
-
-    def __call__(self, J: np.ndarray, tau: np.ndarray) -> np.ndarray:
         import mujoco
 
-        A = J @ J.T + self._L
-        mujoco.mju_cholFactor(A, 0.0)
-        mujoco.mju_cholSolve(self._w, A, J @ tau)
-        return self._w.copy()
+        self._L = lam2 * np.eye(6)
+        self._A = np.zeros((6, 6))
+        self._b = np.zeros(6)
+        self._factor, self._solve = mujoco.mju_cholFactor, mujoco.mju_cholSolve
+
+    def factor(self, J: np.ndarray) -> None:
+        """Factor J J^T + lam2 I (Cholesky, kept) for ``solve_factored``."""
+        self._factor_into(self._A, J)
+
+    def solve_factored(self, out: np.ndarray, J: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """w for the J of the last ``factor`` call, written into ``out`` (6,); returns ``out``."""
+        np.matmul(J, tau, self._b)
+        self._solve(out, self._A, self._b)
+        return out
+
+    def _factor_into(self, A: np.ndarray, J: np.ndarray) -> None:
+        np.matmul(J, J.T, A)
+        np.add(A, self._L, A)
+        self._factor(A, 0.0)
+
+    def __call__(self, J: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """w as a fresh array (leaves the factor kept for ``solve_factored`` alone)."""
+        A, w = np.empty((6, 6)), np.zeros(6)
+        self._factor_into(A, J)
+        self._solve(w, A, J @ tau)
+        return w

@@ -374,19 +374,40 @@ def add_world_objects(spec: mujoco.MjSpec, w: World) -> None:
         _geom_contact(g, cfg.get("contact"), d["contact"])
 
 
+class PersonScript:
+    """The person's scripted mocap position as a function of time, with the world's numbers
+    read once (``person_position(w, t)`` is ``PersonScript(w)(t)``; the simulator keeps one).
+
+    Cosine ramps of ``ramp_time`` into and out of each push window; the largest push wins."""
+
+    def __init__(self, w: World):
+        p, cfg = w.resolved["person"], w.data["person"]
+        self.ramp = float(cfg["ramp_time"])
+        self.pushes = tuple((float(push["start"]), float(push["start"]) + float(push["duration"]))
+                            for push in cfg["pushes"])
+        self._rest, self._delta = p["rest"], p["push"] - p["rest"]
+        self._s_full = self._s(1.0)
+
+    @staticmethod
+    def _s(x: float):
+        return 0.5 - 0.5 * np.cos(np.pi * min(max(x, 0.0), 1.0))
+
+    def _at(self, s) -> np.ndarray:
+        return self._rest + s * self._delta
+
+    def __call__(self, t: float) -> np.ndarray:
+        ramp, s = self.ramp, 0.0
+        for t0, t1 in self.pushes:
+            if t0 - ramp <= t <= t1 + ramp:
+                if t < t0:
+                    s = max(s, self._s((t - (t0 - ramp)) / ramp))
+                elif t > t1:
+                    s = max(s, self._s(((t1 + ramp) - t) / ramp))
+                else:
+                    s = max(s, self._s_full)
+        return self._at(s)
+
+
 def person_position(w: World, t: float) -> np.ndarray:
     """Scripted mocap position of the person's hand at time t (cosine ramps in and out)."""
-    p, cfg = w.resolved["person"], w.data["person"]
-    ramp = float(cfg["ramp_time"])
-    s = 0.0
-    for push in cfg["pushes"]:
-        t0, t1 = float(push["start"]), float(push["start"]) + float(push["duration"])
-        if t0 - ramp <= t <= t1 + ramp:
-            if t < t0:
-                x = (t - (t0 - ramp)) / ramp
-            elif t > t1:
-                x = ((t1 + ramp) - t) / ramp
-            else:
-                x = 1.0
-            s = max(s, 0.5 - 0.5 * np.cos(np.pi * min(max(x, 0.0), 1.0)))
-    return p["rest"] + s * (p["push"] - p["rest"])
+    return PersonScript(w)(t)
