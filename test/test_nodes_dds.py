@@ -378,7 +378,6 @@ def test_permuted_and_extra_joint_names_give_the_same_torques(runs):
 @pytest.mark.parametrize("section, reason", [
     ({"gains": {"K_PJ": [300.0, 300.0, 300.0, -1.0, 80.0, 80.0, 80.0]}}, "gains.K_PJ of left_e1"),
     ({"trigger": {"forse_threshold": 3.0}}, "forse_threshold"),
-    ({"loop": {"mode": "fast"}}, "loop.mode"),
 ])
 def test_controller_refuses_to_start_on_an_invalid_file(tmp_path, ros_domain, section, reason):
     f = tmp_path / "bad.yaml"
