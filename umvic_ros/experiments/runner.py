@@ -52,6 +52,10 @@ SIM_STEP_TOPICS = (T.JOINT_STATES, T.MOTOR_STATES, T.WRENCH, T.CLOCK)
 #: a negative increment needs CAP_SYS_NICE), see run_experiment
 LOCKSTEP_NICE = 10
 RECORDER_NICE = -5
+#: lockstep runs whose recording started late (see _late_start) are repeated, up to this many
+#: runs in all: DDS discovery of a new participant by a running one took 1-3 s here, a race
+#: with the simulator's start that the runner cannot close from outside the nodes
+LOCKSTEP_ATTEMPTS = 3
 #: after the simulator ended, wait until the recorder got nothing new for this long (s)
 CATCH_UP_QUIET_S = 4.0
 _SIM_DONE = re.compile(r"sea_arm_sim: (\d+) steps, sim time ([0-9.]+) s, ([0-9.]+) steps per wall second")
@@ -172,6 +176,65 @@ def _last_diagnostics(run) -> dict[str, dict[str, str]]:
     return out
 
 
+def _run_processes(exp: Experiment, out: Path, bag: Path, meta: dict, env: dict, nice: int, ctl_file: Path,
+                   sim_file: Path, wall_timeout: float, domain_id: int, log: Callable[[str], None]):
+    """One attempt: start the three processes, run, stop them; returns the sim's final line."""
+    procs: list[Proc] = []
+    sim_line = None
+    try:
+        ready = out / "logs" / "recorder.ready"
+        status = out / "logs" / "recorder_status.json"
+        for f in (ready, status):
+            f.unlink(missing_ok=True)
+        rec = Proc("recorder", [sys.executable, "-m", "umvic_ros.nodes.recorder", "--out", str(bag),
+                                "--mode", exp.mode, "--meta", json.dumps(meta), "--controller-node", CONTROLLER_NODE,
+                                "--stats", str(out / "logs" / "recorder_stats.json"), "--ready-file", str(ready),
+                                "--status-file", str(status)],
+                   out / "logs" / "recorder.log", env, nice=RECORDER_NICE if nice else 0)
+        procs.append(rec)
+        _wait_for(lambda: ready.exists(), 30.0, [rec], "the recorder's subscriptions")
+        ctl = Proc(CONTROLLER_NODE, node_command("umvic_controller", "umvic_ros.nodes.controller_node")
+                   + ["--ros-args", "--params-file", str(ctl_file), "-p", "use_sim_time:=true"],
+                   out / "logs" / f"{CONTROLLER_NODE}.log", env, nice=nice)
+        procs.append(ctl)
+        # DDS discovery between a running participant and a new one took 1-3 s on this machine:
+        # the simulator starts only once the recorder has matched every controller publisher,
+        # so that both (old) participants discover the (new) simulator together; the sim's
+        # lockstep start then waits for the controller (and 0.2 s more)
+        wanted = [s.resolved(CONTROLLER_NODE) for s in T.CONTROLLER_OUTPUTS + T.CONTROLLER_SIGNALS]
+        _wait_for(lambda: _matched(status, wanted), 60.0, [rec, ctl], "the recorder to match the controller")
+        sim = Proc(SIM_NODE, node_command("sea_arm_sim", "umvic_ros.nodes.sim_node")
+                   + ["--ros-args", "--params-file", str(sim_file)], out / "logs" / f"{SIM_NODE}.log", env, nice=nice)
+        procs.append(sim)
+        log(f"umvic_experiment: {exp.name}: world {exp.world}, controller {meta['controller']}, {exp.mode}, "
+            f"{exp.duration:g} s sim time (ROS_DOMAIN_ID {domain_id}, logs in {out / 'logs'})")
+        _wait_for(lambda: sim.poll() is not None, wall_timeout, [rec, ctl], f"{exp.duration:g} s of sim time")
+        if sim.poll() != 0:
+            raise RunError(f"{SIM_NODE} exited with {sim.poll()}:\n{sim.tail()}")
+        m = _SIM_DONE.search(sim.log.read_text(errors="replace"))
+        sim_line = m.groups() if m else None
+        if sim_line is not None:
+            # let the recorder catch up: in lockstep until it has one message per step on the
+            # sim's streams and torque_command (reliable repairs wait for ~3 s heartbeats), in
+            # realtime (best effort: no repairs) until the sim's streams are quiet
+            steps = int(sim_line[0])
+            watched = [spec.resolved(CONTROLLER_NODE) for spec in SIM_STEP_TOPICS + (T.TORQUE_COMMAND,)]
+            if exp.mode == T.LOCKSTEP:
+                _wait_recorded(status, watched, steps, CATCH_UP_QUIET_S, [rec, ctl])
+            else:
+                _wait_recorded(status, watched[:len(SIM_STEP_TOPICS)], None, 0.5, [rec, ctl])
+        # the controller first (in realtime its timer loop would go on publishing), then the
+        # recorder, which drains until the streams are quiet
+        ctl.stop()
+        rc = rec.stop(timeout=120.0)
+        if rc != 0:
+            raise RunError(f"recorder exited with {rc}:\n{rec.tail()}")
+    finally:
+        for p in reversed(procs):
+            p.stop(timeout=5.0)
+    return sim_line
+
+
 def run_experiment(exp: Experiment, out: Path | str, *, domain_id: int, figures: bool = True,
                    force: bool = False, log: Callable[[str], None] = print) -> RunResult:
     """Run ``exp`` and write everything into ``out`` (see the module docstring).
@@ -226,60 +289,18 @@ def run_experiment(exp: Experiment, out: Path | str, *, domain_id: int, figures:
     # delivered with it); realtime runs keep the normal priority
     nice = LOCKSTEP_NICE if exp.mode == T.LOCKSTEP else 0
     wall_timeout = exp.wall_timeout or max(120.0, 40.0 * exp.duration)
-    procs: list[Proc] = []
     t_start = time.monotonic()
-    sim_line = None
-    try:
-        ready = out / "logs" / "recorder.ready"
-        status = out / "logs" / "recorder_status.json"
-        for f in (ready, status):
-            f.unlink(missing_ok=True)
-        rec = Proc("recorder", [sys.executable, "-m", "umvic_ros.nodes.recorder", "--out", str(bag),
-                                "--mode", exp.mode, "--meta", json.dumps(meta), "--controller-node", CONTROLLER_NODE,
-                                "--stats", str(out / "logs" / "recorder_stats.json"), "--ready-file", str(ready),
-                                "--status-file", str(status)],
-                   out / "logs" / "recorder.log", env, nice=RECORDER_NICE if nice else 0)
-        procs.append(rec)
-        _wait_for(lambda: ready.exists(), 30.0, [rec], "the recorder's subscriptions")
-        ctl = Proc(CONTROLLER_NODE, node_command("umvic_controller", "umvic_ros.nodes.controller_node")
-                   + ["--ros-args", "--params-file", str(ctl_file), "-p", "use_sim_time:=true"],
-                   out / "logs" / f"{CONTROLLER_NODE}.log", env, nice=nice)
-        procs.append(ctl)
-        # DDS discovery between a running participant and a new one took 1-3 s on this machine:
-        # the simulator starts only once the recorder has matched every controller publisher,
-        # so that both (old) participants discover the (new) simulator together; the sim's
-        # lockstep start then waits for the controller (and 0.2 s more)
-        wanted = [s.resolved(CONTROLLER_NODE) for s in T.CONTROLLER_OUTPUTS + T.CONTROLLER_SIGNALS]
-        _wait_for(lambda: _matched(status, wanted), 60.0, [rec, ctl], "the recorder to match the controller")
-        sim = Proc(SIM_NODE, node_command("sea_arm_sim", "umvic_ros.nodes.sim_node")
-                   + ["--ros-args", "--params-file", str(sim_file)], out / "logs" / f"{SIM_NODE}.log", env, nice=nice)
-        procs.append(sim)
-        log(f"umvic_experiment: {exp.name}: world {exp.world}, controller {meta['controller']}, {exp.mode}, "
-            f"{exp.duration:g} s sim time (ROS_DOMAIN_ID {domain_id}, logs in {out / 'logs'})")
-        _wait_for(lambda: sim.poll() is not None, wall_timeout, [rec, ctl], f"{exp.duration:g} s of sim time")
-        if sim.poll() != 0:
-            raise RunError(f"{SIM_NODE} exited with {sim.poll()}:\n{sim.tail()}")
-        m = _SIM_DONE.search(sim.log.read_text(errors="replace"))
-        sim_line = m.groups() if m else None
-        if sim_line is not None:
-            # let the recorder catch up: in lockstep until it has one message per step on the
-            # sim's streams and torque_command (reliable repairs wait for ~3 s heartbeats), in
-            # realtime (best effort: no repairs) until the sim's streams are quiet
-            steps = int(sim_line[0])
-            watched = [spec.resolved(CONTROLLER_NODE) for spec in SIM_STEP_TOPICS + (T.TORQUE_COMMAND,)]
-            if exp.mode == T.LOCKSTEP:
-                _wait_recorded(status, watched, steps, CATCH_UP_QUIET_S, [rec, ctl])
-            else:
-                _wait_recorded(status, watched[:len(SIM_STEP_TOPICS)], None, 0.5, [rec, ctl])
-        # the controller first (in realtime its timer loop would go on publishing), then the
-        # recorder, which drains until the streams are quiet
-        ctl.stop()
-        rc = rec.stop(timeout=120.0)
-        if rc != 0:
-            raise RunError(f"recorder exited with {rc}:\n{rec.tail()}")
-    finally:
-        for p in reversed(procs):
-            p.stop(timeout=5.0)
+    attempts = LOCKSTEP_ATTEMPTS if exp.mode == T.LOCKSTEP else 1
+    stats_file = out / "logs" / "recorder_stats.json"
+    for attempt in range(1, attempts + 1):
+        if attempt > 1:
+            shutil.rmtree(bag, ignore_errors=True)
+        sim_line = _run_processes(exp, out, bag, meta, env, nice, ctl_file, sim_file, wall_timeout, domain_id, log)
+        late = _late_start(stats_file, exp)
+        if not late or attempt == attempts:
+            break
+        log(f"umvic_experiment: the recorder matched late (first sample numbers {late}); "
+            f"lockstep is deterministic: running again ({attempt + 1}/{attempts})")
     wall = time.monotonic() - t_start
 
     run = Run(bag)
@@ -298,6 +319,7 @@ def run_experiment(exp: Experiment, out: Path | str, *, domain_id: int, figures:
         "seed": exp.seed,
         "world_overrides": exp.world_overrides or None,
         "wall_time_s": round(wall, 3),
+        "attempts": attempt,
         "sim_steps": int(sim_line[0]) if sim_line else None,
         "sim_steps_per_wall_s": float(sim_line[2]) if sim_line else None,
         "messages_published_source": source,
@@ -317,6 +339,17 @@ def run_experiment(exp: Experiment, out: Path | str, *, domain_id: int, figures:
         figs = plot_run(run, out / "figures")
     return RunResult(out=out, bag=bag, metrics_path=metrics_path, metrics=metrics, figures=figs,
                      wall_time_s=wall)
+
+
+def _late_start(stats_file: Path, exp: Experiment) -> dict[str, int]:
+    """Per-step topics whose first recorded sample was not the publisher's first (DDS
+    sequence number > 1): the recorder matched that publisher after it had started."""
+    try:
+        stats = json.loads(stats_file.read_text())["topics"]
+    except (OSError, ValueError, KeyError):
+        return {}
+    names = [spec.resolved(CONTROLLER_NODE) for spec in SIM_STEP_TOPICS + T.CONTROLLER_OUTPUTS]
+    return {k: stats[k]["first_seq"] for k in names if k in stats and (stats[k].get("first_seq") or 1) > 1}
 
 
 def _received(status: Path) -> dict[str, int]:

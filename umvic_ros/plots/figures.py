@@ -7,7 +7,8 @@ One PNG per figure, each a column of per-joint (or per-signal) panels over sim t
 * ``tau_pss.png``: tau_PSS (eq. 16) with its per-joint bounds +-p_d (``~/tau_pss``);
 * ``energy.png``: the virtual energy store E_psi, the storage V (eq. 13), the shaping powers;
 * ``contact.png``: |F| of the sensed wrench and its 60-sample window mean with the trigger's
-  force and restore thresholds, contact intervals shaded;
+  force and restore thresholds, the simulator's true contact force (``sim/truth``), the
+  intervals where the trigger is active shaded (also in the other figures);
 * ``torques.png``: motor torque commands with the limits +-tau_max, applied torque and the
   law's unclamped output where recorded.
 
@@ -87,7 +88,7 @@ def _contact_spans(run: Run) -> list[tuple[float, float]]:
 
 def _shade(ax, spans: list[tuple[float, float]], label: bool = False) -> None:
     for i, (a, b) in enumerate(spans):
-        ax.axvspan(a, b, color=C_AUX, alpha=0.18, lw=0, label="contact" if label and i == 0 else None)
+        ax.axvspan(a, b, color=C_AUX, alpha=0.18, lw=0, label="trigger active" if label and i == 0 else None)
 
 
 def fig_tracking(run: Run) -> Figure | None:
@@ -141,6 +142,9 @@ def fig_gains(run: Run) -> Figure | None:
                     alpha=1.0 if bold else 0.7, label=_short(j))
         ax.set_ylabel(f"{gain} [Nm/rad]")
         _shade(ax, spans)
+    for ax in axes:  # room for the legend above the data
+        lo, hi = ax.get_ylim()
+        ax.set_ylim(lo, hi + 0.25 * (hi - lo))
     axes[0].legend(loc="upper right", ncol=len(joints), fontsize=7)
     return _finish(fig, axes)
 
@@ -174,14 +178,21 @@ def fig_energy(run: Run) -> Figure | None:
     ax.plot(t, energy.value("E_psi"), color=C_MEAS, label="E_psi")
     ax.set_ylabel("E_psi [J]")
     clamps = energy.value("store_clamps")
-    if np.nanmax(clamps, initial=0) > 0:
-        k = np.nonzero(np.diff(clamps, prepend=clamps[0]) > 0)[0]
-        ax.plot(t[k], energy.value("E_psi")[k], "x", color=C_DES, label="store clamp")
-    ax.legend(loc="upper right")
+    if np.nanmax(clamps, initial=0) > 0:  # cumulative count of store clamps, right axis
+        ac = ax.twinx()
+        ac.plot(t, clamps, color=C_DES, lw=0.9, ls="--", label="store clamps (count, right)")
+        ac.set_ylabel("clamps [-]", color=C_DES)
+        ac.tick_params(axis="y", colors=C_DES)
+        ac.grid(False)
+        ac.spines["right"].set_visible(True)
+        lines = ax.get_lines() + ac.get_lines()
+        ax.legend(lines, [x.get_label() for x in lines], loc="upper left")
+    else:
+        ax.legend(loc="upper left")
     axes[1].plot(t, energy.value("V"), color=C_MEAS)
     axes[1].set_ylabel("V [J] (eq. 13)")
-    for name, color in (("p_ss", C_MEAS), ("p_sse", C_DES), ("p_sl", C_AUX)):
-        axes[2].plot(t, energy.value(name), color=color, label=name, lw=0.9)
+    for name, color, lw, alpha in (("p_sl", C_AUX, 2.0, 0.6), ("p_sse", C_DES, 1.0, 0.9), ("p_ss", C_MEAS, 0.6, 1.0)):
+        axes[2].plot(t, energy.value(name), color=color, label=name, lw=lw, alpha=alpha)
     axes[2].set_ylabel("power [W]")
     frac = energy.value("pss_delivered_frac")
     last = frac[np.isfinite(frac)]
@@ -203,6 +214,14 @@ def fig_contact(run: Run) -> Figure | None:
     if wrench is not None:
         ax.plot(wrench.stamp, np.linalg.norm(wrench.force, axis=1), color=C_LIM, lw=0.6, alpha=0.6,
                 label="|F| sensed")
+    truth = run.arrays(T.SIM_TRUTH)
+    if truth is not None:  # the simulator's true contact force (evaluation only)
+        from umvic_ros.nodes.sim_node import truth_offsets
+
+        off = truth_offsets()
+        if truth.data.shape[1] >= off["contact_force_norm"].stop:
+            ax.plot(truth.data[:, off["time"]].ravel(), truth.data[:, off["contact_force_norm"]].ravel(),
+                    color="#2a9d3f", lw=1.0, label="true contact |F| (sim)")
     if contact is not None:
         t = contact.stamp
         ax.plot(t, contact.value("force_norm"), color=C_MEAS, label="|mean F| over window")
@@ -215,7 +234,9 @@ def fig_contact(run: Run) -> Figure | None:
                     f"= {1e3 * np.nanmedian(win):.1f} ms", transform=ax.transAxes, va="top", fontsize=7)
     _shade(ax, _contact_spans(run), label=True)
     ax.set_ylabel("force [N]")
-    ax.legend(loc="upper right", ncol=2)
+    lo, hi = ax.get_ylim()
+    ax.set_ylim(lo, hi + 0.35 * (hi - lo))  # room for the legend above the data
+    ax.legend(loc="upper right", ncol=3)
     return _finish(fig, axes)
 
 
