@@ -47,7 +47,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--domain-id", type=int, default=None)
     args = ap.parse_args(argv)
 
-    from umvic_ros.experiments.cli import default_domain_id
+    from umvic_ros.experiments.cli import default_domain_id, print_outputs
     from umvic_ros.experiments.config import ExperimentError, load_experiment
     from umvic_ros.experiments.runner import RunError, run_experiment
 
@@ -68,11 +68,7 @@ def main(argv: list[str] | None = None) -> int:
           f"({m.get('sim_steps')} lockstep steps)")
     for line in summary(m):
         print(f"  {line}")
-    print(f"  bag:     {res.bag}")
-    print(f"  metrics: {res.metrics_path}")
-    print(f"  figures: {res.out / 'figures'}/")
-    for name, path in res.figures.items():
-        print(f"           {path.name if path else name + ' (skipped: topics missing)'}")
+    print_outputs(res)
     print(f"  re-plot: umvic_plot {res.bag} --out {res.out / 'figures'}")
     return 0
 

@@ -56,12 +56,16 @@ def main(argv: list[str] | None = None) -> int:
     m = res.metrics
     print(f"umvic_experiment: {exp.name} done in {res.wall_time_s:.1f} s wall "
           f"({m.get('sim_steps')} steps, {m.get('sim_steps_per_wall_s')} steps/s)")
+    print_outputs(res)
+    return 0
+
+
+def print_outputs(res) -> None:
+    """Print where a run's bag, metrics and figures are."""
     print(f"  bag:     {res.bag}")
     print(f"  metrics: {res.metrics_path}")
     for name, path in res.figures.items():
-        if path:
-            print(f"  figure:  {path}")
-    return 0
+        print(f"  figure:  {path if path else name + ' (skipped: topics not in the bag)'}")
 
 
 if __name__ == "__main__":
