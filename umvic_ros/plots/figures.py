@@ -9,8 +9,8 @@ One PNG per figure, each a column of per-joint (or per-signal) panels over sim t
 * ``contact.png``: |F| of the sensed wrench and its 60-sample window mean with the trigger's
   force and restore thresholds, the simulator's true contact force (``sim/truth``), the
   intervals where the trigger is active shaded (also in the other figures);
-* ``torques.png``: motor torque commands with the limits +-tau_max, applied torque and the
-  law's unclamped output where recorded.
+* ``torques.png``: motor torque commands (and their 20 ms moving mean: tau_PSS chatters at the
+  control rate) with the limits +-tau_max, the applied torque and the law's unclamped output.
 
 A figure whose topics the bag does not have is skipped (and named in the result).
 """
@@ -256,15 +256,19 @@ def fig_torques(run: Run) -> Figure | None:
     fig, axes = _panels(len(joints), f"Motor torques with limits +-tau_max  [{_run_label(run)}]")
     spans = _contact_spans(run)
     for i, (ax, j) in enumerate(zip(axes, joints)):
+        if applied is not None:
+            ax.plot(applied.stamp, applied.effort[:, applied.index(j)], color=C_DES, lw=0.5, alpha=0.5,
+                    label="applied (sim)")
         if law_t is not None:
             ax.plot(law_t, law[:, i], color=C_AUX, lw=0.8, label="law output (unclamped)")  # type: ignore[index]
         if stamped is not None:
-            ax.plot(stamped.stamp, stamped.effort[:, stamped.index(j)], color=C_MEAS, label="command")
+            t_cmd, cmd_i = stamped.stamp, stamped.effort[:, stamped.index(j)]
         else:
-            ax.plot(cmd.log_time - cmd.log_time[0], cmd.data[:, i], color=C_MEAS, label="command")  # type: ignore[union-attr]
-        if applied is not None:
-            ax.plot(applied.stamp, applied.effort[:, applied.index(j)], color=C_DES, lw=0.7, ls="--",
-                    label="applied")
+            t_cmd, cmd_i = cmd.log_time - cmd.log_time[0], cmd.data[:, i]  # type: ignore[union-attr]
+        ax.plot(t_cmd, cmd_i, color=C_MEAS, lw=0.5, alpha=0.6, label="command")
+        mean = _moving_mean(t_cmd, cmd_i, MEAN_WINDOW_S)
+        if mean is not None:
+            ax.plot(t_cmd, mean, color="#0b1f4d", lw=1.3, label=f"command, {1e3 * MEAN_WINDOW_S:.0f} ms mean")
         ax.axhline(tau_max[i], color=C_LIM, ls=":", lw=1.0, label="+-tau_max")
         ax.axhline(-tau_max[i], color=C_LIM, ls=":", lw=1.0)
         ax.set_ylabel(f"{_short(j)} [Nm]")
@@ -274,8 +278,25 @@ def fig_torques(run: Run) -> Figure | None:
             lim = max(lim, min(peak * 1.05, 3 * tau_max[i]))
         ax.set_ylim(-lim, lim)
         _shade(ax, spans)
-    axes[0].legend(loc="upper right", ncol=4)
+    axes[0].legend(loc="upper right", ncol=5, fontsize=7)
     return _finish(fig, axes)
+
+
+#: window of the moving mean drawn over chattering torques (s)
+MEAN_WINDOW_S = 0.02
+
+
+def _moving_mean(t: np.ndarray, x: np.ndarray, window: float) -> np.ndarray | None:
+    """Centred moving mean over ``window`` seconds (uniform samples assumed); None if too short."""
+    if len(t) < 3:
+        return None
+    dt = float(np.median(np.diff(t)))
+    k = int(round(window / dt)) if dt > 0 else 0
+    if k < 3 or k >= len(x):
+        return None
+    kernel = np.ones(k)
+    # normalised by the samples inside the window, so that the ends are not pulled to zero
+    return np.convolve(x, kernel, mode="same") / np.convolve(np.ones_like(x), kernel, mode="same")
 
 
 def _run_label(run: Run) -> str:
