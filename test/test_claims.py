@@ -38,7 +38,9 @@ def test_recovery_time_is_measured_from_contact_end_and_needs_the_hold():
     rec = C.recovery(t, err, [[1.0, 2.0]], np.array([0.002]))
     assert rec[0] == pytest.approx(0.7, abs=2e-3)
     err[t > 1.0, 0] = 0.05  # never recovers
-    assert C.recovery(t, err, [[1.0, 2.0]], np.array([0.002])) == [None]
+    cens: list = []
+    assert C.recovery(t, err, [[1.0, 2.0]], np.array([0.002]), cens) == [None] and cens == []
+    assert C.recovery(t, err, [[1.0, 4.0]], np.array([0.002]), cens) == [None] and cens == [0]  # 2 s left
 
 
 def test_impact_window_takes_the_peak_of_the_50_ms_after_contact():

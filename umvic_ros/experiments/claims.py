@@ -22,6 +22,9 @@ never from a controller's internals:
      ``RECOVERY_HOLD_S`` away); tolerance per joint = max(``RECOVERY_TOL_FACTOR`` x its RMS error
      before the first contact (after ``SETTLE_S``), ``RECOVERY_TOL_MIN_RAD``). None: no contact,
      or some episode never recovered (``recovered``: false, ``recovery_times_s`` per episode).
+     Episodes ending less than ``CENSOR_S`` before the end of the run that have not recovered
+     are not judged (``recovery_censored``: their indices).
+   * ``max_sensed_force_N``: max of the trigger's window-averaged force norm (``~/contact``).
    * ``impact``: the law's torque (``~/tau`` effort, before any clamp) per joint, peak |.| in the
      ``IMPACT_WINDOW_S`` after the first true contact (``peak_cmd_Nm``), the applied torque's
      peak in the same window (``peak_applied_Nm``), the number of clamped samples there.
@@ -59,6 +62,9 @@ IMPACT_WINDOW_S = 0.05
 RECOVERY_HOLD_S = 0.5
 RECOVERY_TOL_FACTOR = 3.0
 RECOVERY_TOL_MIN_RAD = 2e-3
+#: an episode followed by less than this (s) of run that has not recovered is not judged:
+#: trigger hold_time 0.5 s + gain restore ramp 2 s + RECOVERY_HOLD_S do not fit (config/umvic.yaml)
+CENSOR_S = 3.0
 #: samples before this (s) are bring-up, not "free-motion tracking" for the recovery tolerance
 SETTLE_S = 2.0
 #: the paper's wrist torque limit (Baxter w1, Nm), Fig. 33
@@ -131,9 +137,12 @@ def _rms(err: np.ndarray, mask: np.ndarray) -> np.ndarray:
     return np.sqrt(np.mean(err[mask] ** 2, axis=0))
 
 
-def recovery(times: np.ndarray, err: np.ndarray, episodes: list[list[float]], tol: np.ndarray) -> list[float | None]:
+def recovery(times: np.ndarray, err: np.ndarray, episodes: list[list[float]], tol: np.ndarray,
+             censored: list | None = None) -> list[float | None]:
     """Per episode: time from its end until |err| <= tol on every joint for RECOVERY_HOLD_S
-    (module docstring); None if it does not recover before the next episode / the end."""
+    (module docstring); None if it does not recover before the next episode / the end. An
+    episode that does not recover but is followed by less than ``CENSOR_S`` of run (the gains'
+    hold + restore ramp + the hold of this test do not fit) is appended to ``censored``."""
     ok = np.all(np.abs(err) <= tol, axis=1)
     out: list[float | None] = []
     t_last = times[-1] if len(times) else 0.0
@@ -152,6 +161,8 @@ def recovery(times: np.ndarray, err: np.ndarray, episodes: list[list[float]], to
                 found = float(times[k] - t_e)
                 break
             k = f
+        if found is None and censored is not None and limit - t_e < CENSOR_S:
+            censored.append(i)
         out.append(found)
     return out
 
@@ -214,8 +225,10 @@ def task_metrics(run, exp) -> dict:
     rms_free, rms_contact = _rms(err, ~in_c), _rms(err, in_c)
     pre = (times >= SETTLE_S) & ((times < t_c) if t_c is not None else True)
     tol = np.maximum(RECOVERY_TOL_FACTOR * np.nan_to_num(_rms(err, pre), nan=0.0), RECOVERY_TOL_MIN_RAD)
-    rec = recovery(times, err, spans, tol) if spans else []
-    recovered = bool(spans) and all(r is not None for r in rec)
+    censored: list[int] = []
+    rec = recovery(times, err, spans, tol, censored) if spans else []
+    judged = [r for i, r in enumerate(rec) if i not in censored]
+    recovered = bool(judged) and all(r is not None for r in judged)
 
     truth = run.arrays(T.SIM_TRUTH)
     peak_force = None
@@ -242,9 +255,10 @@ def task_metrics(run, exp) -> dict:
         ex = np.max(np.abs(pss.effort[:, cols]) - pss.position[:, cols], axis=0)
         pss_excess = {j: _f(ex[i]) for i, j in enumerate(joints)}
     contact = run.joint_states(T.SIG_CONTACT)
-    trig = None
+    trig, sensed = None, None
     if contact is not None and "events" in contact.names:
         trig = int(contact.value("events")[-1])
+        sensed = _f(np.max(contact.value("force_norm")))
 
     out: dict[str, Any] = {
         "passed_bar": passed,
@@ -252,10 +266,12 @@ def task_metrics(run, exp) -> dict:
         "first_contact_time_s": t_c,
         "peak_contact_force_N": peak_force,
         "contact_intervals_s": spans,
-        "recovery_time_s": (max(rec) if recovered else None),
+        "recovery_time_s": (max(judged) if recovered else None),
         "recovery_times_s": rec,
+        "recovery_censored": censored,
         "recovered": recovered if spans else None,
         "recovery_tolerance_rad": {j: float(tol[i]) for i, j in enumerate(joints)},
+        "max_sensed_force_N": sensed,
         "impact": impact,
         "task_switch_time_s": _task_switch_time(run, exp),
         "pss_bound_excess_Nm": pss_excess,

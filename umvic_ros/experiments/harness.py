@@ -133,7 +133,7 @@ def run_harness(exp: Experiment, out: Path | str | None = None, *, figures: bool
                       world_overrides=merge(exp.world_overrides, world_overrides or {}),
                       controller_params=merge(exp.controller_params, controller_overrides or {}))
         exp.validate()
-    t_wall = time.monotonic()
+    t_wall, t_cpu = time.monotonic(), time.process_time()
     model = model or ArmModel()
     params = controller_parameters(exp)
     joints = list(params["joints"])
@@ -144,6 +144,10 @@ def run_harness(exp: Experiment, out: Path | str | None = None, *, figures: bool
                     model=model)
     q0 = sim_cfg.get("q0")
     sim.reset(np.asarray(q0, dtype=float) if q0 else None)
+    # sea_arm_sim reads one sensor sample at start-up (its torque held until the first command,
+    # nodes/sim_node.py), which advances the noise generator by one sample: mirrored here so that
+    # the noise sequence, hence the run, is the DDS run's
+    sim.sensors()
     loop = ControlLoop(model, params, use_sim_time=True)
     names = tuple(sim.joint_names)
     cmd_names = tuple(loop.cfg.joints)
@@ -240,6 +244,7 @@ def run_harness(exp: Experiment, out: Path | str | None = None, *, figures: bool
         "seed": exp.seed,
         "world_overrides": exp.world_overrides or None,
         "wall_time_s": round(wall, 3),
+        "cpu_time_s": round(time.process_time() - t_cpu, 3),
         "sim_steps": n_steps,
         "sim_steps_per_wall_s": round(n_steps / wall, 1) if wall > 0 else None,
         "messages_published_source": {name: "in_process" for name in published},

@@ -26,6 +26,7 @@ from __future__ import annotations
 import json
 import os
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Iterable, Mapping
 
@@ -110,6 +111,8 @@ def run_job(key: str, out_root: Path | str, duration: float | None = None, figur
     name, kw = parse_key(key)
     exp = load_experiment(name).with_options(controller=kw.pop("controller", None), duration=duration,
                                               seed=kw.pop("seed", None))
+    if "task" not in exp.metrics:  # the table needs the task metric set (phri_slow.yaml lacks it)
+        exp = replace(exp, metrics=exp.metrics + ("task",))
     res = run_harness(exp, Path(out_root) / key, figures=figures, **kw)
     res.metrics["job"] = key
     (Path(out_root) / key / "metrics.json").write_text(json.dumps(res.metrics, indent=1, allow_nan=False))
