@@ -71,3 +71,14 @@ def test_figure_data_is_the_bag_data(run_bag):
     np.testing.assert_array_equal(q_line.get_ydata(), js.position[:, 0])
     np.testing.assert_array_equal(q_line.get_xdata(), js.stamp)
     assert qd_line.get_label() == "q_d"
+
+
+def test_moving_mean_keeps_constants_and_ends():
+    from umvic_ros.plots.figures import _moving_mean
+
+    t = np.arange(1000) * 5e-4
+    np.testing.assert_allclose(_moving_mean(t, np.full(1000, 3.0), 0.02), 3.0)
+    chatter = 2.0 + np.where(np.arange(1000) % 2, 1.0, -1.0)     # +-1 at the sample rate
+    mean = _moving_mean(t, chatter, 0.02)
+    assert np.max(np.abs(mean[50:-50] - 2.0)) < 0.03
+    assert _moving_mean(t[:2], chatter[:2], 0.02) is None
