@@ -99,17 +99,26 @@ def test_lockstep_metrics_and_figures(lockstep_run):
 
 @pytest.mark.timeout(180)
 def test_realtime_loss_is_measured(tmp_path, ros_domain):
-    exp = load_experiment("smoke").with_options(mode="realtime", duration=0.5)
+    exp = load_experiment("smoke").with_options(mode="realtime", duration=1.5)
     res = run_experiment(exp, tmp_path, domain_id=ros_domain, figures=False, log=lambda s: None)
     m = res.metrics
     assert m["mode"] == "realtime"
     steps = m["sim_steps"]
-    assert steps == 1000
-    for spec in (T.JOINT_STATES, T.TORQUE_COMMAND, T.SIG_Q_D):
+    assert steps == 3000
+    # the sim's own count: every state it published is either recorded or reported lost (the
+    # realtime sim does not wait for subscribers: what it sends before discovery is lost too)
+    for spec in (T.JOINT_STATES, T.MOTOR_STATES, T.WRENCH, T.CLOCK):
         name = spec.resolved()
         pub, rec, lost = m["messages_published"][name], m["messages_recorded"][name], m["messages_lost"][name]
-        assert pub is not None and rec <= pub and lost == pub - rec, (name, pub, rec, lost)
-    assert m["messages_published"]["/joint_states"] == steps
+        assert pub == steps and rec <= pub and lost == pub - rec, (name, pub, rec, lost)
+    # the controller's: the highest DDS sequence number seen (none seen: nothing claimed)
+    for spec in (T.TORQUE_COMMAND, T.SIG_Q_D):
+        name = spec.resolved()
+        pub, rec, lost = m["messages_published"][name], m["messages_recorded"][name], m["messages_lost"][name]
+        if pub is None:
+            assert rec == 0 and lost is None, (name, rec, lost)
+        else:
+            assert rec <= pub and lost == pub - rec, (name, pub, rec, lost)
     assert _alive(tmp_path) == []
 
 
