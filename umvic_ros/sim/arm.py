@@ -24,6 +24,21 @@ dt). With D = 0, no gravity, no torque, over 10 s the energy's secular drift is 
 Against the independent RK4 reference plant (test/plant.py) a 2 s closed loop agrees to
 1.8e-4 rad. Cost ~5 us per physics step without contact, ~9 us with (2 cores, shared).
 Worlds may change ``physics.substeps``/``integrator``.
+
+Stepping path (ROS-free runs; ``python -m umvic_ros.sim.bench``). ``step``, ``sensors`` and the
+events work on preallocated buffers and cached MuJoCo views, with the same floating-point
+operations in the same order as the plain formulas (kept in ``_true_signals``,
+``_deflection_torque``, ``_raw_wrench``, ``_contacts``), so trajectories, samples, events and
+truth are bit-identical to those formulas (checked against the previous implementation over
+8 runs / 68k samples with noise, quantisation, contacts, hand_ft, cubic springs, payload).
+Measured per 2 kHz control step (best of 7, CPU time, 2 shared cores): ``sensors()`` 7.5 us
+(16 us before; 6 us with ``fresh=False``; ~11 us when the measured q changed, since g(q), J(q)
+and the wrench solve's factor are then recomputed), ``step()`` without physics 2.8 us (3.7;
+person world in a push 9 us: 15), contact events ~4 us with one contact (8-10). Physics
+(mj_step, 2 substeps) is now the larger part: 9.7 us free, ~17-19 us with a contact
+(~110k / 184k instructions per control step, callgrind). 1 substep would halve it but is NOT
+the default: the energy test's bounded oscillation grows from 1.46 % to 2.97 % (bound 2 %)
+and the closed loop vs test/plant.py from 1.8e-4 to 3.6e-4 rad (bound 5e-4), measured.
 """
 
 from __future__ import annotations
@@ -367,9 +382,10 @@ class SeaArmSim:
     def sensors(self, fresh: bool = True) -> Sensors:
         """Measured signals (noise + quantisation of the world's ``sensors`` section).
 
-        ``fresh=False``: the same preallocated ``Sensors`` every call, its arrays overwritten by
-        the next call (for loops that use a sample before the next one; copy what you keep).
-        The samples are the same either way."""
+        Default: fresh arrays (views into one new buffer per sample). ``fresh=False``: the same
+        preallocated ``Sensors`` every call, its arrays overwritten by the next call (for loops
+        that use a sample before taking the next one; copy what you keep). The samples, and
+        the random stream, are the same either way."""
         x, d = self._sx, self.d
         # state in the internal order q, theta, dq, dtheta, tau_s (two copies out of MuJoCo)
         self._sx_pos[:] = self._qpos[self._pos_sel]

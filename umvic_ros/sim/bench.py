@@ -1,14 +1,14 @@
 """Simulator benchmark: control steps per second, ROS-free, with and without contact.
 
-    python -m umvic_ros.sim.bench [--seconds 4] [--repeat 3] [--case NAME ...] [--json out.json]
-    umvic_bench sim [same options]
+    python -m umvic_ros.sim.bench [--seconds 4] [--repeat 3] [--case NAME ...] [--preallocated] [--json out.json]
+    umvic_bench sim [--seconds S] [--json FILE] [--case NAME ...] [--repeat N]
 
 Each case runs the same loop a harness runs (``sensors()`` -> a cheap fixed-gain motor PD,
 ``step()``), so the figure includes the Python side of the simulator (sensing with noise, the
 joint-torque wrench estimate, events). Cases: ``free`` (no contact, holding the start pose),
-``free_track`` (no contact, every joint moving: 0.2-0.4 rad sines, |q'| up to ~2 rad/s, so the
-measured q changes nearly every sample and the wrench estimate's q-dependent part is
-recomputed; the reference is tabulated before timing), ``bar_contact`` (the probe drives the
+``free_track`` (no contact, every joint moving: 0.2-0.4 rad sines at 0.5-1.1 Hz, |q'| up to
+3.6 rad/s, so the measured q changes every sample (measured) and the wrench estimate's
+q-dependent part is recomputed each time; the reference is tabulated before timing), ``bar_contact`` (the probe drives the
 hand into the bar and holds it there: 1-4 active contacts every step), ``button_push`` (hand
 pressing the button), ``phri`` (the person pushing the forearm).
 Real-time factor = simulated time / wall time at the 2 kHz control rate; the target for
@@ -32,16 +32,17 @@ from umvic_ros.sim.arm import SeaArmSim
 from umvic_ros.sim.probe import Probe
 
 
-def _timed(sim: SeaArmSim, q_d: np.ndarray, n: int) -> dict:
-    """n control steps of sensors() -> probe PD -> step(); figures. q_d: (n_joints,) held, or
-    (n, n_joints) one row per step."""
+def _timed(sim: SeaArmSim, q_d: np.ndarray, n: int, fresh: bool = True) -> dict:
+    """n control steps of sensors(fresh) -> probe PD -> step(); figures. q_d: (n_joints,) held,
+    or (n, n_joints) one row per step."""
     probe = Probe(sim)
     table = q_d.ndim == 2
+    sense = sim.sensors if fresh else (lambda: sim.sensors(fresh=False))
     contact_steps = 0
     load = os.getloadavg()[0]
     t0, c0 = time.perf_counter(), time.process_time()
     for k in range(n):
-        s = sim.sensors()
+        s = sense()
         sim.step(probe.torque(q_d[k] if table else q_d, s.theta, s.dtheta))
         contact_steps += sim.d.ncon > 0
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
@@ -58,7 +59,7 @@ TRACK_AMP = np.array([0.3, 0.2, 0.3, 0.3, 0.4, 0.4, 0.4])
 TRACK_HZ = np.array([0.5, 0.6, 0.7, 0.8, 0.9, 1.0, 1.1])
 
 
-def case(name: str, seconds: float, substeps: int | None = None) -> dict:
+def case(name: str, seconds: float, substeps: int | None = None, fresh: bool = True) -> dict:
     """Set a case up (untimed: reset, settle into contact), then time ``seconds`` of it."""
     world, start_f, hold_f, t_start = CASES[name]
     sim = SeaArmSim(world, overrides={"physics": {"substeps": substeps}} if substeps else None)
@@ -74,10 +75,10 @@ def case(name: str, seconds: float, substeps: int | None = None) -> dict:
         t = sim.control_dt * np.arange(n_settle + n)[:, None]
         q_d = w.start_pose + TRACK_AMP * np.sin(2 * np.pi * TRACK_HZ * t)
         _timed(sim, q_d[:n_settle], n_settle)
-        r = _timed(sim, q_d[n_settle:], n)
+        r = _timed(sim, q_d[n_settle:], n, fresh)
     else:
         _timed(sim, q_d, n_settle)
-        r = _timed(sim, q_d, n)
+        r = _timed(sim, q_d, n, fresh)
     r["case"] = name
     return r
 
@@ -92,11 +93,12 @@ CASES = {
 }
 
 
-def run(seconds: float = 4.0, cases=None, substeps: int | None = None, repeat: int = 1) -> list[dict]:
+def run(seconds: float = 4.0, cases=None, substeps: int | None = None, repeat: int = 1,
+        fresh: bool = True) -> list[dict]:
     out = []
     for k in range(repeat):
         for name in (cases or CASES):
-            r = case(name, seconds, substeps)
+            r = case(name, seconds, substeps, fresh)
             r["repeat"] = k
             out.append(r)
     return out
@@ -108,13 +110,15 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--case", action="append", choices=sorted(CASES), help="run only these cases")
     ap.add_argument("--substeps", type=int, help="override the worlds' physics substeps (default 2)")
     ap.add_argument("--repeat", type=int, default=1, help="run the cases this many times (median printed)")
+    ap.add_argument("--preallocated", action="store_true",
+                    help="use sensors(fresh=False) (one reused Sensors) instead of fresh arrays")
     ap.add_argument("--json", help="also write the figures to this file")
 
 
 def run_and_print(a: argparse.Namespace) -> int:
     if a.repeat < 1:
         raise SystemExit("--repeat must be >= 1")
-    res = run(a.seconds, a.case, a.substeps, a.repeat)
+    res = run(a.seconds, a.case, a.substeps, a.repeat, fresh=not a.preallocated)
     print(f"{'case':12s} {'steps/s':>9s} {'x realtime':>10s} {'us/step':>8s} {'x rt (cpu)':>10s} "
           f"{'us/step cpu':>11s} {'contact':>8s} {'load':>5s}")
     for r in res:
