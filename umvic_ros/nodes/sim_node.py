@@ -27,6 +27,21 @@ Modes (parameter ``mode``):
 A command that is non-finite, the wrong size or misses a joint is not applied: the step uses
 zero torque and ``bad_commands`` counts it (the simulator refuses non-finite torque).
 ``duration`` > 0 ends the node after that much sim time (it prints the step rate).
+``wall_duration`` > 0 (soak runs) stops STEPPING after that much wall time and prints the same
+final lines, but the node stays up until it is signalled, so reliable writers can still repair
+every sample for a recorder.
+
+Fault injection (issue 7; ``umvic_ros.sim.faults``, whose docstring gives the YAML format):
+parameter ``faults`` (YAML text) or ``faults_file`` (path to a YAML file). Faults change what is
+PUBLISHED (dropouts, wrench spikes, noise bursts, NaN in a field) and what the plant GETS
+(dropped or delayed commands), never the physics or ``sim/truth``. In lockstep a step whose
+state topics were not all published (a dropout) gets no command: the sim does not wait for one
+and steps on with the missing-command torque (the last applied command for
+``command_timeout`` s, then zero), as it does for a dropped command. The controller's
+watchdog may see such a gap on ``/clock`` (which keeps running), so lockstep runs with dropouts
+are bounded but not bit-identical run to run. Counts: ``/diagnostics`` keys ``faults.<kind>``
+and ``published.<topic>`` (messages actually sent per sim topic); the final lines on stderr
+(``sea_arm_sim: N steps, ...`` then ``sea_arm_sim: counts {json}``).
 """
 
 from __future__ import annotations
@@ -35,6 +50,7 @@ import json
 import sys
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 import yaml
@@ -95,6 +111,7 @@ def make_node():
     from rclpy.parameter import Parameter
 
     from umvic_ros.sim import SeaArmSim
+    from umvic_ros.sim.faults import FaultInjector, FaultSpecError
 
     class SimNode(Node):
         def __init__(self):
@@ -110,12 +127,23 @@ def make_node():
             overrides = p("world_overrides", "").value  # YAML text merged into the world file
             self.truth_decimation = p("truth_decimation", 1).value
             self.cmd_joints = p("joints", Parameter.Type.STRING_ARRAY).value
+            faults_text = p("faults", "").value  # YAML text (umvic_ros.sim.faults)
+            faults_file = p("faults_file", "").value
+            self.wall_duration = p("wall_duration", 0.0).value
             if self.mode not in T.MODES:
                 raise SystemExit(f"{NODE_NAME}: mode {self.mode!r} is not one of {T.MODES}")
             ov = yaml.safe_load(overrides) if overrides else None
             self.sim = SeaArmSim(world=self.world, seed=self.seed, control_dt=self.control_dt, overrides=ov)
             self.sim.reset(np.asarray(q0, dtype=float) if q0 else None)
             self.names = tuple(self.sim.joint_names)
+            if faults_text and faults_file:
+                raise SystemExit(f"{NODE_NAME}: give faults (YAML text) or faults_file, not both")
+            try:
+                fi = FaultInjector(Path(faults_file) if faults_file else faults_text, self.names,
+                                   self.control_dt, seed=self.seed)
+            except FaultSpecError as e:
+                raise SystemExit(f"{NODE_NAME}: {e}") from None
+            self.faults = fi if fi.enabled else None
             self.matcher = JointMatcher(self.names)
             cj = tuple(self.cmd_joints) if self.cmd_joints else self.names
             if sorted(cj) != sorted(self.names):
@@ -133,6 +161,9 @@ def make_node():
             self.lock = threading.Lock()
             self.counts = {"steps": 0, "bad_commands": 0, "unmatched_stamps": 0, "missed_deadlines": 0,
                            "commands": 0}
+            self.published = {spec.name: 0 for spec in (T.JOINT_STATES, T.MOTOR_STATES, T.WRENCH, T.CLOCK,
+                                                        T.SIM_EVENTS, T.SIM_TRUTH)}
+            self.stopped = False  # wall_duration reached: no more steps
             # until the first command: the motor torque of the static equilibrium the sim was reset
             # to (K (th - q) = g(q)), as a robot holds its pose before a controller takes over
             self.tau = np.array(self.sim.sensors().tau_s, dtype=float)
@@ -154,9 +185,16 @@ def make_node():
                 self.thread = threading.Thread(target=self._realtime_loop, name="sim_loop", daemon=True)
 
         # -------------------------------------------------------------- publishing
-        def _publish_state(self):
+        def _publish_state(self) -> bool:
+            """Publish the state of this step; True when a command for it is awaited (every
+            state topic was published), False after a dropout (faults)."""
             sim = self.sim
             s = sim.sensors()
+            dropped = ()
+            if self.faults is not None:  # the arrays of a fresh sample are ours to change
+                dropped = self.faults.apply_state(sim.steps, {"q": s.q, "dq": s.dq, "theta": s.theta,
+                                                              "dtheta": s.dtheta, "tau_s": s.tau_s,
+                                                              "wrench": s.wrench})
             ns = sec_to_ns(sim.time)
             js, ms, ws = self.JS(), self.JS(), self.WS()
             for m in (js, ms, ws):
@@ -167,6 +205,7 @@ def make_node():
             c = self.Clock()
             set_stamp_ns(c.clock, ns)
             self.pub_clock.publish(c)
+            self.published[T.CLOCK.name] += 1
             ev = sim.events()
             ej = json.dumps(ev, sort_keys=True, default=float)
             if ej != self._events_json:
@@ -174,18 +213,29 @@ def make_node():
                 m = self.String()
                 m.data = json.dumps({"time": sim.time, **ev}, sort_keys=True, default=float)
                 self.pub_ev.publish(m)
+                self.published[T.SIM_EVENTS.name] += 1
             if self.truth_decimation > 0 and self.counts["steps"] % self.truth_decimation == 0:
                 tv = self.F64()
                 fill_float64_array(tv, truth_vector(sim.truth()), label="TRUTH_LAYOUT")
                 self.pub_truth.publish(tv)
-            self.pub_ms.publish(ms)
-            self.pub_wr.publish(ws)
-            self.pending_stamp = ns
-            self.pub_js.publish(js)  # last: a controller stepping on joint_states has the rest
+                self.published[T.SIM_TRUTH.name] += 1
+            self.pending_stamp = None if dropped else ns  # before publishing: the answer may come at once
+            for pub, m, topic in ((self.pub_ms, ms, T.MOTOR_STATES), (self.pub_wr, ws, T.WRENCH),
+                                  (self.pub_js, js, T.JOINT_STATES)):  # js last: a controller stepping on it has the rest
+                if topic.name not in dropped:
+                    pub.publish(m)
+                    self.published[topic.name] += 1
+            return not dropped
 
-        def _apply(self, tau_model: np.ndarray | None):
-            if tau_model is None or not np.all(np.isfinite(tau_model)):
+        def _apply(self, tau_model: np.ndarray | None, missing: bool = False):
+            """Step with the command of this step (model order). ``missing``: none came (a
+            dropout or, in faults, a dropped command): the faults' missing-command torque."""
+            if not missing and (tau_model is None or not np.all(np.isfinite(tau_model))):
                 self.counts["bad_commands"] += 1
+                tau_model = np.zeros(len(self.names))
+            if self.faults is not None:
+                tau_model = self.faults.apply_command(self.sim.steps, None if missing else tau_model)
+            if tau_model is None:
                 tau_model = np.zeros(len(self.names))
             self.sim.step(tau_model)
             self.counts["steps"] += 1
@@ -195,7 +245,29 @@ def make_node():
                 if not self.done.is_set():
                     self.done.set()
                 return True
+            if self.wall_duration > 0 and self.wall0 is not None \
+                    and time.monotonic() - self.wall0 >= self.wall_duration:
+                if not self.stopped:
+                    self.stopped = True
+                    self.wall_end = time.monotonic()
+                    print(self.final_lines(), file=sys.stderr, flush=True)
+                return True
             return False
+
+        def _advance(self):
+            """Lockstep: publish the next state; while a step gets no command (a dropout),
+            step on with the missing-command torque."""
+            while not self._publish_state():
+                self._apply(None, missing=True)
+                if self._finished():
+                    return
+
+        def final_lines(self) -> str:
+            counts = {**self.counts, "published": self.published,
+                      "faults": dict(self.faults.counts) if self.faults is not None else {}}
+            return (f"{NODE_NAME}: {self.counts['steps']} steps, sim time {self.sim.time:.4f} s, "
+                    f"{self.rate():.1f} steps per wall second ({self.mode})\n"
+                    f"{NODE_NAME}: counts {json.dumps(counts, sort_keys=True)}")
 
         # -------------------------------------------------------------- lockstep
         def _lockstep_start(self):
@@ -207,7 +279,7 @@ def make_node():
                 time.sleep(0.2)  # let the remaining discovery (other topics) settle
                 self.wall0 = time.monotonic()
                 with self.lock:
-                    self._publish_state()
+                    self._advance()
 
         def _command_from_stamped(self, msg) -> np.ndarray | None:
             try:
@@ -226,7 +298,7 @@ def make_node():
                         self.counts["commands"] += 1
                 return
             with self.lock:
-                if self.pending_stamp is None or stamp_to_ns(msg.header.stamp) != self.pending_stamp:
+                if self.stopped or self.pending_stamp is None or stamp_to_ns(msg.header.stamp) != self.pending_stamp:
                     self.counts["unmatched_stamps"] += 1
                     return
                 self.pending_stamp = None
@@ -234,7 +306,7 @@ def make_node():
                 self._apply(self._command_from_stamped(msg))
                 if self._finished():
                     return
-                self._publish_state()
+                self._advance()
 
         # -------------------------------------------------------------- realtime
         def _on_command(self, msg):
@@ -257,7 +329,7 @@ def make_node():
             with self.lock:
                 self._publish_state()
             deadline = time.monotonic_ns() + period
-            while not self.done.is_set():
+            while not self.done.is_set() and not self.stopped:
                 now = time.monotonic_ns()
                 if now < deadline:
                     rem = deadline - now
@@ -278,10 +350,13 @@ def make_node():
                     deadline += k * period
 
         # -------------------------------------------------------------- diagnostics
+        wall_end = None
+
         def rate(self) -> float:
             if self.wall0 is None:
                 return 0.0
-            return self.counts["steps"] / max(time.monotonic() - self.wall0, 1e-9)
+            end = self.wall_end if self.wall_end is not None else time.monotonic()
+            return self.counts["steps"] / max(end - self.wall0, 1e-9)
 
         def _diagnostics(self):
             arr = self.DiagnosticArray()
@@ -290,9 +365,13 @@ def make_node():
             st.name = f"{self.get_name()}: sim"
             st.hardware_id = "umvic_ros"
             st.message = f"{self.mode}, world {self.world}"
-            kv = {**{k: str(v) for k, v in self.counts.items()}, "sim_time": f"{self.sim.time:.4f}",
-                  "steps_per_wall_s": f"{self.rate():.1f}", "world_hash": self.sim.world_hash,
-                  "clamp_count": str(self.sim.clamp_count.tolist()), "last_error": self.last_error}
+            with self.lock:  # the realtime thread changes the counts
+                kv = {**{k: str(v) for k, v in self.counts.items()}, "sim_time": f"{self.sim.time:.4f}",
+                      "steps_per_wall_s": f"{self.rate():.1f}", "world_hash": self.sim.world_hash,
+                      "clamp_count": str(self.sim.clamp_count.tolist()), "last_error": self.last_error,
+                      **{f"published.{k}": str(v) for k, v in self.published.items()}}
+                if self.faults is not None:
+                    kv.update({f"faults.{k}": str(v) for k, v in sorted(self.faults.counts.items())})
             st.values = [self.KeyValue(key=k, value=v) for k, v in kv.items()]
             arr.status.append(st)
             self.pub_diag.publish(arr)
@@ -318,8 +397,7 @@ def main(args=None):
         while rclpy.ok() and not node.done.is_set():
             ex.spin_once(timeout_sec=0.1)
         if node.done.is_set():
-            print(f"{NODE_NAME}: {node.counts['steps']} steps, sim time {node.sim.time:.4f} s, "
-                  f"{node.rate():.1f} steps per wall second ({node.mode})", file=sys.stderr, flush=True)
+            print(node.final_lines(), file=sys.stderr, flush=True)
     except KeyboardInterrupt:
         pass
     except Exception as e:

@@ -1,0 +1,184 @@
+"""A lockstep DDS run with injected faults (sim node ``faults`` parameter, umvic_ros.sim.faults)
+stays bounded: sea_arm_sim and umvic_controller as separate processes, the test process
+records what the controller sends, the true state (sim/truth) and /diagnostics."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+rclpy = pytest.importorskip("rclpy")
+
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+from std_msgs.msg import Float64MultiArray  # noqa: E402
+
+from umvic_ros.model import ArmModel  # noqa: E402
+from umvic_ros.nodes import topics as T  # noqa: E402
+from umvic_ros.nodes.conversions import stamp_to_ns  # noqa: E402
+from umvic_ros.nodes.sim_node import truth_offsets  # noqa: E402
+
+ROOT = Path(__file__).resolve().parent.parent
+PY = sys.executable
+START = np.array([0.0, 0.9, 0.0, 0.8, 0.0, 0.0, 0.0])  # the free world's start pose
+DURATION = 1.6
+CONTROLLER = {
+    "trajectory": {"home": (START + [0.0, -0.05, 0.0, 0.08, 0.0, 0.05, 0.0]).tolist(), "home_time": 1.0,
+                   "settle_time": 0.2, "pattern": ["hold"] * 7},
+    "gains": {"ramp_time": 0.3},
+    "safety": {"recovery_samples": 10},
+}
+FAULTS = """
+seed: 4
+command_timeout: 0.2
+events:
+  - {kind: dropout, start: 0.5, duration: 0.02}
+  - {kind: wrench_spike, start: 0.6, duration: 0.003, force: [0.0, 0.0, 900.0]}
+  - {kind: nan, start: 0.7, duration: 0.002, signal: q, joint: left_e1}
+  - {kind: command_delay, start: 0.8, duration: 0.05, steps: 3}
+  - {kind: command_drop, start: 0.9, duration: 0.01}
+  - {kind: noise_burst, start: 0.95, duration: 0.05, std: {q: 0.003, dq: 0.1, force: 5.0}}
+  - {kind: nan, start: 1.0, duration: 0.001, signal: dtheta, joint: left_w1, value: inf}
+random:
+  start: 1.05
+  end: 1.5
+  dropout: {rate: 8.0, duration: [0.0005, 0.01]}
+  nan: {rate: 8.0, duration: [0.0005, 0.002]}
+"""
+STEPS = int(round(DURATION / 5e-4))
+
+
+def _record(tmp: Path) -> dict:
+    ctx = rclpy.context.Context()
+    rclpy.init(context=ctx)
+    node = rclpy.create_node("test_faults_harness", context=ctx)
+    q = T.qos_profile(T.JOINT_STATES, T.LOCKSTEP)
+    rec = {"cmd": [], "truth": [], "diag": [], "js": []}
+    lock = threading.Lock()
+
+    def keep(key):
+        def cb(m):
+            with lock:
+                rec[key].append(m)
+        return cb
+
+    node.create_subscription(JointState, "torque_command_stamped", keep("cmd"), q)
+    node.create_subscription(JointState, "joint_states", keep("js"), q)
+    node.create_subscription(Float64MultiArray, "sim/truth", keep("truth"), q)
+    node.create_subscription(DiagnosticArray, "/diagnostics", keep("diag"), T.qos_profile(T.DIAGNOSTICS, T.LOCKSTEP))
+    ex = rclpy.executors.SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+
+    def spin():
+        while ctx.ok():
+            try:
+                ex.spin_once(timeout_sec=0.05)
+            except Exception:  # shutdown
+                break
+
+    th = threading.Thread(target=spin, daemon=True)
+    th.start()
+    ctl_file = tmp / "controller.yaml"
+    ctl_file.write_text(yaml.safe_dump({"umvic_controller": {"ros__parameters": CONTROLLER}}))
+    sim_file = tmp / "sim.yaml"
+    sim_file.write_text(yaml.safe_dump({"sea_arm_sim": {"ros__parameters": {
+        "duration": DURATION, "truth_decimation": 5, "faults": FAULTS}}}))
+    logs = {k: open(tmp / f"{k}.log", "w") for k in ("controller", "sim")}
+    env = dict(os.environ)
+    ctl = subprocess.Popen([PY, "-m", "umvic_ros.nodes.controller_node", "--ros-args", "--params-file", str(ctl_file),
+                            "-p", "use_sim_time:=true", "-p", "loop.diagnostics_rate:=5.0"],
+                           cwd=ROOT, env=env, stdout=logs["controller"], stderr=subprocess.STDOUT)
+    sim = subprocess.Popen([PY, "-m", "umvic_ros.nodes.sim_node", "--ros-args", "--params-file", str(sim_file)],
+                           cwd=ROOT, env=env, stdout=logs["sim"], stderr=subprocess.STDOUT)
+    try:
+        sim.wait(timeout=240)
+        # the controller's diagnostics after the last step (5 Hz), and the last samples
+        n0 = len(rec["diag"])
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < 10 and len(rec["diag"]) < n0 + 4:
+            time.sleep(0.1)
+    finally:
+        for p in (sim, ctl):
+            if p.poll() is None:
+                p.terminate()
+                try:
+                    p.wait(timeout=5)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+                    p.wait()
+        ctx.try_shutdown()
+        th.join(timeout=2.0)
+        for f in logs.values():
+            f.close()
+    rec["sim_log"] = (tmp / "sim.log").read_text()
+    rec["ctl_log"] = (tmp / "controller.log").read_text()
+    return rec
+
+
+@pytest.fixture(scope="module")
+def faulty_run(tmp_path_factory, ros_domain):
+    return _record(tmp_path_factory.mktemp("faults_dds"))
+
+
+def _last_controller_inputs(diags) -> dict:
+    out = {}
+    for arr in diags:
+        for st in arr.status:
+            if st.name.endswith(": inputs") and st.name.startswith("umvic_controller"):
+                out = {kv.key: kv.value for kv in st.values}
+    return out
+
+
+@pytest.mark.timeout(300)
+def test_lockstep_with_injected_faults_stays_bounded(faulty_run):
+    r = faulty_run
+    assert f"{STEPS} steps" in r["sim_log"], r["sim_log"][-2000:] + r["ctl_log"][-2000:]
+    counts = json.loads(re.search(r"sea_arm_sim: counts (\{.*\})", r["sim_log"]).group(1))
+    f = counts["faults"]
+    for kind in ("dropout", "wrench_spike", "nan", "command_delay", "command_drop", "noise_burst"):
+        assert f.get(kind, 0) > 0, f
+    assert f["dropped_states"] > 40 + 5  # the 0.02 s window plus random ones
+    # every complete state was answered by a command for THAT state, nothing else was applied
+    pub = counts["published"]
+    assert pub["joint_states"] == STEPS - f["dropped_states"]
+    assert counts["commands"] == pub["joint_states"] and counts["unmatched_stamps"] == 0
+    assert counts["bad_commands"] == 0
+    # the controller's commands: one per published state (this third participant may have
+    # matched the publishers a few steps late; from then on it misses nothing: reliable)
+    cmd = sorted(r["cmd"], key=lambda m: stamp_to_ns(m.header.stamp))
+    js = {stamp_to_ns(m.header.stamp) for m in r["js"]}
+    s0 = max(stamp_to_ns(cmd[0].header.stamp), min(js))
+    assert {stamp_to_ns(m.header.stamp) for m in cmd if stamp_to_ns(m.header.stamp) >= s0} == {s for s in js if s >= s0}
+    assert len(cmd) == len({stamp_to_ns(m.header.stamp) for m in cmd}) > counts["commands"] - 400
+    model = ArmModel()
+    lim = np.asarray(model.sea.tau_max)
+    tau = np.array([m.effort for m in cmd])
+    t = np.array([stamp_to_ns(m.header.stamp) * 1e-9 for m in cmd])
+    assert np.all(np.isfinite(tau)) and np.all(np.abs(tau) <= lim + 1e-12)
+    gap = np.maximum(np.diff(t), 5e-4)
+    assert np.all(np.abs(np.diff(tau, axis=0)) <= 50000.0 * gap[:, None] + 1e-9)
+    # the true state stays bounded: inside the joint limits, slow, near the commanded pose
+    off = truth_offsets()
+    truth = np.array([m.data for m in r["truth"]])
+    assert len(truth) >= STEPS // 5 - 2
+    q, dq = truth[:, off["q"]], truth[:, off["dq"]]
+    assert np.all(q >= model.q_min) and np.all(q <= model.q_max)
+    assert np.abs(dq).max() < 1.0, np.abs(dq).max()
+    home = np.asarray(CONTROLLER["trajectory"]["home"])
+    late = truth[:, off["time"]][:, 0] > 1.2
+    assert np.abs(q[late] - home).max() < 0.05, np.abs(q[late] - home).max()
+    # the safe behaviour ran and recovered each time: the run ends in RUN
+    inputs = _last_controller_inputs(r["diag"])
+    assert int(inputs.get("state.invalid", 0)) >= 4 and int(inputs.get("safety.holds", 0)) >= 2, inputs
+    assert int(inputs.get("wrench.wrench_too_large", 0)) >= 6, inputs
+    assert inputs.get("safety.recoveries") == inputs.get("safety.holds"), inputs
