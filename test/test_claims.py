@@ -77,6 +77,10 @@ def test_impact_claim_uses_the_wrist_limit():
     assert esp({"impact": {"peak_cmd_Nm": {"left_w1": 14.9}}})["holds"] is False
     assert C.RUN_CLAIMS["hbi2"][0]({"impact": {"peak_cmd_Nm": {"left_w1": 14.9}}})["holds"] is True
     assert esp({"impact": None})["holds"] is None
+    slow = {"hbi1": {"claims": [C.RUN_CLAIMS["hbi1"][0]({"impact": {"peak_cmd_Nm": {"left_w1": 3.0}}})]},
+            "hbi3": {"claims": [C.RUN_CLAIMS["hbi3"][0]({"impact": None})]}}
+    row = next(r for r in C.evaluate_claims(slow) if r["id"] == "impact_slow")
+    assert row["verdict"] == "not run"  # undecidable (no contact in hbi3), not "does not hold"
 
 
 def test_full_model_claim_ratio_band():

@@ -402,7 +402,8 @@ def evaluate_claims(metrics: Mapping[str, dict], robustness: Mapping[str, dict] 
                 measured = r
             elif cid in ("impact_slow", "pss_bounds", "phri"):
                 cs = [_run_claim(metrics, n) for n in needs]
-                holds = all(c is not None and c["holds"] for c in cs)
+                hs = [None if c is None else c["holds"] for c in cs]
+                holds = None if None in hs else all(hs)
                 measured = {n: (c or {}).get("measured") for n, c in zip(needs, cs)}
             else:
                 c = _run_claim(metrics, needs[0])

@@ -143,6 +143,21 @@ def investigation(row: dict, metrics: Mapping[str, dict], rob: Mapping) -> list[
             lines.append("Diagnostic (not a claim): " + DIAGNOSTICS["hbi4#accel_source=filtered"] + f" -> peak commanded "
                          f"w1 in the impact window {_fmt(imp.get(C.WRIST))} Nm, whole run {_fmt(w.get('max_abs_torque_cmd_Nm'))} "
                          f"Nm, clamped samples {_fmt(w.get('saturation_samples'))}.")
+    if cid == "phri":
+        for k in C.TABLE[cid][2]:
+            m = metrics.get(k) or {}
+            lines.append(f"{k}: true contact spans {_fmt(m.get('contact_intervals_s'))}, trigger events "
+                         f"{_fmt(m.get('trigger_events'))}, recovery per episode {_fmt(m.get('recovery_times_s'))} s "
+                         f"(not judged: {_fmt(m.get('recovery_censored'))}; tolerance "
+                         f"{ {j.replace('left_', ''): round(v * 1e3, 1) for j, v in (m.get('recovery_tolerance_rad') or {}).items() if j in C.TRACKED} } mrad), "
+                         f"max sensed (window-averaged) force {_fmt(m.get('max_sensed_force_N'))} N.")
+    if cid in ("phri", "impact_esp", "impact_umvic"):
+        free = [(k, m) for k, m in sorted(metrics.items()) if m.get("world") == "free" and m.get("trigger_events")]
+        if free:
+            lines.append("Trigger events in the FREE world (no contact at all; the sensed force is the joint-torque "
+                         "wrench estimate, which reads inertial and chattering torques as force): " + ", ".join(
+                             f"{k}: {m.get('trigger_events')} (max sensed {_fmt(m.get('max_sensed_force_N'))} N)"
+                             for k, m in free) + ".")
     if cid == "full_model":
         for k in ("track_slow@motor_pd", "track_slow@esp", "track_fast@motor_pd", "track_fast@esp"):
             m = metrics.get(k)
@@ -152,20 +167,39 @@ def investigation(row: dict, metrics: Mapping[str, dict], rob: Mapping) -> list[
     return lines
 
 
+def caveat_lines(rows: list[dict], metrics: Mapping[str, dict]) -> list[str]:
+    """Where a claim holds for a reason other than the paper's (from the runs' numbers)."""
+    v = {r["id"]: r["verdict"] for r in rows}
+    out = []
+    passed = [k for k, m in metrics.items() if k.startswith("bar_button") and m.get("passed_bar")]
+    if v.get("ic1") == "holds" and not passed:
+        out.append("ic1 holds, but no bar_button run passes the bar (neither trigger, nor any threshold of the sweep, "
+                   "seed or button force): the contrast IC1 vs IC2/IC3 the paper draws is not reproduced.")
+    for cid in ("impact_umvic", "impact_slow"):
+        if v.get(cid) == "holds":
+            out.append(f"{cid} holds, and so does every impact window measured here (see impact_esp): no run shows "
+                       "the impact spike of Fig. 33.")
+            break
+    return out
+
+
 def write_report(out: Path, metrics: Mapping[str, dict], rows: list[dict], rob: Mapping, meta: Mapping) -> Path:
     runs_dir = out / "runs"
     L = ["# UMVIC paper, section VI, re-run in simulation", ""]
     L.append(f"Generated {meta.get('date')} by `{meta.get('command')}`; {meta.get('jobs')} runs "
              f"(in-process lockstep harness, umvic_ros/experiments/harness.py: the same sim, ControlLoop and "
-             f"controllers as umvic_experiment), wall time of the set {_fmt(meta.get('wall_time_s'), 4)} s on "
-             f"{meta.get('machine')}" + (f"; durations reduced to {meta['duration']} s" if meta.get("duration") else "")
-             + ".")
+             f"controllers as umvic_experiment); the set was run by `{meta.get('made_by')}`: wall time "
+             f"{_fmt(meta.get('wall_time_s'), 4)} s on {meta.get('machine')} (load average at the end {meta.get('load')}), {meta.get('cpu_time_s')} CPU-seconds in the harness runs"
+             + (f"; durations reduced to {meta['duration']} s" if meta.get("duration") else "") + ".")
     L += ["", "World-freezing rule: " + WORLD_RULE, ""]
     L += ["| # | paper claim | paper figure | simulated figure | verdict | figures |", "|---|---|---|---|---|---|"]
     for r in rows:
         figs = _figs("runs", runs_dir, [k for k in C.TABLE[r["id"]][2] if "@" not in k])
         L.append(f"| {r['id']} | {r['claim']} | {r['figure']} | {summary(r)} | **{r['verdict']}** | {figs} |")
     L.append("")
+    caveats = caveat_lines(rows, metrics)
+    if caveats:
+        L += ["## Caveats on claims that hold", ""] + [f"- {x}" for x in caveats] + [""]
     bad = [r for r in rows if r["verdict"] in ("does not hold", "fragile")]
     if bad:
         L += ["## Claims that do not hold (or are fragile): what was investigated, what was found", ""]
@@ -207,11 +241,20 @@ def build(out: Path | str, *, run: bool = True, jobs: list[str] | None = None, d
                             figures_for=(R.NOMINAL if figures else ()), log=log)
     wall = time.monotonic() - t0
     metrics = R.read_metrics(runs_dir)
+    previous = {}
+    if not run and (out / "claims.json").is_file():  # keep the figures of the run that made them
+        try:
+            previous = json.loads((out / "claims.json").read_text()).get("meta") or {}
+        except ValueError:
+            previous = {}
     rob = R.evaluate(metrics, runs_dir)
     rows = C.evaluate_claims(metrics, rob)
     meta = {"date": _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"), "command": command,
-            "jobs": len(metrics), "wall_time_s": round(wall, 1) if run else None,
+            "jobs": len(metrics), "wall_time_s": round(wall, 1) if run else previous.get("wall_time_s"),
+            "cpu_time_s": round(sum(m.get("cpu_time_s") or 0.0 for m in metrics.values()), 1),
+            "made_by": command if run else previous.get("made_by", previous.get("command")),
             "machine": f"{platform.machine()}, {os.cpu_count()} cores, {workers} workers",
+            "load": previous.get("load") if not run else " / ".join(f"{x:.1f}" for x in os.getloadavg()),
             "duration": duration, "failed": {k: v["error"] for k, v in status.items() if v.get("error")}}
     (out / "claims.json").write_text(json.dumps({"rows": rows, "robustness": rob, "meta": meta}, indent=1,
                                                 default=str))
