@@ -260,7 +260,9 @@ def main(args) -> int:
     text = json.dumps(result, indent=2)
     print(text)
     if args.json:
-        Path(args.json).write_text(text + "\n")
+        out = Path(args.json)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(text + "\n")
     bad = [n for n, r in result["controllers"].items() if "error" in r]
     return 1 if bad else 0
 

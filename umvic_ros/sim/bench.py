@@ -134,6 +134,7 @@ def run_and_print(a: argparse.Namespace) -> int:
     print(f"(2 kHz control steps incl. sensors() with noise + joint-torque wrench estimate; target >= 20x; "
           f"{os.cpu_count()} cpus, load average now {os.getloadavg()[0]:.2f})")
     if a.json:
+        os.makedirs(os.path.dirname(os.path.abspath(a.json)), exist_ok=True)
         with open(a.json, "w") as f:
             json.dump(res, f, indent=2)
     return 0
