@@ -35,7 +35,7 @@ Staleness. The state is stale when it is older than ``loop.stale_timeout`` s, me
 ROS clock against its stamp when ``use_sim_time`` is true (so a lockstep simulation, whose
 clock only moves when we answer, is never stale) and by wall-clock receive age otherwise.
 ``stale_timeout: 0`` means ``loop.stale_periods`` times the measured state period, at least
-``loop.stale_min``. In state-triggered mode a watchdog timer checks it.
+``loop.stale_min``. In state-triggered mode a watchdog timer checks it every ``WATCHDOG_PERIOD`` (5 ms).
 
 Safe behaviour (issue 7). Every command is finite and inside ``safety.torque_limit`` (default:
 the actuator limits) and changes at most ``safety.torque_rate_max`` Nm/s. Invalid or stale
@@ -221,6 +221,14 @@ class HoldTrajectory:
 
 # ---------------------------------------------------------------------------- the loop logic
 RUN, HOLD, TERMINAL, START = "run", "hold", "terminal", "start"
+#: s, period of the state-triggered mode's staleness watchdog: stale state is detected at most
+#: this long after ``stale_timeout`` (within two stale periods for timeouts >= this period;
+#: the automatic timeout is at least ``loop.stale_min`` = 10 ms by default)
+WATCHDOG_PERIOD = 0.005
+#: a reference from the topic is refused when it would move q_d (rad) / q_d' (rad/s) by more
+#: than this at the moment it is accepted (its first points at or before now, a past stamp)
+REFERENCE_JUMP_Q = 1e-3
+REFERENCE_JUMP_DQ = 1e-2
 MODE_CODE = {RUN: 0, HOLD: 1, TERMINAL: 2, START: 2}
 
 
@@ -404,8 +412,16 @@ class ControlLoop:
             t0 = t if stamp == 0 else self.t_of(stamp)
             current = (self.ext_traj or self.traj).sample(t)
             try:
-                self.ext_traj = JointTrajectoryReference(msg, self.matcher, t0, current, self.model.q_min,
-                                                         self.model.q_max, self.model.dq_max)
+                new = JointTrajectoryReference(msg, self.matcher, t0, current, self.model.q_min,
+                                               self.model.q_max, self.model.dq_max)
+                r = new.sample(t)
+                jump_q = float(np.abs(r.q - current.q).max())
+                jump_dq = float(np.abs(r.dq - current.dq).max())
+                if jump_q > REFERENCE_JUMP_Q or jump_dq > REFERENCE_JUMP_DQ:
+                    raise InputError("reference_jump", f"q_d would jump by {jump_q:.4f} rad, q_d' by {jump_dq:.4f} "
+                                     "rad/s at acceptance (points at or before now that the reference in use does not "
+                                     "pass through)")
+                self.ext_traj = new
                 self.count("reference.accepted")
             except InputError as e:
                 self.count(f"reference.{e.kind}")
@@ -993,7 +1009,7 @@ def make_node(args=None):
             self._stop = threading.Event()
             self.loop_thread = None
             if lp.cfg["loop.mode"] == "state_triggered":
-                self.create_timer(0.005, self._watchdog)
+                self.create_timer(WATCHDOG_PERIOD, self._watchdog)
             else:
                 self.loop_thread = threading.Thread(target=self._timer_loop, name="umvic_loop", daemon=True)
             self.rt_status = "not requested"

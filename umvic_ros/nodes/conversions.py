@@ -220,7 +220,8 @@ class JointTrajectoryReference:
     holds. Point times: ``t0 + time_from_start``, with t0 = the header stamp (node time) or, for
     a zero stamp, the time of acceptance. Validation (``InputError``): joint names (matched like
     joint_states), array lengths, finite values, strictly increasing times, positions inside
-    [q_min, q_max] and |velocity| <= dq_max.
+    [q_min, q_max] and |velocity| <= dq_max, at the points AND along the interpolated path
+    (quintic overshoot, a move too fast for the time given).
     """
 
     def __init__(self, msg, matcher: JointMatcher, t0: float, start, q_min, q_max, dq_max):
@@ -271,6 +272,33 @@ class JointTrajectoryReference:
         self.P, self.V, self.A = np.array(P), np.array(V), np.array(A)
         self.n = n
         self._coef = [self._quintic(k) for k in range(len(ts) - 1)]
+        self._check_path(matcher.joints, np.asarray(q_min, float), np.asarray(q_max, float), np.asarray(dq_max, float))
+
+    def _check_path(self, joints, q_min, q_max, dq_max) -> None:
+        """Between the points too (the quintics may overshoot): q_d inside [q_min, q_max] and
+        |q_d'| <= dq_max over every segment, at the roots of q_d' and q_d'' (issue 7)."""
+        for k, c in enumerate(self._coef):
+            T = self.t[k + 1] - self.t[k]
+            for i in range(self.n):
+                ci = c[:, i]  # q(s) = sum ci[m] s^m
+                dq = np.array([m * ci[m] for m in range(1, 6)])          # degree 4
+                ddq = np.array([m * dq[m] for m in range(1, 5)])        # degree 3
+                s = [0.0, T]
+                for poly in (dq, ddq):
+                    if np.any(poly[1:] != 0.0):
+                        r = np.roots(np.trim_zeros(poly[::-1], "f"))
+                        s += [float(x.real) for x in r if abs(x.imag) < 1e-9 and 0.0 < x.real < T]
+                s = np.array(s)
+                q = np.polyval(ci[::-1], s)
+                v = np.polyval(dq[::-1], s)
+                if q.min() < q_min[i] - 1e-9 or q.max() > q_max[i] + 1e-9:
+                    raise InputError("reference_out_of_limits",
+                                     f"segment {k}: q_d of {joints[i]} spans [{q.min():.4f}, {q.max():.4f}] rad between "
+                                     f"the points, outside the joint limits [{q_min[i]:.4f}, {q_max[i]:.4f}]")
+                if np.abs(v).max() > dq_max[i] + 1e-9:
+                    raise InputError("reference_out_of_limits",
+                                     f"segment {k}: q_d' of {joints[i]} reaches {np.abs(v).max():.3f} rad/s between the "
+                                     f"points, above the velocity limit {dq_max[i]:.3f}")
 
     def _quintic(self, k):
         T = self.t[k + 1] - self.t[k]
@@ -289,7 +317,7 @@ class JointTrajectoryReference:
         from umvic_ros.control.interface import Reference
 
         z = np.zeros(self.n)
-        if len(self.t) == 1 or t >= self.t[-1]:
+        if len(self.t) == 1 or t >= self.t[-1] or t < self.t[0]:  # before the start: the start pose
             return Reference(self.P[-1].copy(), z, z.copy(), z.copy(), z.copy()) if t >= self.t[-1] else \
                 Reference(self.P[0].copy(), z, z.copy(), z.copy(), z.copy())
         k = max(int(np.searchsorted(self.t, t, side="right")) - 1, 0)
