@@ -182,3 +182,12 @@ def test_lockstep_with_injected_faults_stays_bounded(faulty_run):
     assert int(inputs.get("state.invalid", 0)) >= 4 and int(inputs.get("safety.holds", 0)) >= 2, inputs
     assert int(inputs.get("wrench.wrench_too_large", 0)) >= 6, inputs
     assert inputs.get("safety.recoveries") == inputs.get("safety.holds"), inputs
+
+
+@pytest.mark.timeout(120)
+def test_sim_node_refuses_an_invalid_fault_file(tmp_path, ros_domain):
+    f = tmp_path / "bad_faults.yaml"
+    f.write_text("events:\n  - {kind: dropout, start: 0.5, topics: [joint_state]}\n")
+    r = subprocess.run([PY, "-m", "umvic_ros.nodes.sim_node", "--ros-args", "-p", f"faults_file:={f}"],
+                       cwd=ROOT, capture_output=True, text=True, timeout=100)
+    assert r.returncode != 0 and "events[0].topics" in r.stderr and "joint_state" in r.stderr, r.stderr[-2000:]
