@@ -73,8 +73,11 @@ def _record(tmp: Path) -> dict:
         return cb
 
     node.create_subscription(JointState, "torque_command_stamped", keep("cmd"), q)
-    node.create_subscription(JointState, "joint_states", keep("js"), q)
     node.create_subscription(Float64MultiArray, "sim/truth", keep("truth"), q)
+    for topic in ("motor_states", "wrench"):  # the sim starts once these exist too (min_subscribers 2)
+        node.create_subscription(JointState if topic == "motor_states" else T.msg_class(T.WRENCH), topic,
+                                 lambda m: None, q)
+    node.create_subscription(JointState, "joint_states", keep("js"), q)
     node.create_subscription(DiagnosticArray, "/diagnostics", keep("diag"), T.qos_profile(T.DIAGNOSTICS, T.LOCKSTEP))
     ex = rclpy.executors.SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
@@ -92,7 +95,7 @@ def _record(tmp: Path) -> dict:
     ctl_file.write_text(yaml.safe_dump({"umvic_controller": {"ros__parameters": CONTROLLER}}))
     sim_file = tmp / "sim.yaml"
     sim_file.write_text(yaml.safe_dump({"sea_arm_sim": {"ros__parameters": {
-        "duration": DURATION, "truth_decimation": 5, "faults": FAULTS}}}))
+        "duration": DURATION, "truth_decimation": 5, "faults": FAULTS, "min_subscribers": 2}}}))
     logs = {k: open(tmp / f"{k}.log", "w") for k in ("controller", "sim")}
     env = dict(os.environ)
     ctl = subprocess.Popen([PY, "-m", "umvic_ros.nodes.controller_node", "--ros-args", "--params-file", str(ctl_file),
@@ -153,13 +156,15 @@ def test_lockstep_with_injected_faults_stays_bounded(faulty_run):
     assert pub["joint_states"] == STEPS - f["dropped_states"]
     assert counts["commands"] == pub["joint_states"] and counts["unmatched_stamps"] == 0
     assert counts["bad_commands"] == 0
-    # the controller's commands: one per published state (this third participant may have
-    # matched the publishers a few steps late; from then on it misses nothing: reliable)
+    # the controller's commands: one per published state (the sim started once this third
+    # participant subscribed, min_subscribers 2; should the command stream still have matched a
+    # few steps late, from then on it misses nothing: reliable)
     cmd = sorted(r["cmd"], key=lambda m: stamp_to_ns(m.header.stamp))
     js = {stamp_to_ns(m.header.stamp) for m in r["js"]}
-    s0 = max(stamp_to_ns(cmd[0].header.stamp), min(js))
-    assert {stamp_to_ns(m.header.stamp) for m in cmd if stamp_to_ns(m.header.stamp) >= s0} == {s for s in js if s >= s0}
-    assert len(cmd) == len({stamp_to_ns(m.header.stamp) for m in cmd}) > counts["commands"] - 400
+    assert len(js) == pub["joint_states"]
+    s0 = stamp_to_ns(cmd[0].header.stamp)
+    assert {stamp_to_ns(m.header.stamp) for m in cmd} == {s for s in js if s >= s0}
+    assert s0 < 0.4e9, s0 * 1e-9  # before the first fault
     model = ArmModel()
     lim = np.asarray(model.sea.tau_max)
     tau = np.array([m.effort for m in cmd])

@@ -18,7 +18,8 @@ Modes (parameter ``mode``):
   with it (matched by joint name), publish the next state. Deterministic: the same seed, world
   and controller give the same run however fast DDS is. Commands with other stamps are counted
   and ignored. The first state is published once the controller's subscriptions and its
-  command publisher are matched.
+  command publisher are matched (``min_subscribers``: subscriptions needed on each state
+  topic, default 1).
 * ``realtime`` (best effort): a thread steps at ``rate_hz`` on absolute wall-clock deadlines with
   the latest ``torque_command`` (Float64MultiArray in the order of the ``joints`` parameter; or
   a stamped command, by name, if that is what arrives), and publishes the state after each
@@ -130,6 +131,9 @@ def make_node():
             faults_text = p("faults", "").value  # YAML text (umvic_ros.sim.faults)
             faults_file = p("faults_file", "").value
             self.wall_duration = p("wall_duration", 0.0).value
+            # lockstep starts once each state topic has this many subscriptions (a test or a
+            # recorder next to the controller gets the first state too)
+            self.min_subscribers = max(int(p("min_subscribers", 1).value), 1)
             if self.mode not in T.MODES:
                 raise SystemExit(f"{NODE_NAME}: mode {self.mode!r} is not one of {T.MODES}")
             ov = yaml.safe_load(overrides) if overrides else None
@@ -272,8 +276,9 @@ def make_node():
         # -------------------------------------------------------------- lockstep
         def _lockstep_start(self):
             # wait until the controller is listening to every state topic and publishes commands
-            if (self.pub_js.get_subscription_count() and self.pub_ms.get_subscription_count()
-                    and self.pub_wr.get_subscription_count()
+            m = self.min_subscribers
+            if (self.pub_js.get_subscription_count() >= m and self.pub_ms.get_subscription_count() >= m
+                    and self.pub_wr.get_subscription_count() >= m
                     and self.count_publishers(T.TORQUE_COMMAND_STAMPED.name) > 0):
                 self._start_timer.cancel()
                 time.sleep(0.2)  # let the remaining discovery (other topics) settle
