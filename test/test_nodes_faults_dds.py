@@ -72,7 +72,7 @@ def _record(tmp: Path) -> dict:
                 rec[key].append(m)
         return cb
 
-    node.create_subscription(JointState, "torque_command_stamped", keep("cmd"), q)
+    cmd_sub = node.create_subscription(JointState, "torque_command_stamped", keep("cmd"), q)
     node.create_subscription(Float64MultiArray, "sim/truth", keep("truth"), q)
     for topic in ("motor_states", "wrench"):  # the sim starts once these exist too (min_subscribers 2)
         node.create_subscription(JointState if topic == "motor_states" else T.msg_class(T.WRENCH), topic,
@@ -101,6 +101,9 @@ def _record(tmp: Path) -> dict:
     ctl = subprocess.Popen([PY, "-m", "umvic_ros.nodes.controller_node", "--ros-args", "--params-file", str(ctl_file),
                             "-p", "use_sim_time:=true", "-p", "loop.diagnostics_rate:=5.0"],
                            cwd=ROOT, env=env, stdout=logs["controller"], stderr=subprocess.STDOUT)
+    t0 = time.monotonic()  # the sim only once this process has matched the controller's commands
+    while cmd_sub.get_publisher_count() < 1 and time.monotonic() - t0 < 90 and ctl.poll() is None:
+        time.sleep(0.05)
     sim = subprocess.Popen([PY, "-m", "umvic_ros.nodes.sim_node", "--ros-args", "--params-file", str(sim_file)],
                            cwd=ROOT, env=env, stdout=logs["sim"], stderr=subprocess.STDOUT)
     try:
