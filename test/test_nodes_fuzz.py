@@ -119,7 +119,7 @@ events = st.lists(st.tuples(st.integers(0, STEPS - 1), st.sampled_from(VALID_KIN
 def adversarial(js, ms, ws, evs, rng_perm):
     """Apply this step's events to the messages (values in model order as built by state_msgs,
     then names permuted / extra joints added). Returns (js, ms, ws, kinds applied, the model-
-    order q, dq, th, dth the messages carry)."""
+    order q, dq, th, dth, effort the messages carry)."""
     kinds = set()
     q, dq, eff = list(js.position), list(js.velocity), list(js.effort)
     th, dth = list(ms.position), list(ms.velocity)
@@ -150,7 +150,7 @@ def adversarial(js, ms, ws, evs, rng_perm):
             setattr(ws.wrench.force, "xyz"[j % 3], bad if frac < 0 else 600.0)
     js.position, js.velocity, js.effort = q, dq, eff
     ms.position, ms.velocity = th, dth
-    vals = tuple(np.array(a, dtype=float) for a in (q, dq, th, dth))
+    vals = tuple(np.array(a, dtype=float) for a in (q, dq, th, dth, eff))
     if "js_duplicate" in kinds:
         names = list(js.name)
         names[0] = names[1]
@@ -204,7 +204,7 @@ def test_valid_input_gives_the_core_output_and_invalid_input_the_safe_behaviour(
         mine = [(kind, j, f, b) for s, kind, j, f, b in evs if s == k]
         stamp += 500_000 + (int(rng.integers(1, 300_000_000)) if any(e[0] == "stamp_jump" for e in mine) else 0)
         js, ms, ws = state_msgs(stamp, x, K)
-        js, ms, ws, kinds, (q, dq, th, dth) = adversarial(js, ms, ws, mine, rng)
+        js, ms, ws, kinds, (q, dq, th, dth, eff) = adversarial(js, ms, ws, mine, rng)
         if "stamp_back" in kinds:
             js.header.stamp.sec, js.header.stamp.nanosec = 0, 0
         outs = [cb(m, stamp) for name, cb, m in (("ms", lp.on_motor_state, ms), ("wr", lp.on_wrench, ws),
@@ -234,8 +234,8 @@ def test_valid_input_gives_the_core_output_and_invalid_input_the_safe_behaviour(
         dt = DT if prev_t is None else min(max(t - prev_t, 0.0), 0.1)
         if expect_run:
             tau = np.asarray(core.step(t, s, traj.sample(t)).tau, dtype=float)
-            # bring-up: the rate limit starts from the measured spring torque
-            p0 = prev if prev is not None else np.clip(K * (th - q), -LIM, LIM)
+            # bring-up: the rate limit starts from the measured spring torque (joint_states effort)
+            p0 = prev if prev is not None else np.clip(eff, -LIM, LIM)
             np.testing.assert_allclose(o.tau, limiter(tau, p0, dt), rtol=0, atol=1e-9, err_msg=f"step {k} {kinds}")
             n_run += 1
         else:
