@@ -183,6 +183,13 @@ def run(tmp: Path, permute: bool, duration: float, with_params: bool):
     ctl = start([PY, "-m", "umvic_ros.nodes.controller_node", "--ros-args", "--params-file", str(params_file(tmp)),
                  "-p", "use_sim_time:=true", "-r", "joint_states:=test/joint_states", "-r", "wrench:=test/wrench"],
                 logs["controller"])
+    # the relay republishes each state once (volatile): start the sim only when the controller
+    # has matched the relay's publishers, or a first state relayed before that is lost and the
+    # lockstep sim waits for its command forever (seen under load)
+    t_match = time.monotonic()
+    while (h.pub_js.get_subscription_count() < 1 or h.pub_wr.get_subscription_count() < 1) \
+            and ctl.poll() is None and time.monotonic() - t_match < 60:
+        time.sleep(0.02)
     sim = start([PY, "-m", "umvic_ros.nodes.sim_node", "--ros-args", "-p", f"duration:={duration}",
                  "-p", "truth_decimation:=0"], logs["sim"])
     out = {"refused": None, "accepted": None, "t_sent": None}

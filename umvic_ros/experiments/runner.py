@@ -163,6 +163,10 @@ def _sim_parameters(exp: Experiment, joints: Sequence[str]) -> dict:
     if exp.world_overrides:
         params["world_overrides"] = yaml.safe_dump(exp.world_overrides, sort_keys=True)
     params.update(exp.sim)
+    if exp.mode == T.LOCKSTEP:
+        # the lockstep sim publishes its first state once the controller AND the recorder
+        # subscribe each state topic, so the recorder cannot miss the start of a run
+        params.setdefault("min_subscribers", 2)
     return params
 
 
