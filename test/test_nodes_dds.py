@@ -84,6 +84,7 @@ class Harness:
         self.lock = threading.Lock()
         self.rec = {k: [] for k in ("js_in", "ms", "wr_in", "cmd", "gains")}
         self.sim_time = 0.0
+        self.n_js = 0
         self.pub_js = self.node.create_publisher(JointState, "test/joint_states", q)
         self.pub_wr = self.node.create_publisher(WrenchStamped, "test/wrench", q)
         self.queue: list = []
@@ -124,6 +125,7 @@ class Harness:
 
     def _on_js(self, m):
         self.sim_time = stamp_to_ns(m.header.stamp) * 1e-9
+        self.n_js += 1
         if self.permute:
             out = JointState()
             out.header = m.header
@@ -177,7 +179,28 @@ def stop(p):
             p.wait()
 
 
-def run(tmp: Path, permute: bool, duration: float, with_params: bool):
+class StartupStall(RuntimeError):
+    """No state reached the relay within STARTUP_S of starting the sim (DDS discovery)."""
+
+
+STARTUP_S = 30.0
+
+
+def run(tmp: Path, permute: bool, duration: float, with_params: bool, attempts: int = 3):
+    """One lockstep run; retried (fresh processes and relay) only when the run never STARTED:
+    no state reached the relay within STARTUP_S. A stall or failure after the start is not
+    retried. Seen on this machine: in about one run in four the second relay of a test process
+    received nothing at all."""
+    for i in range(attempts):
+        try:
+            return _run_once(tmp / f"attempt{i}", permute, duration, with_params)
+        except StartupStall:
+            if i == attempts - 1:
+                raise
+
+
+def _run_once(tmp: Path, permute: bool, duration: float, with_params: bool):
+    tmp.mkdir(parents=True, exist_ok=True)
     h = Harness(permute)
     logs = {k: open(tmp / f"{k}.log", "w") for k in ("controller", "sim")}
     ctl = start([PY, "-m", "umvic_ros.nodes.controller_node", "--ros-args", "--params-file", str(params_file(tmp)),
@@ -195,6 +218,10 @@ def run(tmp: Path, permute: bool, duration: float, with_params: bool):
     out = {"refused": None, "accepted": None, "t_sent": None}
     try:
         t0 = time.monotonic()
+        while h.n_js == 0 and sim.poll() is None and time.monotonic() - t0 < STARTUP_S:
+            time.sleep(0.02)
+        if h.n_js == 0:
+            raise StartupStall(f"no state relayed {STARTUP_S} s after starting the sim")
         if with_params:
             while h.sim_time < T_PARAM and sim.poll() is None and time.monotonic() - t0 < 150:
                 time.sleep(0.02)
