@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import subprocess
+
 import numpy as np
 from geometry_msgs.msg import WrenchStamped
 from sensor_msgs.msg import JointState
@@ -53,3 +55,14 @@ def feed(loop, js, ms, ws, recv_ns=0):
     outs = [o for o in outs if o is not None]
     assert len(outs) <= 1
     return outs[0] if outs else None
+
+
+def stop(p: subprocess.Popen) -> None:
+    """Terminate a node process (SIGTERM, then SIGKILL after 5 s) and reap it."""
+    if p.poll() is None:
+        p.terminate()
+        try:
+            p.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()

@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 import yaml
 
-from nodes_support import JOINTS
+from nodes_support import JOINTS, stop
 
 rclpy = pytest.importorskip("rclpy")
 
@@ -167,16 +167,6 @@ def double_array(name, values):
 def start(cmd, log):
     env = dict(os.environ)
     return subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT)
-
-
-def stop(p):
-    if p.poll() is None:
-        p.terminate()
-        try:
-            p.wait(timeout=5)
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.wait()
 
 
 class StartupStall(RuntimeError):

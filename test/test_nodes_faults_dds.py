@@ -27,6 +27,7 @@ from umvic_ros.model import ArmModel  # noqa: E402
 from umvic_ros.nodes import topics as T  # noqa: E402
 from umvic_ros.nodes.conversions import stamp_to_ns  # noqa: E402
 from umvic_ros.nodes.sim_node import truth_offsets  # noqa: E402
+from nodes_support import stop  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 PY = sys.executable
@@ -115,13 +116,7 @@ def _record(tmp: Path) -> dict:
             time.sleep(0.1)
     finally:
         for p in (sim, ctl):
-            if p.poll() is None:
-                p.terminate()
-                try:
-                    p.wait(timeout=5)
-                except subprocess.TimeoutExpired:
-                    p.kill()
-                    p.wait()
+            stop(p)
         ctx.try_shutdown()
         th.join(timeout=2.0)
         for f in logs.values():
