@@ -70,9 +70,10 @@ def test_appendix_b_a_vs_is_refused_with_the_measured_reason(model, monkeypatch)
     assert tau_law > 200.0 and dev > 2e-3, (tau_law, dev)
 
 
-def test_nonlinear_spring_with_switching_refused(model):
-    with pytest.raises(ValueError, match="nonlinear spring"):
-        make_controller("umvic", model, params(conversion="switching", spring={"type": "cubic", "K3": [1.0] * 7}))
+def test_nonlinear_spring_with_switching_records_a_vc(model):
+    """Cubic spring + switching: (39) with a_vc of (51) (test/test_switching_nonlinear.py)."""
+    law = make_controller("umvic", model, params(conversion="switching", spring={"type": "cubic", "K3": [1.0] * 7}))
+    assert law.record["a_vc"] == 1.0 and law.record["n_a_vc0"] == 0
 
 
 def test_switching_noise_free_rest_uses_a_v0_and_holds(model):

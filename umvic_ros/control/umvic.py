@@ -658,6 +658,8 @@ class UmvicController(Controller):
             p_ss = float(dq @ self._w) + float(dth_E @ self._R1) - float(dq_E @ P6)
             if sd and not conv.a_vs:  # q_ES = -q: -K q_E = -K q_ES - K q_d; q_ES' = q_E' - q_d'
                 p_ss += float(ref.dq @ P6) - float(dth_E @ (self.K0 * ref.q))
+            if sd and conv.a_v0:  # tau_C0's power, no K_DJ q_E' (switching.SwitchingConversion.power_c0)
+                p_ss += conv.power_c0(dth_E, dq_E, Kg.K_DJ)
             p_sse = p_ss
             if self._rates_always or self.gains.ramping:  # (38); K' = 0 unless a ramp runs
                 dK = dKg.array
@@ -741,7 +743,7 @@ class UmvicController(Controller):
         conv = self.conversion
         if conv.state_dependent:
             r["a_v0"], r["a_v1"], r["a_vs"], r["a_a1"] = conv.a_v0, conv.a_v1, conv.a_vs, conv.a_a1
-            r["n_a_v0"], r["n_a_vs0"] = conv.n_a_v0, conv.n_a_vs0
+            r["n_a_v0"], r["n_a_vs0"], r["a_vc"], r["n_a_vc0"] = conv.n_a_v0, conv.n_a_vs0, conv.a_vc, conv.n_a_vc0
         if self.log_energy:
             if state is None:
                 V = psi = 0.0
