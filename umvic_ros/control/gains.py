@@ -290,7 +290,9 @@ class GainSchedule:
         Kf = self._K_flat
         if self.ramping and dt > 0.0:
             # advance the active ramps with the suspension decided at the previous update
-            if self._ent is not None:
+            if self._uni:
+                self._advance_uniform(dt)
+            elif self._ent is not None:
                 self._advance_few(dt)
             else:
                 sa = self._sa
@@ -310,6 +312,8 @@ class GainSchedule:
             self.suspended[:] = False
             return self.gains, self.rates, released
         # suspension for the coming interval (Theorem 2 / V.C)
+        if self._uni and self._decide_uniform(theta_E, dtheta_E, q_ES):
+            return self.gains, self.rates, released
         if self._ent is not None:
             self._decide_few(theta_E, dtheta_E, q_ES)
             return self.gains, self.rates, released
@@ -333,6 +337,43 @@ class GainSchedule:
         sa = self._sa
         self._rates_flat[self._idx] = self._delta_a * _dh(sa) * allowed * self._ramp_rate
         return self.gains, self.rates, released
+
+    # every active ramp at the same progress s and none held (the bring-up ramp while moving):
+    # one s for all, whole-array updates; bit-identical to ``_advance_few`` / ``_decide_few``
+    def _advance_uniform(self, dt: float) -> None:
+        x = self._us + dt * self._ramp_rate
+        done = x >= 1.0
+        if done:
+            x = 1.0
+        self._us = x
+        K = self.gains.array
+        np.multiply(self._udelta, x * x * x * (10.0 + x * (-15.0 + 6.0 * x)), out=K)
+        K += self._ustart  # inactive entries: K + 0
+        if done:  # all finish together
+            for e in self._ent:
+                e[5] = 1.0
+            self._sync_s()
+            self._active[:] = False
+            self._compact()
+
+    def _decide_uniform(self, theta_E, dtheta_E, q_ES) -> bool:
+        """As ``_decide_few`` while nothing is held; False (uniform mode left, per-entry state
+        restored) when some stiffness ramp must be held."""
+        if self._any_stiff and not float(np.abs(dtheta_E).max()) > self.rest_velocity:
+            re = self.rest_error
+            for c in self._uni_cols:
+                if not (abs(theta_E[c]) <= re and abs(q_ES[c]) <= re):
+                    for e in self._ent:
+                        e[5] = self._us
+                    self._uni = False
+                    return False
+        x = self._us
+        u = x - x * x
+        R = self.rates.array
+        np.multiply(self._ud30, u, out=R)  # inactive entries: 0
+        R *= u
+        R *= self._ramp_rate
+        return True
 
     # few active ramps (e.g. a trigger restore of 2 joints): plain floats beat small-array numpy
     def _advance_few(self, dt: float) -> None:
@@ -379,6 +420,9 @@ class GainSchedule:
 
     def _sync_s(self) -> None:
         """Write the compact ramp progress back to the (4, n) array."""
+        if self._uni:
+            for e in self._ent:
+                e[5] = self._us
         if self._ent is not None:
             for e in self._ent:
                 self._s.flat[e[0]] = e[5]
@@ -404,6 +448,16 @@ class GainSchedule:
         self._ent = ([[int(i), int(i % self.n), bool(st), float(self._start.flat[i]), float(self._delta.flat[i]),
                        float(self._s.flat[i]), True] for i, st in zip(idx, self._stiff_a)]
                      if idx.size <= FEW_RAMPS else None)
+        # uniform mode (see _advance_uniform): every active ramp at the same s
+        self._uni = self._ent is not None and idx.size > 0 and bool(np.all(self._sa == self._sa[0]))
+        if self._uni:
+            self._us = float(self._sa[0])
+            self._ustart = self.gains.array.copy()
+            self._ustart.flat[idx] = self._start_a
+            self._udelta = np.zeros_like(self._ustart)
+            self._udelta.flat[idx] = self._delta_a
+            self._ud30 = self._udelta * 30.0
+            self._uni_cols = sorted({int(c) for c, st in zip(self._col_a, self._stiff_a) if st})
 
     def _apply_targets(self, theta_E: np.ndarray, q_ES: np.ndarray) -> float:
         self._sync_s()
