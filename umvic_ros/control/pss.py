@@ -62,9 +62,11 @@ class PssDistribution:
 
     ``__call__(dtheta_e, p)`` writes tau_PSS into ``self.tau`` (returned, overwritten next call)
     and returns p_sl = dtheta_e . tau. ``dtheta_e`` is th_e' = th' - th_d' (the paper's sign).
+    ``out``: an (n,) float array to use as ``self.tau`` (e.g. a row of the caller's block).
     """
 
-    def __init__(self, kind: str, p_d, eps_dtheta: float = EPS_DTHETA, reg: float = PSS_REG) -> None:
+    def __init__(self, kind: str, p_d, eps_dtheta: float = EPS_DTHETA, reg: float = PSS_REG,
+                 out: np.ndarray | None = None) -> None:
         if kind not in DISTRIBUTIONS:
             raise ValueError(f"pss_distribution must be one of {DISTRIBUTIONS}, got {kind!r}")
         p_d = np.array(p_d, dtype=float).reshape(-1)
@@ -81,10 +83,16 @@ class PssDistribution:
         self._neg_p_d = -p_d
         self._w = p_d if (kind == "sign_l1" and self.bounded) else np.ones(self.n)
         self.eps = float(eps_dtheta)
+        self._eps_wsum = self.eps * float(self._w.sum())  # sign_l1's zero threshold on w^T |th_e'|
         if not (math.isfinite(reg) and reg >= 0.0):
             raise ValueError(f"pss_reg must be finite and >= 0, got {reg}")
         self.reg2 = float(reg) ** 2 if kind == "min_norm_reg" else 0.0
-        self.tau = np.zeros(self.n)
+        if out is None:
+            out = np.zeros(self.n)
+        elif out.shape != (self.n,) or out.dtype != np.float64:
+            raise ValueError(f"out: expected a ({self.n},) float64 array, got {out.shape} {out.dtype}")
+        out[:] = 0.0
+        self.tau = out
         self._a = np.zeros(self.n)
         self._m = np.zeros(self.n, dtype=bool)
         self.clamped = np.zeros(self.n, dtype=bool)  # joints clamped in the last call
@@ -148,17 +156,16 @@ class PssDistribution:
         return self._clip_count(dtheta_e)
 
     def _sign_l1(self, dtheta_e, p) -> float:
-        a = np.abs(dtheta_e, out=self._a)
-        S = float(self._w @ a)
-        if S <= self.eps * float(self._w.sum()) or p == 0.0:
-            return self._zero()
-        s = p / S
         tau = self.tau
         np.sign(dtheta_e, out=tau)
-        tau *= self._w
+        tau *= self._w  # sign(th_e') w
+        S = float(dtheta_e @ tau)  # = w^T |th_e'| (the same products, exactly)
+        if S <= self._eps_wsum or p == 0.0:
+            return self._zero()
+        s = p / S
         if self.bounded and abs(s) > 1.0:
             s = 1.0 if s > 0.0 else -1.0
-            np.greater(a, 0.0, out=self.clamped)
+            np.not_equal(tau, 0.0, out=self.clamped)  # |th_e'_i| > 0
             self.n_clamp += self.clamped
             self.n_clamp_calls += 1
             self.clamped_last = True

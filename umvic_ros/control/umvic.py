@@ -104,6 +104,15 @@ ALLOW_A_VS_DROP = False
 
 CONVERSIONS = ("simplified", "full_model", "switching", "linear_c0")
 
+# rows of UmvicController._B: X = [th, th', q, q'] 0-3, E = [th_E, th_E', q_ES, q_E'] 4-7,
+# P = [C_E * E; K * E; C_X * X] 8-19, R = W P 20-22, w = g - R_2 23, tau_PSS 24, K' * E 25-28
+_B_W, _B_TAU_PSS, _B_ROWS = 23, 24, 29
+#: the entries of F = [X; E] B^T the step uses (flat index row * _B_ROWS + column), in the order
+#: q'.w, th_E'.R_1, q_E'.(K_PJ q_ES), th_E.(K_PM' th_E), q_ES.(K_PJ' q_ES), th_E'.tau_PSS(held),
+#: th_E'.(J th_E'), th_E.(K_PM th_E), q_ES.(K_PJ q_ES), q'.q', th_E'.th_E'
+_F_INDEX = tuple(r * _B_ROWS + c for r, c in (
+    (3, _B_W), (5, 21), (7, 14), (4, 25), (6, 27), (5, _B_TAU_PSS), (5, 9), (4, 12), (6, 14), (3, 3), (5, 5)))
+
 
 class UmvicConfigError(ValueError):
     """An option of the ``umvic`` section is invalid; the message names the key and the reason."""
@@ -495,7 +504,11 @@ class UmvicController(Controller):
         self.gains = gains if gains is not None else schedule
         self._rates_always = not hasattr(self.gains, "ramping")
         self._validate_gains()
-        self.pss = PssDistribution(opt["pss_distribution"], opt["p_d"], opt["eps_dtheta"], opt["pss_reg"])
+        # one (29, n) block B (views below): X, E, P, R, w = g - R2, tau_PSS, K' * E. The scalar
+        # products of p_ss (17), (38), the held power and V (13) are entries of F = B[0:8] B^T
+        B = self._B = np.zeros((_B_ROWS, n))
+        self.pss = PssDistribution(opt["pss_distribution"], opt["p_d"], opt["eps_dtheta"], opt["pss_reg"],
+                                   out=B[_B_TAU_PSS])
         self.log_energy = opt["log_energy"]
         self.E_psi0 = opt["E_psi0"]
         self.E_psi_max = opt["E_psi_max"]
@@ -503,28 +516,37 @@ class UmvicController(Controller):
         self.J = np.asarray(sea.J, float)
         self.D = np.asarray(sea.D, float)
         self.K0 = np.asarray(sea.K, float)
+        self._half_lt = 0.5 if self.link_terms else 0.0
+        self._want_F = self.use_pss or self.log_energy
         self._pm = model.model
         self._gdata = self._pm.createData()
         self._vdata = self._pm.createData()
         self._shape = (n,)
         # X = [th, th', q, q'], E = [th_E, th_E', q_ES, q_E'] (views below)
-        self._X = np.zeros((4, n))
-        self._E = np.zeros((4, n))
+        self._X = B[0:4]
+        self._E = B[4:8]
+        self._XE = B[0:8]
         self.theta_E, self.dtheta_E, self.q_ES, self.dq_E = self._E
         # a_vs = 1: q_ES = q_E; the switching conversion keeps q_E itself (a_vs can drop)
         self.q_E = self.conversion.q_E if self.conversion.state_dependent else self.q_ES
-        # P = [C_E * E; K * E; C_X * X]; C_E = [K, 0, -K, -D], C_X = [K, D, -K, 0]
-        self._P = np.zeros((12, n))
-        self._CE = np.array([self.K0, np.zeros(n), -self.K0, -self.D])
+        # P = [C_E * E; K * E; C_X * X]; C_E = [K, J, -K, -D], C_X = [K, D, -K, 0] (J th_E' for V only)
+        self._P = B[8:20]
+        self._CE = np.array([self.K0, self.J, -self.K0, -self.D])
         self._CX = np.array([self.K0, self.D, -self.K0, np.zeros(n)])
         self.Kt = self._CE[0]  # K(t) (secant at the measured deflection; constant if linear)
         lt = 1.0 if self.link_terms else 0.0
         self._Wm = np.zeros((3, 12))
         self._Wm[0, 4:8] = [1.0, 1.0, lt, lt]  # K_PM th_E + K_DM th_E' + K_PJ q_ES + a_v1 K_DJ q_E'
-        self._Wm[1, 0:4] = 1.0  # K th_E - K q_E - D q_E' ...
+        self._Wm[1, 0:4] = [1.0, 0.0, 1.0, 1.0]  # K th_E - K q_E - D q_E' ...
         self._Wm[1, 6:8] = 1.0  # ... + K_PJ q_ES + K_DJ q_E'
         self._Wm[2, 8:12] = 1.0  # K (th - q) + D th'
-        self._R = np.zeros((3, n))
+        self._R = B[20:23]
+        self._w_pss = B[_B_W]  # g - K (th - q) - D th'
+        self._P_dKE = B[25:29]  # K' * E, when a ramp runs
+        self._F = np.zeros((8, _B_ROWS))
+        self._F_flat = self._F.reshape(-1)
+        self._F_B_T = B.T
+        self._Fi = np.array(_F_INDEX)
         # persistent views (a slice costs as much as a small numpy call)
         self._P_CE, self._P_KE, self._P_CX = self._P[0:4], self._P[4:8], self._P[8:12]
         self._P4, self._P6 = self._P[4], self._P[6]
@@ -644,29 +666,42 @@ class UmvicController(Controller):
         np.multiply(self._CE, E, out=self._P_CE)
         np.multiply(Kg.array, E, out=self._P_KE)
         np.multiply(self._CX, X, out=self._P_CX)
-        np.matmul(self._Wm, P, out=self._R)
+        np.dot(self._Wm, P, out=self._R)
         tau = np.add(self._R0, tau_md, out=self.tau)
         if sd and conv.a_v0:
             tau += conv.tau_c0  # a_v0 tau_C0 (5)
         p_ss = p_sse = p_sl = 0.0
+        V = v2 = 0.0
+        ramp = self._rates_always or self.gains.ramping
+        if self._want_F:
+            if self.use_pss:
+                g = pin.computeGeneralizedGravity(self._pm, self._gdata, q)
+                np.subtract(g, self._R2, out=self._w_pss)
+                if ramp:
+                    np.multiply(dKg.array, E, out=self._P_dKE)
+            # every scalar product at once (F = [X; E] B^T), picked by _F_INDEX
+            np.dot(self._XE, self._F_B_T, out=self._F)
+            (dq_w, dthE_R1, dqE_P6, thE_dK_thE, qES_dK_qES, dthE_tau,
+             dthE_J_dthE, thE_KPM_thE, qES_KPJ_qES, dq_dq, dthE_dthE) = self._F_flat[self._Fi].tolist()
+            if self.log_energy:
+                V = (pin.computeKineticEnergy(self._pm, self._vdata, q, dq)
+                     + 0.5 * (dthE_J_dthE + thE_KPM_thE) + self._half_lt * qES_KPJ_qES)
+                v2 = dq_dq + dthE_dthE
         if self.use_pss:
-            g = pin.computeGeneralizedGravity(self._pm, self._gdata, q)
             # (17): q'^T (g - K (th - q) - D th') + th_E'^T (K th_E - K q_E + K_PJ q_ES + (K_DJ - D) q_E')
             #       - q_ES'^T K_PJ q_ES
-            np.subtract(g, self._R2, out=self._w)
             P6 = self._P6
-            p_ss = float(dq @ self._w) + float(dth_E @ self._R1) - float(dq_E @ P6)
+            p_ss = dq_w + dthE_R1 - dqE_P6
             if sd and not conv.a_vs:  # q_ES = -q: -K q_E = -K q_ES - K q_d; q_ES' = q_E' - q_d'
                 p_ss += float(ref.dq @ P6) - float(dth_E @ (self.K0 * ref.q))
             if sd and conv.a_v0:  # tau_C0's power, no K_DJ q_E' (switching.SwitchingConversion.power_c0)
                 p_ss += conv.power_c0(dth_E, dq_E, Kg.K_DJ)
             p_sse = p_ss
-            if self._rates_always or self.gains.ramping:  # (38); K' = 0 unless a ramp runs
-                dK = dKg.array
-                p_sse -= 0.5 * float(th_E @ (dK[0] * th_E) + q_ES @ (dK[2] * q_ES))
+            if ramp:  # (38); K' = 0 unless a ramp runs
+                p_sse -= 0.5 * (thE_dK_thE + qES_dK_qES)
             # th_e' = -th_E': the power the held tau_PSS of the last interval delivers at its end
             pss = self.pss
-            p_held = -float(dth_E @ pss.tau)
+            p_held = -dthE_tau
             # every distribution is odd: tau_PSS(th_e', p) = tau_PSS(-th_E', p) = tau_PSS(th_E', -p)
             p_sl = -pss(dth_E, -p_sse)
             tau += pss.tau
@@ -677,7 +712,7 @@ class UmvicController(Controller):
         self.n_steps += 1
         if not math.isfinite(float(tau @ self._ones_n)):
             raise self._bad_input(t, state, ref)
-        self._fill_record(state, Kg, dKg, p_ss, p_sse, p_sl)
+        self._fill_record(Kg, dKg, p_ss, p_sse, p_sl, V, v2)
         return self._out  # the same object each step: tau and record are overwritten next call
 
     def _secant_update(self, th, q, conv) -> None:
@@ -720,9 +755,11 @@ class UmvicController(Controller):
                  K_t=self.Kt, n_pss_clamp=self.pss.n_clamp, a_v0=0.0, a_v1=1.0, a_vs=1.0)
         if conv.state_dependent:
             r["tau_c0"] = conv.tau_c0
-        self._fill_record(None, self.gains.gains, self.gains.rates, 0.0, 0.0, 0.0)
+        self._fill_record(self.gains.gains, self.gains.rates, 0.0, 0.0, 0.0, 0.0, 0.0)
 
-    def _fill_record(self, state, Kg, dKg, p_ss, p_sse, p_sl) -> dict:
+    def _fill_record(self, Kg, dKg, p_ss, p_sse, p_sl, V, v2) -> dict:
+        """Scalars of the step into the record (arrays are persistent views). V (13) and
+        v2 = |q'|^2 + |th_E'|^2 come from the step (0 before the first one)."""
         r = self.record
         if Kg is not self._rec_gains or dKg is not self._rec_rates:  # persistent views otherwise
             self._rec_gains, self._rec_rates = Kg, dKg
@@ -745,11 +782,9 @@ class UmvicController(Controller):
             r["a_v0"], r["a_v1"], r["a_vs"], r["a_a1"] = conv.a_v0, conv.a_v1, conv.a_vs, conv.a_a1
             r["n_a_v0"], r["n_a_vs0"], r["a_vc"], r["n_a_vc0"] = conv.n_a_v0, conv.n_a_vs0, conv.a_vc, conv.n_a_vc0
         if self.log_energy:
-            if state is None:
-                V = psi = 0.0
+            if self.n_steps == 0:
+                psi = 0.0
             else:
-                V = self.lyapunov(state)
-                v2 = float(state.dq @ state.dq) + float(self.dtheta_E @ self.dtheta_E)
                 psi = math.sqrt(2.0 * self.E_psi / v2) if v2 > 0.0 else (0.0 if self.E_psi == 0.0 else math.inf)
             r["V"] = V
             r["V_plus_E_psi"] = V + self.E_psi
@@ -757,7 +792,8 @@ class UmvicController(Controller):
         return r
 
     def lyapunov(self, state: MeasuredState) -> float:
-        """V of eq. (13) at the errors of the last step (M(q) evaluated HERE only, for the record):
+        """V of eq. (13) at the errors of the last step, by separate products (the record's V is
+        the same sum from the step's F = [X; E] B^T; test/test_umvic_fast.py compares both):
         0.5 q'^T M q' + 0.5 th_e'^T J th_e' + 0.5 th_E^T K_PM th_E + 0.5 q_ES^T K_PJ q_ES
         (the K_PJ term only with link terms). Uses P = K * E of the last step."""
         ke = pin.computeKineticEnergy(self._pm, self._vdata, state.q, state.dq)

@@ -1,0 +1,141 @@
+"""The fast step of umvic.py / gains.py / pss.py against the plain formulas (issue 3, step time).
+
+The step computes the scalar products of p_ss (17), (38), the held PSS power and V (13) as
+entries of one matrix product, V with pinocchio's O(n) kinetic energy, and the bring-up gain
+ramp with whole-array updates. These tests recompute the same quantities the plain way (V with
+M(q) from the CRBA, every product separately, the per-entry ramp path) at random states of the
+7-joint arm and require agreement to 1e-12 relative to the size of the terms (the ramp: bit for
+bit).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from umvic_ros.control import gains as G
+from umvic_ros.control.gains import GainSchedule
+from umvic_ros.control.interface import MeasuredState, Reference, make_controller
+from umvic_ros.model import ArmModel
+
+K_PM = np.array([200.0, 200.0, 200.0, 200.0, 40.0, 40.0, 40.0])
+K_DM = np.array([12.0, 12.0, 12.0, 12.0, 2.4, 2.4, 2.4])
+K_PJ = np.array([150.0, 150.0, 150.0, 150.0, 30.0, 30.0, 30.0])
+K_DJ = np.array([15.0, 15.0, 15.0, 15.0, 0.75, 0.75, 0.75])
+Q0 = np.array([0.0, -0.9, 0.0, 1.8, 0.0, 0.6, 0.0])
+N_STATES = 150
+DT = 5e-4
+
+
+@pytest.fixture(scope="module")
+def model():
+    return ArmModel()
+
+
+def _params(initial_scale=1.0):
+    return {"gains": {"K_PM": K_PM.tolist(), "K_DM": K_DM.tolist(), "K_PJ": K_PJ.tolist(), "K_DJ": K_DJ.tolist(),
+                      "ramp_time": 0.05, "initial_scale": initial_scale}}
+
+
+def _random_samples(model, rng, n):
+    """(state, ref) pairs about Q0: errors up to 0.05 rad, velocities up to 1 rad/s."""
+    out = []
+    for _ in range(n):
+        qd = Q0 + rng.uniform(-0.3, 0.3, 7)
+        ref = Reference(qd, rng.uniform(-0.5, 0.5, 7), rng.uniform(-1, 1, 7), rng.uniform(-2, 2, 7),
+                        rng.uniform(-4, 4, 7))
+        q = qd + rng.uniform(-0.05, 0.05, 7)
+        th = q + np.asarray(model.gravity(q)) / model.sea.K + rng.uniform(-0.02, 0.02, 7)
+        out.append((MeasuredState(q, rng.uniform(-1, 1, 7), th, rng.uniform(-1, 1, 7)), ref))
+    return out
+
+
+@pytest.mark.parametrize("name", ["umvic", "motor_pd", "umvic_full_model"])
+@pytest.mark.parametrize("initial_scale", [1.0, 0.25])  # constant gains / gains ramping (38)
+def test_record_matches_plain_formulas(model, name, initial_scale):
+    """V (13) with M(q), p_ss (17), p_sse (38), the held power and psi, recomputed term by term."""
+    rng = np.random.default_rng(7)
+    ctrl = make_controller(name, model, _params(initial_scale))
+    J, D, K = (np.asarray(a, float) for a in (model.sea.J, model.sea.D, model.sea.K))
+    samples = _random_samples(model, rng, N_STATES)
+    ctrl.reset(0.0, samples[0][0])
+    link = name != "motor_pd"
+    n_ramp = 0
+    for k, (s, ref) in enumerate(samples):
+        t = (k + 1) * DT
+        out = ctrl.step(t, s, ref)
+        r = out.record
+        thE, dthE, qES, dqE = (np.array(r[k_]) for k_ in ("theta_E", "dtheta_E", "q_ES", "dq_E"))
+        Kpm, Kpj, Kdj = np.array(r["K_PM"]), np.array(r["K_PJ"]), np.array(r["K_DJ"])
+        M = model.mass_matrix(s.q)
+        V = 0.5 * (s.dq @ M @ s.dq + dthE @ (J * dthE) + thE @ (Kpm * thE) + (qES @ (Kpj * qES) if link else 0.0))
+        scale_V = 0.5 * (abs(s.dq) @ np.abs(M) @ abs(s.dq) + dthE @ (J * dthE) + thE @ (Kpm * thE)
+                         + qES @ (Kpj * qES))
+        assert abs(r["V"] - V) <= 1e-12 * scale_V, (k, r["V"], V)
+        assert r["V"] == pytest.approx(ctrl.lyapunov(s), rel=1e-12, abs=1e-15)
+        v2 = s.dq @ s.dq + dthE @ dthE
+        assert r["psi"] == pytest.approx(np.sqrt(2.0 * r["E_psi"] / v2), rel=1e-12, abs=0.0)
+        if not link:
+            assert r["p_ss"] == 0.0 and r["p_sse"] == 0.0
+            continue
+        g = model.gravity(s.q)
+        terms = [s.dq * (g - K * (s.theta - s.q) - D * s.dtheta),
+                 dthE * (K * thE - K * qES + Kpj * qES + (Kdj - D) * dqE), -dqE * (Kpj * qES)]
+        p_ss = sum(float(x.sum()) for x in terms)
+        scale = sum(float(np.abs(x).sum()) for x in terms) + sum(
+            float(np.abs(s.dq * y).sum()) for y in (g, K * (s.theta - s.q), D * s.dtheta))
+        assert abs(r["p_ss"] - p_ss) <= 1e-12 * scale, (k, r["p_ss"], p_ss)
+        dK = (np.array(r["dK_PM"]), np.array(r["dK_PJ"]))
+        p38 = 0.5 * (thE @ (dK[0] * thE) + qES @ (dK[1] * qES))
+        n_ramp += p38 != 0.0
+        assert abs(r["p_sse"] - (r["p_ss"] - p38)) <= 1e-12 * (scale + abs(p38))
+        # p_sl is the power of the PSS torque (th_e' = -th_E')
+        assert r["p_sl"] == pytest.approx(-dthE @ np.array(r["tau_pss"]), rel=1e-12, abs=1e-15)
+    if initial_scale < 1.0 and link:
+        assert n_ramp > 10  # the ramp (38) term was exercised
+
+
+class _PerEntryOnly(GainSchedule):
+    """The per-entry ramp path only (uniform mode never entered)."""
+
+    def _compact(self):
+        super()._compact()
+        if self._uni:
+            for e in self._ent:
+                e[5] = self._us
+        self._uni = False
+
+
+def test_uniform_ramp_bit_identical(model):
+    """The whole-array bring-up ramp equals the per-entry path bit for bit, through holds
+    (th_E' ~ 0 with joints away from rest), a trigger-like decrease and a restore."""
+    targets = {"K_PM": K_PM, "K_DM": K_DM, "K_PJ": K_PJ, "K_DJ": K_DJ}
+    kw = dict(ramp_time=0.2, joint_names=model.joint_names, initial_scale=0.25, rest_velocity=0.01,
+              rest_error=2e-3)
+    a, b = GainSchedule(targets, **kw), _PerEntryOnly(targets, **kw)
+    rng = np.random.default_rng(3)
+    a.reset(0.0)
+    b.reset(0.0)
+    n_uni = n_held = 0
+    for k in range(1800):
+        t = (k + 1) * DT
+        thE = rng.uniform(-4e-3, 4e-3, 7)
+        qES = rng.uniform(-4e-3, 4e-3, 7)
+        # |th_E'| > rest_velocity (moving) except every third 40-step window (th_E' ~ 0: holds)
+        dthE = rng.choice([-1.0, 1.0], 7) * rng.uniform(0.011, 0.05, 7) * (0.1 if (k // 40) % 3 == 2 else 1.0)
+        if k == 500:
+            for s in (a, b):
+                s.set_targets({"K_PJ": K_PJ * 0.1})
+        if k == 700:
+            for s in (a, b):
+                s.set_targets({"K_PJ": K_PJ})
+        n_uni += a._uni and a.ramping
+        Ka, dKa, ra = a.update(t, thE, dthE, qES)
+        Kb, dKb, rb = b.update(t, thE, dthE, qES)
+        n_held += bool(b.suspended.any())
+        assert np.array_equal(Ka.array, Kb.array) and np.array_equal(dKa.array, dKb.array), k
+        assert ra == rb and a.ramping == b.ramping and np.array_equal(a.suspended, b.suspended), k
+    assert a.suspended_updates == b.suspended_updates
+    assert n_uni > 60 and n_held > 10  # both paths and the holds were exercised
+    assert np.array_equal(a.gains.array, a.targets.array)  # every ramp finished
+    assert G.FEW_RAMPS >= 28
