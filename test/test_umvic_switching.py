@@ -21,30 +21,44 @@ def model():
     return ArmModel()
 
 
-def rest_with_noise(model, T=2.0, sq=1e-4, sv=1e-3, seed=0, **umvic):
-    """Hold q_d = Q0 from the static equilibrium, measurements with white noise (sq rad, sv rad/s).
-    Returns (max |q - Q0|, max |tau_law|, steps clamped at tau_max, last record)."""
+def run_loop(model, law, plant, x, ref_at, T, sq=0.0, sv=0.0, seed=0):
+    """Lockstep closed loop at DT: measurements with white noise (sq rad on q, th; sv rad/s on q', th'),
+    the command clamped to Baxter's limits as the node does. Returns per-step arrays: ``err``
+    (q_d - q after the step), ``tau`` (the law's torque, before the clamp), ``a_v0``, ``a_vc`` (switching
+    conversions, else empty), ``sat`` (clamped steps), and ``last`` (the final record)."""
     rng = np.random.default_rng(seed)
-    plant = SpongPlant(model, dt=DT, substeps=1)
-    law = make_controller("umvic", model, params(**umvic))
-    x = plant.at_rest(Q0)
-    ref = Reference(Q0.copy(), np.zeros(7), np.zeros(7), np.zeros(7), np.zeros(7))
-    law.reset(0.0, x.measured())
     tau_max = model.sea.tau_max
-    dev = tau_law = 0.0
-    n_sat = 0
+    law.reset(0.0, x.measured())
+    sd = getattr(law.conversion, "state_dependent", False)
+    err, taus, a_v0, a_vc, sat = [], [], [], [], []
     t = 0.0
     for _ in range(int(round(T / DT))):
+        ref = ref_at(t)
         m = MeasuredState(x.q + rng.normal(0, sq, 7), x.dq + rng.normal(0, sv, 7),
-                          x.theta + rng.normal(0, sq, 7), x.dtheta + rng.normal(0, sv, 7))
+                          x.theta + rng.normal(0, sq, 7), x.dtheta + rng.normal(0, sv, 7)) if sq or sv \
+            else x.measured()
         out = law.step(t, m, ref)
         tau = np.clip(out.tau, -tau_max, tau_max)
-        n_sat += bool(np.any(tau != out.tau))
-        tau_law = max(tau_law, float(np.abs(out.tau).max()))
+        sat.append(bool(np.any(tau != out.tau)))
+        taus.append(out.tau.copy())
+        if sd:
+            a_v0.append(out.record["a_v0"])
+            a_vc.append(out.record["a_vc"])
         x = plant.step(x, tau)
         t += DT
-        dev = max(dev, float(np.abs(x.q - Q0).max()))
-    return dev, tau_law, n_sat, out.record
+        err.append(ref_at(t).q - x.q)
+    return {"err": np.array(err), "tau": np.array(taus), "a_v0": np.array(a_v0), "a_vc": np.array(a_vc),
+            "sat": np.array(sat), "last": out.record, "x": x}
+
+
+def rest_with_noise(model, T=2.0, sq=1e-4, sv=1e-3, seed=0, plant=None, **umvic):
+    """Hold q_d = Q0 from the static equilibrium, measurements with white noise (sq rad, sv rad/s).
+    Returns (max |q - Q0|, max |tau_law|, steps clamped at tau_max, last record)."""
+    plant = plant or SpongPlant(model, dt=DT, substeps=1)
+    law = make_controller("umvic", model, params(**umvic))
+    ref = Reference(Q0.copy(), np.zeros(7), np.zeros(7), np.zeros(7), np.zeros(7))
+    r = run_loop(model, law, plant, plant.at_rest(Q0), lambda t: ref, T, sq, sv, seed)
+    return float(np.abs(r["err"]).max()), float(np.abs(r["tau"]).max()), int(r["sat"].sum()), r["last"]
 
 
 @pytest.mark.parametrize("conversion", ["switching", "linear_c0"])

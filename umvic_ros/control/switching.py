@@ -79,6 +79,27 @@ class SwitchingConversion:
     branch th_E' of the ACTIVE th_d' (34)/(52) is not zero (only the a_v1-branch one is), so
     p_ss gets th_E'^T tau_C0 - th_E'^T K_DJ q_E'. With it the V' identity holds in both branches
     (test/test_switching_nonlinear.py, linear and cubic spring).
+
+    Decision for a nonlinear spring: OFFERED, with the paper's (39) + a_vc (51) as the default of
+    ``switching`` (``linear_c0``: a_vc = 0), NOT the default conversion (``simplified`` stays). Measured
+    (``python test/test_switching_nonlinear.py``; cubic K3 = 2e5 / 5e4 Nm/rad^3, exact plant at 2 kHz
+    with Baxter's limits, gains of test_umvic_law.py; rest at Q0 (|g_s1| = 34 Nm) 2 s with noise
+    1e-4 rad / 1e-3 rad/s; slow sinusoid of test_umvic_closed_loop.py, 8 s, RMS over 1-8 s):
+    * the V' identity holds in both branches to 2e-11, Appendix C's th_d', th_d'' to 2e-10, a step
+      q_d under gravity is reached to 6e-6 rad (tests of that file);
+    * eps_switch = 1e-9 (default): with sensor noise a_v0 never switches on (0 steps), so the law is
+      the simplified one, bit for bit (identical figures); noise-free it is active only at exact
+      rest (the first 0.5 s of the sinusoid run, one switch);
+    * eps_switch = 3e-3 (noise level): at rest a_v0 on 1918 of 4000 steps (1439 switches), a_vc = 0
+      on 780 (967 switches); max |tau| 35.7 Nm vs 35.5 simplified, no clamp, max deviation 0.11 mrad
+      (same as simplified; RMS wander 0.04 vs 0.015 mrad). Sinusoid noise-free: RMS s1/e1 2.0/1.7 mrad,
+      max 11.8 mrad vs simplified 1.5/0.7, 6.2; with noise (4 seeds) RMS s1 1.0-1.4, e1 0.9-1.3,
+      max 7.7-10.4 mrad vs simplified 1.1-1.4, 0.7-1.1, 6.7-16.9. No measured gain in tracking, no
+      clamp, no jump: safe, so offered; not the default because it buys nothing measured here and
+      needs three filtered derivatives.
+    * a_vc dropping removes K th_e = K (th - th_d) from (39), a pull towards th_d, not towards q = 0
+      (unlike a_vs); a_vs = "appendix_b" stays refused (``umvic.A_VS_REFUSED``), and with a nonlinear
+      spring it is refused even for tests (not measured; tau_MD's K(t) (th_d - a_vs q_d) would be wrong).
     """
 
     state_dependent = True
@@ -93,6 +114,9 @@ class SwitchingConversion:
         self.nonlinear = bool(spring.nonlinear)
         if self.nonlinear:
             secant_rates(spring, np.zeros(n), np.zeros(n), np.zeros(n))  # refuses an unknown spring
+            if a_vs_rule != "one":
+                raise UmvicConfigError(f"umvic.a_vs: {a_vs_rule!r} with a nonlinear spring is not offered (not "
+                                       "measured; the law's K(t) (th_d - q_d) assumes a_vs = 1); use a_vs: one")
         self.base = SimplifiedConversion(model, spring)
         self.K = self.base.K
         self.J = self.base.J
