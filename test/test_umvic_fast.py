@@ -96,19 +96,15 @@ def test_record_matches_plain_formulas(model, name, initial_scale):
 
 
 class _PerEntryOnly(GainSchedule):
-    """The per-entry ramp path only (uniform mode never entered)."""
+    """The per-entry ramp path only (grouped mode never entered)."""
 
-    def _compact(self):
-        super()._compact()
-        if self._uni:
-            for e in self._ent:
-                e[5] = self._us
-        self._uni = False
+    def _group_init(self):
+        self._grouped = False
 
 
-def test_uniform_ramp_bit_identical(model):
-    """The whole-array bring-up ramp equals the per-entry path bit for bit, through holds
-    (th_E' ~ 0 with joints away from rest), a trigger-like decrease and a restore."""
+def test_grouped_ramp_bit_identical(model):
+    """The grouped whole-array ramp equals the per-entry path bit for bit, through holds
+    (th_E' ~ 0 with joints away from rest: groups split), a trigger-like decrease and a restore."""
     targets = {"K_PM": K_PM, "K_DM": K_DM, "K_PJ": K_PJ, "K_DJ": K_DJ}
     kw = dict(ramp_time=0.2, joint_names=model.joint_names, initial_scale=0.25, rest_velocity=0.01,
               rest_error=2e-3)
@@ -116,7 +112,7 @@ def test_uniform_ramp_bit_identical(model):
     rng = np.random.default_rng(3)
     a.reset(0.0)
     b.reset(0.0)
-    n_uni = n_held = 0
+    n_grouped = n_held = max_groups = 0
     for k in range(1800):
         t = (k + 1) * DT
         thE = rng.uniform(-4e-3, 4e-3, 7)
@@ -129,13 +125,14 @@ def test_uniform_ramp_bit_identical(model):
         if k == 700:
             for s in (a, b):
                 s.set_targets({"K_PJ": K_PJ})
-        n_uni += a._uni and a.ramping
+        n_grouped += a._grouped and a.ramping
         Ka, dKa, ra = a.update(t, thE, dthE, qES)
         Kb, dKb, rb = b.update(t, thE, dthE, qES)
         n_held += bool(b.suspended.any())
+        max_groups = max(max_groups, len(a._g_s) - 1 if a._grouped else 0)
         assert np.array_equal(Ka.array, Kb.array) and np.array_equal(dKa.array, dKb.array), k
         assert ra == rb and a.ramping == b.ramping and np.array_equal(a.suspended, b.suspended), k
     assert a.suspended_updates == b.suspended_updates
-    assert n_uni > 60 and n_held > 10  # both paths and the holds were exercised
+    assert n_grouped > 600 and n_held > 10 and max_groups >= 3  # holds split the groups
     assert np.array_equal(a.gains.array, a.targets.array)  # every ramp finished
     assert G.FEW_RAMPS >= 28

@@ -290,8 +290,8 @@ class GainSchedule:
         Kf = self._K_flat
         if self.ramping and dt > 0.0:
             # advance the active ramps with the suspension decided at the previous update
-            if self._uni:
-                self._advance_uniform(dt)
+            if self._grouped:
+                self._advance_grouped(dt)
             elif self._ent is not None:
                 self._advance_few(dt)
             else:
@@ -312,7 +312,8 @@ class GainSchedule:
             self.suspended[:] = False
             return self.gains, self.rates, released
         # suspension for the coming interval (Theorem 2 / V.C)
-        if self._uni and self._decide_uniform(theta_E, dtheta_E, q_ES):
+        if self._grouped:
+            self._decide_grouped(theta_E, dtheta_E, q_ES)
             return self.gains, self.rates, released
         if self._ent is not None:
             self._decide_few(theta_E, dtheta_E, q_ES)
@@ -338,42 +339,117 @@ class GainSchedule:
         self._rates_flat[self._idx] = self._delta_a * _dh(sa) * allowed * self._ramp_rate
         return self.gains, self.rates, released
 
-    # every active ramp at the same progress s and none held (the bring-up ramp while moving):
-    # one s for all, whole-array updates; bit-identical to ``_advance_few`` / ``_decide_few``
-    def _advance_uniform(self, dt: float) -> None:
-        x = self._us + dt * self._ramp_rate
-        done = x >= 1.0
-        if done:
-            x = 1.0
-        self._us = x
+    # Grouped mode (the per-entry ramps of ``_ent`` with numpy whole-array updates): entries
+    # with the same progress s and the same hold decision form a group (the bring-up ramp: one
+    # group until a hold splits it); per step h(s) and h'(s) are computed once per group and the
+    # (4, n) arrays K = start + delta h, K' = 30 delta u u / ramp_time (u = s - s^2) in a few
+    # whole-array operations. Bit-identical to ``_advance_few`` / ``_decide_few`` (the same
+    # floating-point operations per entry; test/test_umvic_fast.py). Group 0 is the inactive
+    # entries (delta = 0, h = u = 0).
+    def _group_init(self) -> None:
+        self._grouped = self._ent is not None and bool(self._ent)
+        if not self._grouped:
+            return
+        by_s: dict = {}
+        for m, e in enumerate(self._ent):
+            by_s.setdefault(e[5], []).append(m)
+        self._g_s = [0.0] + list(by_s)
+        self._g_ok = [True] * len(self._g_s)
+        self._g_members = [[]] + list(by_s.values())
+        self._g_held = False
+        gmap = np.zeros(self._K_flat.size, dtype=np.intp)
+        start = self.gains.array.copy()  # inactive entries: K + 0
+        delta = np.zeros_like(start)
+        for gi in range(1, len(self._g_s)):
+            for m in self._g_members[gi]:
+                e = self._ent[m]
+                gmap[e[0]] = gi
+                start.flat[e[0]] = e[3]
+                delta.flat[e[0]] = e[4]
+        self._gmap = gmap.reshape(start.shape)
+        self._gstart, self._gdelta, self._gd30 = start, delta, delta * 30.0
+
+    def _group_sync(self) -> None:
+        """Group progress and hold flags back into the entries."""
+        ent = self._ent
+        for gi in range(1, len(self._g_s)):
+            x, ok = self._g_s[gi], self._g_ok[gi]
+            for m in self._g_members[gi]:
+                ent[m][5] = x
+                ent[m][6] = ok
+
+    def _advance_grouped(self, dt: float) -> None:
+        step = dt * self._ramp_rate
+        finished = False
+        gs, ok = self._g_s, self._g_ok
+        hs = [0.0]
+        for gi in range(1, len(gs)):
+            x = gs[gi]
+            if ok[gi]:
+                x += step
+                if x >= 1.0:
+                    x = 1.0
+                    finished = True
+                gs[gi] = x
+            hs.append(x * x * x * (10.0 + x * (-15.0 + 6.0 * x)))
         K = self.gains.array
-        np.multiply(self._udelta, x * x * x * (10.0 + x * (-15.0 + 6.0 * x)), out=K)
-        K += self._ustart  # inactive entries: K + 0
-        if done:  # all finish together
-            for e in self._ent:
-                e[5] = 1.0
+        np.multiply(self._gdelta, hs[1] if len(hs) == 2 else np.array(hs)[self._gmap], out=K)
+        K += self._gstart
+        if finished:
             self._sync_s()
-            self._active[:] = False
+            for e in self._ent:
+                if e[5] >= 1.0:
+                    self._active.flat[e[0]] = False
             self._compact()
 
-    def _decide_uniform(self, theta_E, dtheta_E, q_ES) -> bool:
-        """As ``_decide_few`` while nothing is held; False (uniform mode left, per-entry state
-        restored) when some stiffness ramp must be held."""
-        if self._any_stiff and not float(np.abs(dtheta_E).max()) > self.rest_velocity:
-            re = self.rest_error
-            for c in self._uni_cols:
-                if not (abs(theta_E[c]) <= re and abs(q_ES[c]) <= re):
-                    for e in self._ent:
-                        e[5] = self._us
-                    self._uni = False
-                    return False
-        x = self._us
-        u = x - x * x
+    def _decide_grouped(self, theta_E, dtheta_E, q_ES) -> None:
+        gs, ok = self._g_s, self._g_ok
+        if not self._any_stiff or float(np.abs(dtheta_E).max()) > self.rest_velocity:  # moving
+            if self._g_held:
+                for gi in range(len(ok)):
+                    ok[gi] = True
+                self.suspended[:] = False
+                self._g_held = False
+        else:
+            re, ent = self.rest_error, self._ent
+            at_rest = [abs(a) <= re and abs(b) <= re for a, b in zip(theta_E.tolist(), q_ES.tolist())]
+            held = False
+            for gi in range(1, len(gs)):
+                members = self._g_members[gi]
+                oks = [(not ent[m][2]) or at_rest[ent[m][1]] for m in members]
+                if all(oks):
+                    ok[gi] = True
+                    continue
+                held = True
+                if not any(oks):
+                    ok[gi] = False
+                    continue
+                # split: the held entries form a new group (same s now, diverging from here)
+                self._g_members[gi] = [m for m, o in zip(members, oks) if o]
+                moved = [m for m, o in zip(members, oks) if not o]
+                ok[gi] = True
+                gs.append(gs[gi])
+                ok.append(False)
+                self._g_members.append(moved)
+                self._gmap.flat[[ent[m][0] for m in moved]] = len(gs) - 1
+            self.suspended[:] = False
+            if held:
+                Sf = self._susp_flat
+                for gi in range(1, len(gs)):
+                    if not ok[gi]:
+                        for m in self._g_members[gi]:
+                            Sf[ent[m][0]] = True
+                self.suspended_updates += 1
+            self._g_held = held
+        us = [0.0]
+        for gi in range(1, len(gs)):
+            x = gs[gi]
+            us.append(x - x * x if ok[gi] else 0.0)
         R = self.rates.array
-        np.multiply(self._ud30, u, out=R)  # inactive entries: 0
+        u = us[1] if len(us) == 2 else np.array(us)[self._gmap]
+        np.multiply(self._gd30, u, out=R)  # group 0 (inactive) and held groups: 0
         R *= u
         R *= self._ramp_rate
-        return True
 
     # few active ramps (e.g. a trigger restore of 2 joints): plain floats beat small-array numpy
     def _advance_few(self, dt: float) -> None:
@@ -420,9 +496,8 @@ class GainSchedule:
 
     def _sync_s(self) -> None:
         """Write the compact ramp progress back to the (4, n) array."""
-        if self._uni:
-            for e in self._ent:
-                e[5] = self._us
+        if self._grouped:
+            self._group_sync()
         if self._ent is not None:
             for e in self._ent:
                 self._s.flat[e[0]] = e[5]
@@ -448,16 +523,7 @@ class GainSchedule:
         self._ent = ([[int(i), int(i % self.n), bool(st), float(self._start.flat[i]), float(self._delta.flat[i]),
                        float(self._s.flat[i]), True] for i, st in zip(idx, self._stiff_a)]
                      if idx.size <= FEW_RAMPS else None)
-        # uniform mode (see _advance_uniform): every active ramp at the same s
-        self._uni = self._ent is not None and idx.size > 0 and bool(np.all(self._sa == self._sa[0]))
-        if self._uni:
-            self._us = float(self._sa[0])
-            self._ustart = self.gains.array.copy()
-            self._ustart.flat[idx] = self._start_a
-            self._udelta = np.zeros_like(self._ustart)
-            self._udelta.flat[idx] = self._delta_a
-            self._ud30 = self._udelta * 30.0
-            self._uni_cols = sorted({int(c) for c, st in zip(self._col_a, self._stiff_a) if st})
+        self._group_init()
 
     def _apply_targets(self, theta_E: np.ndarray, q_ES: np.ndarray) -> float:
         self._sync_s()
