@@ -164,6 +164,14 @@ def _h(s):
     return s * s * s * (10.0 + s * (-15.0 + 6.0 * s))
 
 
+def _abs_max(a: np.ndarray) -> float:
+    """max_i |a_i| as ``float(np.abs(a).max())`` (NaN if any element is NaN), with Python floats
+    (3x cheaper for 7 elements)."""
+    v = a.tolist()
+    t = sum(v)
+    return max(map(abs, v)) if t == t else float(np.abs(a).max())
+
+
 def _dh(s):
     """h'(s) = 30 s^2 (1 - s)^2."""
     return 30.0 * s * s * (1.0 - s) * (1.0 - s)
@@ -404,7 +412,7 @@ class GainSchedule:
 
     def _decide_grouped(self, theta_E, dtheta_E, q_ES) -> None:
         gs, ok = self._g_s, self._g_ok
-        if not self._any_stiff or float(np.abs(dtheta_E).max()) > self.rest_velocity:  # moving
+        if not self._any_stiff or _abs_max(dtheta_E) > self.rest_velocity:  # moving
             if self._g_held:
                 for gi in range(len(ok)):
                     ok[gi] = True

@@ -710,7 +710,7 @@ class UmvicController(Controller):
         self._p_sse = p_sse
         self._p_sl = p_sl
         self.n_steps += 1
-        if not math.isfinite(float(tau @ self._ones_n)):
+        if not math.isfinite(sum(tau.tolist())):  # any NaN or inf
             raise self._bad_input(t, state, ref)
         self._fill_record(Kg, dKg, p_ss, p_sse, p_sl, V, v2)
         return self._out  # the same object each step: tau and record are overwritten next call
