@@ -65,8 +65,9 @@ def rest_with_noise(model, T=2.0, sq=1e-4, sv=1e-3, seed=0, plant=None, **umvic)
 @pytest.mark.parametrize("eps", [1e-9, 3e-3])
 def test_switching_safe_at_rest_with_noise(model, conversion, eps):
     """The offered mode (a_vs = 1): at rest at a non-zero pose with noise it stays put (measured
-    0.07-0.14 mrad, the noise-driven wander) and never saturates, including when the a_v0 branch
-    (30, 34, 35, tau_C0 from filtered derivatives) is active (eps at the noise level: ~70 % of steps)."""
+    0.07-0.09 mrad, the noise-driven wander; max |tau| 35.3-35.7 Nm) and never saturates, including
+    when the a_v0 branch (30, 34, 35, tau_C0 from filtered derivatives, its power in p_ss) is active
+    (eps at the noise level: on 55-61 % of steps)."""
     dev, tau_law, n_sat, rec = rest_with_noise(model, conversion=conversion, eps_switch=eps)
     assert dev < 0.5e-3 and n_sat == 0 and tau_law < 40.0, (dev, tau_law, n_sat)
     assert rec["n_a_vs0"] == 0

@@ -94,9 +94,16 @@ class SwitchingConversion:
       on 780 (967 switches); max |tau| 35.7 Nm vs 35.5 simplified, no clamp, max deviation 0.11 mrad
       (same as simplified; RMS wander 0.04 vs 0.015 mrad). Sinusoid noise-free: RMS s1/e1 2.0/1.7 mrad,
       max 11.8 mrad vs simplified 1.5/0.7, 6.2; with noise (4 seeds) RMS s1 1.0-1.4, e1 0.9-1.3,
-      max 7.7-10.4 mrad vs simplified 1.1-1.4, 0.7-1.1, 6.7-16.9. No measured gain in tracking, no
-      clamp, no jump: safe, so offered; not the default because it buys nothing measured here and
-      needs three filtered derivatives.
+      max 7.7-10.4 mrad vs simplified 1.1-1.4, 0.7-1.1, 6.7-16.9; on the sinusoid with noise a_v0 on
+      730-800 of 16000 steps (670-705 switches), a_vc = 0 on 200-300 (270-380 switches), max |tau|
+      46.2-47.1 Nm vs 46.1-46.8, no clamp. ``linear_c0`` (a_vc = 0) alike: rest 0.08 mrad, 35.6 Nm;
+      sinusoid with noise RMS s1 1.0-1.3, e1 0.9-1.1, max 7.1-18.4 mrad. No measured gain in
+      tracking, no clamp, no jump: safe, so offered; not the default because it buys nothing
+      measured here and needs three filtered derivatives.
+    * Linear spring: ``power_c0`` changed the a_v0 branch of the existing modes (eps_switch = 1e-9
+      with noise: unchanged, a_v0 never on). At rest with noise, eps_switch = 3e-3 (test_umvic_switching.py):
+      switching max deviation 0.14 -> 0.094 mrad, max |tau| 35.5 -> 35.7 Nm, a_v0 on 1340 -> 2202 of
+      4000 steps; linear_c0 0.10 -> 0.081 mrad, 35.65 -> 35.53 Nm, 1571 -> 2435 steps; no clamp.
     * a_vc dropping removes K th_e = K (th - th_d) from (39), a pull towards th_d, not towards q = 0
       (unlike a_vs); a_vs = "appendix_b" stays refused (``umvic.A_VS_REFUSED``), and with a nonlinear
       spring it is refused even for tests (not measured; tau_MD's K(t) (th_d - a_vs q_d) would be wrong).
