@@ -24,7 +24,7 @@ import pytest
 
 from plant import PlantState, SpongPlant
 from test_umvic_law import AnalyticGains, K_DM, Q0, SineRef, closed_loop_field, lyapunov, params
-from test_umvic_switching import DT, rest_with_noise, run_loop
+from test_umvic_switching import DT, WORLD_QUANT, WORLD_SV, rest_with_noise, run_loop
 
 import umvic_ros.control.switching as S
 from umvic_ros.control.interface import MeasuredState, Reference, make_controller
@@ -278,6 +278,19 @@ def test_cubic_switching_safe_at_rest_with_noise(model, eps):
     assert dev < 0.5e-3 and n_sat == 0 and tau_law < 40.0, (dev, tau_law, n_sat)
     if eps > 1e-6:
         assert rec["n_a_v0"] > 100 and rec["n_a_vc0"] > 10, (rec["n_a_v0"], rec["n_a_vc0"])
+
+
+@pytest.mark.parametrize("eps", [1e-9, 6e-3])
+def test_cubic_switching_safe_at_rest_with_world_sensors(model, eps):
+    """The same with the simulator worlds' sensors (14-bit positions, 0.002 rad/s velocity noise):
+    measured max deviation 0.50 mrad for simplified and eps 1e-9, 0.62 mrad with eps 6e-3 (a_v0 on
+    1772 of 4000 steps, a_vc = 0 on 265); max |tau| 36.0 Nm, no clamp."""
+    plant = CubicSpongPlant(model, K3, dt=DT, substeps=1)
+    dev, tau_law, n_sat, rec = rest_with_noise(model, sq=0.0, sv=WORLD_SV, quant=WORLD_QUANT, plant=plant,
+                                               conversion="switching", spring=SPRING, eps_switch=eps)
+    assert dev < 1.5e-3 and n_sat == 0 and tau_law < 40.0, (dev, tau_law, n_sat)
+    if eps > 1e-6:
+        assert rec["n_a_v0"] > 1000 and rec["n_a_vc0"] > 50, (rec["n_a_v0"], rec["n_a_vc0"])
 
 
 # ------------------------------------------------------------------------ measurement

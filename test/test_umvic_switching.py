@@ -21,9 +21,14 @@ def model():
     return ArmModel()
 
 
-def run_loop(model, law, plant, x, ref_at, T, sq=0.0, sv=0.0, seed=0):
-    """Lockstep closed loop at DT: measurements with white noise (sq rad on q, th; sv rad/s on q', th'),
-    the command clamped to Baxter's limits as the node does. Returns per-step arrays: ``err``
+#: the simulator worlds' sensors (config/worlds/free.yaml): 14-bit position quantisation, 0.002 rad/s velocity noise
+WORLD_QUANT, WORLD_SV = 2.0 * np.pi / 16384, 0.002
+
+
+def run_loop(model, law, plant, x, ref_at, T, sq=0.0, sv=0.0, seed=0, quant=0.0):
+    """Lockstep closed loop at DT: measurements with white noise (sq rad on q, th; sv rad/s on q', th')
+    and positions rounded to multiples of ``quant`` rad, the command clamped to Baxter's limits as
+    the node does. Returns per-step arrays: ``err``
     (q_d - q after the step), ``tau`` (the law's torque, before the clamp), ``a_v0``, ``a_vc`` (switching
     conversions, else empty), ``sat`` (clamped steps), and ``last`` (the final record)."""
     rng = np.random.default_rng(seed)
@@ -37,6 +42,9 @@ def run_loop(model, law, plant, x, ref_at, T, sq=0.0, sv=0.0, seed=0):
         m = MeasuredState(x.q + rng.normal(0, sq, 7), x.dq + rng.normal(0, sv, 7),
                           x.theta + rng.normal(0, sq, 7), x.dtheta + rng.normal(0, sv, 7)) if sq or sv \
             else x.measured()
+        if quant:
+            m.q[:] = np.round(m.q / quant) * quant
+            m.theta[:] = np.round(m.theta / quant) * quant
         out = law.step(t, m, ref)
         tau = np.clip(out.tau, -tau_max, tau_max)
         sat.append(bool(np.any(tau != out.tau)))
@@ -51,13 +59,14 @@ def run_loop(model, law, plant, x, ref_at, T, sq=0.0, sv=0.0, seed=0):
             "sat": np.array(sat), "last": out.record, "x": x}
 
 
-def rest_with_noise(model, T=2.0, sq=1e-4, sv=1e-3, seed=0, plant=None, **umvic):
-    """Hold q_d = Q0 from the static equilibrium, measurements with white noise (sq rad, sv rad/s).
-    Returns (max |q - Q0|, max |tau_law|, steps clamped at tau_max, last record)."""
+def rest_with_noise(model, T=2.0, sq=1e-4, sv=1e-3, seed=0, plant=None, quant=0.0, **umvic):
+    """Hold q_d = Q0 from the static equilibrium, measurements with white noise (sq rad, sv rad/s),
+    positions quantised to ``quant`` rad. Returns (max |q - Q0|, max |tau_law|, steps clamped at
+    tau_max, last record)."""
     plant = plant or SpongPlant(model, dt=DT, substeps=1)
     law = make_controller("umvic", model, params(**umvic))
     ref = Reference(Q0.copy(), np.zeros(7), np.zeros(7), np.zeros(7), np.zeros(7))
-    r = run_loop(model, law, plant, plant.at_rest(Q0), lambda t: ref, T, sq, sv, seed)
+    r = run_loop(model, law, plant, plant.at_rest(Q0), lambda t: ref, T, sq, sv, seed, quant)
     return float(np.abs(r["err"]).max()), float(np.abs(r["tau"]).max()), int(r["sat"].sum()), r["last"]
 
 
