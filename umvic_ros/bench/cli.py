@@ -3,9 +3,12 @@
     umvic_bench step --json FILE [--n-steps N]     per-controller step time (bench/step.py)
     umvic_bench sim [--seconds S] [--json FILE]    ROS-free simulator steps per second
                                                    (umvic_ros.sim.bench; MuJoCo needed)
+    umvic_bench loop --duration S --json FILE      the 2 kHz realtime loop of sea_arm_sim and
+                                                   umvic_controller, end to end (bench/loop.py)
+    umvic_bench lockstep [--duration S] --json FILE  lockstep steps per second through DDS and
+                                                   in process (bench/lockstep.py)
 
-Subcommands are modules with ``add_parser(subparsers)`` listed in ``SUBCOMMANDS``; ``loop`` and
-``lockstep`` (the node loop and the two-process lockstep) are added there by their owners.
+Subcommands are modules with ``add_parser(subparsers)`` listed in ``SUBCOMMANDS``.
 """
 
 from __future__ import annotations

@@ -104,6 +104,7 @@ class HarnessResult:
     out: Path | None = None
     figures: dict = field(default_factory=dict)
     wall_time_s: float = 0.0
+    loop_wall_s: float = 0.0  # the stepping loop alone (umvic_bench lockstep)
 
 
 def run_harness(exp: Experiment, out: Path | str | None = None, *, figures: bool = False,
@@ -169,16 +170,20 @@ def run_harness(exp: Experiment, out: Path | str | None = None, *, figures: bool
     truth_rows, truth_t = [], []
     events: list[tuple[float, str]] = []
     last_ev = None
+    last_ev_dict = None
     bad_commands = 0
+    t_loop = time.perf_counter()
     for k in range(n_steps):
-        s = sim.sensors()
+        s = sim.sensors(fresh=False)  # the same samples; everything below copies what it keeps
         t = sim.time
         ns = sec_to_ns(t)
         ev = sim.events()
-        ej = json.dumps(ev, sort_keys=True, default=float)
-        if ej != last_ev:
-            last_ev = ej
-            events.append((t, json.dumps({"time": t, **ev}, sort_keys=True, default=float)))
+        if ev != last_ev_dict:  # equal events serialise equally: no JSON for an unchanged step
+            last_ev_dict = ev
+            ej = json.dumps(ev, sort_keys=True, default=float)
+            if ej != last_ev:
+                last_ev = ej
+                events.append((t, json.dumps({"time": t, **ev}, sort_keys=True, default=float)))
         if truth_dec > 0 and k % truth_dec == 0:
             truth_t.append(t)
             truth_rows.append(truth_vector(sim.truth()))
@@ -209,6 +214,7 @@ def run_harness(exp: Experiment, out: Path | str | None = None, *, figures: bool
             bad_commands += 1  # the sim node applies zero torque then
             tau_model = np.zeros(len(names))
         sim.step(tau_model)
+    loop_wall = time.perf_counter() - t_loop
 
     tau_max = np.asarray(model.sea.tau_max, dtype=float)[[list(names).index(j) for j in joints]]
     lim = (params.get("safety") or {}).get("torque_limit")
@@ -257,7 +263,7 @@ def run_harness(exp: Experiment, out: Path | str | None = None, *, figures: bool
     metrics = compute_metrics(run, messages_published=published, extra=extra)
     for name in exp.metrics:
         metrics.update(extra_metrics(name, run, exp))
-    res = HarnessResult(exp, metrics, run, wall_time_s=wall)
+    res = HarnessResult(exp, metrics, run, wall_time_s=wall, loop_wall_s=loop_wall)
     if out is not None:
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)

@@ -95,8 +95,9 @@ from umvic_ros.nodes.conversions import (
     JointMatcher,
     JointTrajectoryReference,
     SpringTorqueMotorEstimate,
-    fill_float64_array,
+    f64_array,
     fill_joint_state,
+    set_joint_arrays,
     set_stamp_ns,
     stamp_to_ns,
     wrench_array,
@@ -332,7 +333,10 @@ class ControlLoop:
         d = self.cfg["loop.signal_decimation"]
         if d > 0:
             return d
-        return 1 if self.cfg["loop.mode"] == "state_triggered" else 10
+        qos = self.cfg["loop.qos"]
+        if qos == "auto":
+            qos = T.LOCKSTEP if self.cfg["loop.mode"] == "state_triggered" else T.REALTIME
+        return 1 if qos == T.LOCKSTEP else 10
 
     # ------------------------------------------------------------------ input callbacks
     def on_joint_state(self, msg, recv_ns: int) -> Output | None:
@@ -470,18 +474,16 @@ class ControlLoop:
         else:
             th, dth = self.spring_est.update(self.t_of(js["stamp"]), q, dq, tau_s)
         # range guards (issue 7 item 1)
-        m = self.cfg["safety.position_margin"]
-        out = (q < self.model.q_min - m) | (q > self.model.q_max + m)
+        b = self._bounds()
+        out = (q < b["q_lo"]) | (q > b["q_hi"])
         if out.any():
             self.count("state.position_out_of_limits")
             return None, f"q outside joint limits for {self._names(out)}"
-        vlim = self.cfg["safety.velocity_factor"] * np.asarray(self.model.dq_max)
-        out = np.abs(dq) > vlim
+        out = np.abs(dq) > b["vlim"]
         if out.any():
             self.count("state.velocity_out_of_limits")
             return None, f"q' beyond {self.cfg['safety.velocity_factor']} x velocity limit for {self._names(out)}"
-        dlim = self.cfg["safety.deflection_factor"] * self.tau_max / self.K
-        out = np.abs(th - q) > dlim
+        out = np.abs(th - q) > b["dlim"]
         if out.any():
             self.count("state.deflection_too_large")
             return None, f"spring deflection |th - q| beyond {self.cfg['safety.deflection_factor']} x tau_max/K for {self._names(out)}"
@@ -547,7 +549,7 @@ class ControlLoop:
         except (ValueError, FloatingPointError) as e:  # the law refuses (e.g. non-finite torque)
             self.last_error = f"law: {e}"
             tau_law = np.full(self.n, np.nan)
-        if not np.all(np.isfinite(tau_law)):
+        if not np.isfinite(tau_law).all():
             self.count("law.nonfinite_output")
             self.valid_run = 0
             return self._unsafe(stamp_ns, t, dt, "law output non-finite")
@@ -576,20 +578,40 @@ class ControlLoop:
         """Clamp to the torque limit, then limit the change from the previous command to
         torque_rate_max * dt (dt <= 0, e.g. the first step, counts as one nominal period
         1 / loop.rate_hz)."""
-        lim = self.cfg.torque_limit
-        c = np.clip(tau, -lim, lim)
-        if np.any(c != tau):
+        b = self._bounds()
+        lim, neg = b["lim"], b["neg_lim"]
+        c = _clip(tau, neg, lim)
+        if (c != tau).any():
             self.saturations += 1
         if self.tau_prev is not None:
             if dt <= 0.0:
                 dt = 1.0 / self.cfg["loop.rate_hz"]
-            step = self.cfg["safety.torque_rate_max"] * dt
-            r = np.clip(c, self.tau_prev - step, self.tau_prev + step)
-            if np.any(r != c):
+            step = b["rate_max"] * dt
+            r = _clip(c, self.tau_prev - step, self.tau_prev + step)
+            if (r != c).any():
                 self.rate_limited += 1
-            c = np.clip(r, -lim, lim)
+            c = _clip(r, neg, lim)
         self.tau_prev = c
         return c
+
+    def _bounds(self) -> dict:
+        """Per-config constants of the guards and limits (recomputed when ``cfg`` changes)."""
+        b = self._bounds_cache
+        if b is not None and b["cfg"] is self.cfg:
+            return b
+        cfg, model = self.cfg, self.model
+        m = cfg["safety.position_margin"]
+        lim = cfg.torque_limit
+        self._bounds_cache = b = {
+            "cfg": cfg, "lim": lim, "neg_lim": -lim, "rate_max": cfg["safety.torque_rate_max"],
+            "q_lo": model.q_min - m, "q_hi": model.q_max + m,
+            "vlim": cfg["safety.velocity_factor"] * np.asarray(model.dq_max),
+            "dlim": cfg["safety.deflection_factor"] * self.tau_max / self.K,
+            "motor_states": cfg["motor_state_source"] == "motor_states",
+        }
+        return b
+
+    _bounds_cache: dict | None = None
 
     def _unsafe(self, stamp_ns: int, t: float, dt: float, err: str | None, wall_ns: int | None = None,
                 stamped: bool = True) -> Output:
@@ -872,6 +894,10 @@ class ControlLoop:
             return {"loop": loop, "trigger": trig, "inputs": inputs}
 
 
+#: the ufunc np.clip calls (np.clip adds ~1.5 us of argument handling per call)
+_clip = getattr(getattr(np, "_core", None), "umath", np).clip
+
+
 def _nan0(x: float) -> float:
     return x if math.isfinite(x) else 0.0
 
@@ -997,6 +1023,11 @@ def make_node(args=None):
                                                   T.qos_profile(T.DIAGNOSTICS, mode))
             self.JointState = T.msg_class(T.JOINT_STATE)
             self.F64 = T.msg_class(T.FLOAT64_ARRAY)
+            self._zeros = np.zeros(len(lp.cfg.joints))
+            self._msg_cmd = self.F64()
+            self._msg_stamped = fill_joint_state(self.JointState(), lp.cfg.joints)
+            self._sig_msgs: dict = {}
+            self._gain_names: dict = {}
             sub = lambda spec, cb: self.create_subscription(T.msg_class(spec), spec.name, cb, T.qos_profile(spec, mode))
             self.sub_js = sub(T.JOINT_STATES, lambda m: self._publish(lp.on_joint_state(m, time.monotonic_ns())))
             self.sub_ms = sub(T.MOTOR_STATES, lambda m: self._publish(lp.on_motor_state(m, time.monotonic_ns())))
@@ -1066,43 +1097,58 @@ def make_node(args=None):
 
         # -------------------------------------------------------------- publishing
         def _publish(self, out: Output | None):
+            """Publish one step's output. The messages are built once, with their names, and
+            refilled (rclpy copies a message when it is published): no per-step objects but
+            the value arrays."""
             if out is None:
                 return
             if out.publish:
-                m = self.F64()
-                fill_float64_array(m, out.tau)
+                m = self._msg_cmd
+                m.data = f64_array(out.tau)
                 self.pub_cmd.publish(m)
                 if out.stamped:
-                    js = self.JointState()
+                    js = self._msg_stamped
                     set_stamp_ns(js.header.stamp, out.stamp_ns)
-                    fill_joint_state(js, self.loop.cfg.joints,
-                                     None if out.q is None else out.q[self.loop.cfg.cmd_from_model],
-                                     None if out.dq is None else out.dq[self.loop.cfg.cmd_from_model], out.tau)
+                    idx = self.loop.cfg.cmd_from_model
+                    set_joint_arrays(js, self._zeros if out.q is None else out.q[idx],
+                                     self._zeros if out.dq is None else out.dq[idx], out.tau)
                     self.pub_cmd_stamped.publish(js)
             if out.signals:
                 self._publish_signals(out)
 
-        def _joint_msg(self, stamp_ns, names, pos, vel, eff):
-            m = self.JointState()
-            set_stamp_ns(m.header.stamp, stamp_ns)
-            return fill_joint_state(m, names, pos, vel, eff)
+        def _signal_msg(self, key: str, names):
+            """The message of signal ``key`` (built once per name list)."""
+            m = self._sig_msgs.get(key)
+            if m is None or m[0] != names:
+                m = self._sig_msgs[key] = (names, fill_joint_state(self.JointState(), names))
+            return m[1]
 
         def _publish_signals(self, out: Output):
             s = out.signals
             idx = self.loop.cfg.cmd_from_model
             names = self.loop.cfg.joints
             st = out.stamp_ns
+
+            def send(key, names, p, v, e):
+                m = self._signal_msg(key, names)
+                set_stamp_ns(m.header.stamp, st)
+                set_joint_arrays(m, p, v, e)
+                self.pub_sig[key].publish(m)
+
             for key in ("q_d", "theta_d", "tau_pss", "tau"):
                 if key in s:
                     p, v, e = s[key]
-                    self.pub_sig[key].publish(self._joint_msg(st, names, p[idx], v[idx], e[idx]))
+                    send(key, names, p[idx], v[idx], e[idx])
             if "gains" in s:
-                gn = [f"{j}/{g}" for g in T.GAIN_NAMES for j in names]
+                gn = self._gain_names.get(names)
+                if gn is None:
+                    gn = self._gain_names[names] = [f"{j}/{g}" for g in T.GAIN_NAMES for j in names]
                 vals = [np.concatenate([x[i][idx] for x in s["gains"]]) for i in range(3)]
-                self.pub_sig["gains"].publish(self._joint_msg(st, gn, *vals))
+                send("gains", gn, *vals)
             for key, labels in (("energy", T.ENERGY_NAMES), ("contact", T.CONTACT_NAMES), ("timing", T.TIMING_NAMES)):
                 if key in s:
-                    self.pub_sig[key].publish(self._joint_msg(st, labels, s[key], None, None))
+                    z = np.zeros(len(labels))
+                    send(key, list(labels), s[key], z, z)
 
         def _publish_diagnostics(self):
             d = self.loop.diagnostics()
@@ -1162,14 +1208,22 @@ def _executor():
 
 
 def main(args=None):
+    from umvic_ros.nodes import profiling
+
     rclpy, _ = _ros()
     rclpy.init(args=args)
+    profiling.start()
     node = None
     try:
         node = make_node()
         # EventsExecutor in both modes: measured 2-3x the lockstep rate of SingleThreadedExecutor
         executor = _executor()
         executor.add_node(node)
+        lc = node.loop.cfg
+        if lc["loop.mode"] == "state_triggered" and (lc["loop.fifo_priority"] > 0 or lc["loop.cpu"] >= 0):
+            # the steps run in the executor's callbacks: this thread gets the loop's set-up
+            node.rt_status = "executor: " + _set_realtime(lc["loop.fifo_priority"], lc["loop.cpu"])
+            print(f"{NODE_NAME}: realtime {node.rt_status}", file=sys.stderr, flush=True)
         node.start()
         # spin_once in a loop: EventsExecutor.spin() of the Jazzy wheels runs no callbacks here
         while rclpy.ok():
@@ -1189,6 +1243,7 @@ def main(args=None):
         if node is not None:
             node.stop()
             node.destroy_node()
+        profiling.stop()
         rclpy.try_shutdown()
     return 0
 

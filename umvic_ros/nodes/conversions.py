@@ -33,6 +33,7 @@ No rclpy here (only message classes), so this module is testable without a ROS g
 
 from __future__ import annotations
 
+import array
 import math
 from typing import Sequence
 
@@ -96,7 +97,7 @@ class JointMatcher:
             if len(a) != n:
                 raise InputError("length", f"{f} has {len(a)} values for {n} names")
             v = np.asarray(a, dtype=float)[idx]
-            if not np.all(np.isfinite(v)):
+            if not np.isfinite(v).all():
                 bad = [self.joints[i] for i in np.flatnonzero(~np.isfinite(v))]
                 raise InputError("nonfinite", f"{f} non-finite for {bad}")
             out.append(v)
@@ -147,6 +148,21 @@ def fill_joint_state(msg, names: Sequence[str], position=None, velocity=None, ef
             setattr(msg, f, z)
         else:
             setattr(msg, f, np.asarray(v, dtype=float).tolist())
+    return msg
+
+
+def f64_array(v) -> array.array:
+    """``v`` as array.array('d'), the type rclpy keeps a float64[] field in (its setter takes
+    one as is; a list or ndarray is converted element by element)."""
+    return array.array("d", np.ascontiguousarray(v, dtype=float).tobytes())
+
+
+def set_joint_arrays(msg, position, velocity, effort):
+    """Refill position, velocity, effort of a JointState whose ``name`` is already set (a
+    message built once and published many times; the values are copied)."""
+    msg.position = f64_array(position)
+    msg.velocity = f64_array(velocity)
+    msg.effort = f64_array(effort)
     return msg
 
 

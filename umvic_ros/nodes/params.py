@@ -27,10 +27,11 @@ LOOP = [
           "x the measured state period, at least stale_min", "s", lo=0.0, hi=10.0),
     Param("stale_periods", "float", 10.0, "automatic stale timeout in state periods", lo=1.5, hi=1000.0),
     Param("stale_min", "float", 0.01, "floor of the automatic stale timeout", "s", lo=0.0, hi=10.0),
-    Param("signal_decimation", "int", 0, "publish the ~/ signals every k-th step; 0 = 1 in state_triggered, "
-          "10 in timer mode", lo=0, hi=10000),
-    Param("cpu", "int", -1, "timer thread CPU affinity (-1: none)", lo=-1, hi=1023, read_only=True),
-    Param("fifo_priority", "int", 0, "timer thread SCHED_FIFO priority (0: do not try)", lo=0, hi=99,
+    Param("signal_decimation", "int", 0, "publish the ~/ signals every k-th step; 0 = 1 with lockstep QoS, "
+          "10 with realtime QoS (timer mode, or qos: realtime)", lo=0, hi=10000),
+    Param("cpu", "int", -1, "CPU affinity of the thread that computes the steps (timer: the loop "
+          "thread; state_triggered: the executor thread) (-1: none)", lo=-1, hi=1023, read_only=True),
+    Param("fifo_priority", "int", 0, "SCHED_FIFO priority of that thread (0: do not try)", lo=0, hi=99,
           read_only=True),
     Param("spring_filter_hz", "float", DEFAULT_CUTOFF_HZ, "cutoff of the deflection-rate filter for "
           "motor_state_source: spring_torque (nodes/conversions.py)", "Hz", lo=1.0, hi=1000.0, read_only=True),

@@ -20,10 +20,24 @@ Modes (parameter ``mode``):
   and ignored. The first state is published once the controller's subscriptions and its
   command publisher are matched (``min_subscribers``: subscriptions needed on each state
   topic, default 1).
-* ``realtime`` (best effort): a thread steps at ``rate_hz`` on absolute wall-clock deadlines with
-  the latest ``torque_command`` (Float64MultiArray in the order of the ``joints`` parameter; or
-  a stamped command, by name, if that is what arrives), and publishes the state after each
-  step. Missed deadlines are counted, not caught up.
+* ``realtime`` (best effort): steps at ``rate_hz`` on absolute wall-clock deadlines with the
+  latest ``torque_command`` (Float64MultiArray in the order of the ``joints`` parameter; or a
+  stamped command, by name, if that is what arrives), and publishes the state after each step.
+  The loop runs in the executor's thread: between steps the executor waits for commands until
+  the next deadline (``run_realtime``). Missed deadlines are counted, not caught up: a missed
+  deadline is a slot (1 / rate_hz) in which no step started because the previous step ended
+  after that slot's deadline. A stamped command older (by stamp) than the one in use is
+  ignored (``old_commands``). ``command_source``: ``any`` (default; both command topics),
+  ``stamped`` (only ``torque_command_stamped``: each applied torque is then known by the state
+  it came from) or ``array`` (only ``torque_command``). Real-time set-up of that thread:
+  ``cpu`` (affinity, -1 none) and ``fifo_priority`` (SCHED_FIFO, 0 none), where permitted;
+  ``spin_us`` (default 0): end the wait this long before each deadline and busy-wait the rest.
+  ``clock_decimation``: publish ``/clock`` every k-th step (1 = every step; a realtime
+  controller on wall time does not need it). In realtime the state topics go out first, then
+  ``/clock``, events and truth. ``telemetry_file``: at exit, write the loop's per-step records
+  (``StepTelemetry``: slot deadlines, step start/end, the state each applied torque was
+  computed from, state publish and command receive times) to this .npz, for
+  ``umvic_bench loop``; recorded into preallocated arrays, nothing per step but index stores.
 
 A command that is non-finite, the wrong size or misses a joint is not applied: the step uses
 zero torque and ``bad_commands`` counts it (the simulator refuses non-finite torque).
@@ -63,6 +77,7 @@ from umvic_ros.nodes.conversions import (
     fill_float64_array,
     fill_joint_state,
     sec_to_ns,
+    set_joint_arrays,
     set_stamp_ns,
     stamp_to_ns,
     wrench_fill,
@@ -88,14 +103,58 @@ def truth_offsets() -> dict[str, slice]:
     return out
 
 
+_TRUTH_SLICES = tuple((name, sl.start, sl.stop) for name, sl in truth_offsets().items())
+_TRUTH_SIZE = _TRUTH_SLICES[-1][2]
+
+
 def truth_vector(tr: dict) -> np.ndarray:
-    parts = []
-    for name, size in TRUTH_LAYOUT:
-        v = np.asarray(tr.get(name, 0.0) if tr.get(name) is not None else 0.0, dtype=float).reshape(-1)
-        if v.size != size:
-            v = np.resize(v, size)
-        parts.append(v)
-    return np.concatenate(parts)
+    """``SeaArmSim.truth()`` as one vector in ``TRUTH_LAYOUT`` order (missing or None entries
+    0; an entry of the wrong size is repeated/cut to its size, as np.resize does)."""
+    out = np.empty(_TRUTH_SIZE)
+    for name, a, b in _TRUTH_SLICES:
+        v = tr.get(name)
+        if v is None:
+            out[a:b] = 0.0
+            continue
+        v = np.asarray(v, dtype=float).reshape(-1)
+        out[a:b] = v if v.size == b - a else np.resize(v, b - a)
+    return out
+
+
+class StepTelemetry:
+    """Per-step records of the realtime loop in preallocated arrays (``capacity`` steps; later
+    steps are counted in ``overflow``, not recorded). Index k = sim step number: state k is the
+    state after k steps, step k applies a torque to state k and yields state k+1. Times are
+    ``time.monotonic_ns()`` (CLOCK_MONOTONIC: one clock for every process of the machine);
+    -1 = none.
+
+    ``deadline[k]`` the slot deadline step k waited for; ``start[k]`` when it began (after the
+    wait); ``end[k]`` when its physics and the publication of state k+1 were done; ``cmd[k]``
+    the state index (stamp) the torque applied in step k was computed from (-1: no stamped
+    command yet, or an unstamped one); ``pub[k]`` when state k was handed to the
+    ``joint_states`` publisher (the last of the state topics); ``rx[k]`` when the first stamped
+    command computed from state k arrived.
+    """
+
+    FIELDS = ("deadline", "start", "end", "cmd", "pub", "rx")
+
+    def __init__(self, capacity: int, dt_ns: int):
+        self.capacity = int(capacity)
+        self.dt_ns = int(dt_ns)
+        for f in self.FIELDS:
+            setattr(self, f, np.full(self.capacity, -1, dtype=np.int64))
+        self.overflow = 0
+        self.loop_cpu_ns = 0  # CPU time of the loop thread (time.thread_time_ns), kept up to date
+
+    def index(self, stamp_ns: int) -> int:
+        """State index of a stamp (sim time k * control_dt, rounded to ns)."""
+        return (stamp_ns + self.dt_ns // 2) // self.dt_ns
+
+    def save(self, path: str, **extra) -> None:
+        n = int(np.max(np.flatnonzero(self.start >= 0), initial=-1)) + 2  # steps + the last state
+        n = min(n, self.capacity)
+        np.savez(path, dt_ns=self.dt_ns, overflow=self.overflow,
+                 **{f: getattr(self, f)[:n] for f in self.FIELDS}, **extra)
 
 
 def export_main(argv: list[str]) -> int:
@@ -134,6 +193,15 @@ def make_node():
             # lockstep starts once each state topic has this many subscriptions (a test or a
             # recorder next to the controller gets the first state too)
             self.min_subscribers = max(int(p("min_subscribers", 1).value), 1)
+            # realtime loop set-up and telemetry (module docstring)
+            self.cpu = int(p("cpu", -1).value)
+            self.fifo_priority = int(p("fifo_priority", 0).value)
+            self.spin_us = float(p("spin_us", 0.0).value)
+            self.clock_decimation = max(int(p("clock_decimation", 1).value), 1)
+            self.command_source = p("command_source", "any").value
+            self.telemetry_file = p("telemetry_file", "").value
+            if self.command_source not in ("any", "stamped", "array"):
+                raise SystemExit(f"{NODE_NAME}: command_source {self.command_source!r} is not any, stamped or array")
             if self.mode not in T.MODES:
                 raise SystemExit(f"{NODE_NAME}: mode {self.mode!r} is not one of {T.MODES}")
             ov = yaml.safe_load(overrides) if overrides else None
@@ -162,6 +230,11 @@ def make_node():
             self.JS, self.WS = T.msg_class(T.JOINT_STATE), T.msg_class(T.WRENCH)
             self.Clock, self.String, self.F64 = T.msg_class(T.CLOCK), T.msg_class(T.SIM_EVENTS), T.msg_class(T.SIM_TRUTH)
             self.DiagnosticArray, self.DiagnosticStatus, self.KeyValue = DiagnosticArray, DiagnosticStatus, KeyValue
+            self._zeros = np.zeros(len(self.names))
+            self._msg_js = fill_joint_state(self.JS(), self.names)
+            self._msg_ms = fill_joint_state(self.JS(), self.names)
+            self._msg_ws = self.WS()
+            self._msg_clock = self.Clock()
             self.lock = threading.Lock()
             self.counts = {"steps": 0, "bad_commands": 0, "unmatched_stamps": 0, "missed_deadlines": 0,
                            "commands": 0}
@@ -173,63 +246,88 @@ def make_node():
             self.tau = np.array(self.sim.sensors().tau_s, dtype=float)
             self.last_error = ""
             self._events_json = None
+            self._events_dict = None
             self.pending_stamp: int | None = None
             self.done = threading.Event()
             self.wall0 = None
-            self.create_subscription(T.msg_class(T.TORQUE_COMMAND_STAMPED), T.TORQUE_COMMAND_STAMPED.name,
-                                     self._on_stamped, T.qos_profile(T.TORQUE_COMMAND_STAMPED, mode))
-            if mode == T.REALTIME:
+            self.tel = None
+            self.tau_idx = -1  # realtime: state index of the stamped command in self.tau
+            if mode == T.REALTIME and self.telemetry_file:
+                rate = float(self.rate_hz)
+                cap = int(self.duration / self.control_dt) + 2 if self.duration > 0 else int(300 * rate)
+                if self.wall_duration > 0:
+                    cap = min(cap, int(self.wall_duration * rate * 1.05) + 2)
+                self.tel = StepTelemetry(cap, sec_to_ns(self.control_dt))
+            if mode == T.LOCKSTEP or self.command_source != "array":
+                self.create_subscription(T.msg_class(T.TORQUE_COMMAND_STAMPED), T.TORQUE_COMMAND_STAMPED.name,
+                                         self._on_stamped, T.qos_profile(T.TORQUE_COMMAND_STAMPED, mode))
+            if mode == T.REALTIME and self.command_source != "stamped":
                 self.create_subscription(T.msg_class(T.TORQUE_COMMAND), T.TORQUE_COMMAND.name, self._on_command,
                                          T.qos_profile(T.TORQUE_COMMAND, mode))
             self.create_timer(1.0, self._diagnostics)
-            self.thread = None
+            self.rt_status = "not requested"
             if mode == T.LOCKSTEP:
                 self._start_timer = self.create_timer(0.05, self._lockstep_start)
-            else:
-                self.thread = threading.Thread(target=self._realtime_loop, name="sim_loop", daemon=True)
 
         # -------------------------------------------------------------- publishing
         def _publish_state(self) -> bool:
             """Publish the state of this step; True when a command for it is awaited (every
-            state topic was published), False after a dropout (faults)."""
+            state topic was published), False after a dropout (faults). The messages are built
+            once and refilled (rclpy copies a message when it is published). Order: lockstep
+            /clock, events, truth, then the state topics; realtime the state topics first."""
             sim = self.sim
-            s = sim.sensors()
+            faults = self.faults
+            s = sim.sensors(fresh=faults is not None)  # copied into the messages below
             dropped = ()
-            if self.faults is not None:  # the arrays of a fresh sample are ours to change
-                dropped = self.faults.apply_state(sim.steps, {"q": s.q, "dq": s.dq, "theta": s.theta,
-                                                              "dtheta": s.dtheta, "tau_s": s.tau_s,
-                                                              "wrench": s.wrench})
+            if faults is not None:  # the arrays of a fresh sample are ours to change
+                dropped = faults.apply_state(sim.steps, {"q": s.q, "dq": s.dq, "theta": s.theta,
+                                                         "dtheta": s.dtheta, "tau_s": s.tau_s, "wrench": s.wrench})
             ns = sec_to_ns(sim.time)
-            js, ms, ws = self.JS(), self.JS(), self.WS()
+            js, ms, ws = self._msg_js, self._msg_ms, self._msg_ws
             for m in (js, ms, ws):
                 set_stamp_ns(m.header.stamp, ns)
-            fill_joint_state(js, self.names, s.q, s.dq, s.tau_s)
-            fill_joint_state(ms, self.names, s.theta, s.dtheta, sim.tau_applied if hasattr(sim, "tau_applied") else None)
+            set_joint_arrays(js, s.q, s.dq, s.tau_s)
+            set_joint_arrays(ms, s.theta, s.dtheta, getattr(sim, "tau_applied", self._zeros))
             wrench_fill(ws, s.wrench)
-            c = self.Clock()
-            set_stamp_ns(c.clock, ns)
-            self.pub_clock.publish(c)
-            self.published[T.CLOCK.name] += 1
+            realtime = self.mode == T.REALTIME
+            if not realtime:
+                self._publish_aux(ns)
+            self.pending_stamp = None if dropped else ns  # before publishing: the answer may come at once
+            tel = self.tel
+            for pub, m, topic in ((self.pub_ms, ms, T.MOTOR_STATES), (self.pub_wr, ws, T.WRENCH),
+                                  (self.pub_js, js, T.JOINT_STATES)):  # js last: a controller stepping on it has the rest
+                if topic.name not in dropped:
+                    if tel is not None and topic is T.JOINT_STATES and sim.steps < tel.capacity:
+                        tel.pub[sim.steps] = time.monotonic_ns()
+                    pub.publish(m)
+                    self.published[topic.name] += 1
+            if realtime:
+                self._publish_aux(ns)
+            return not dropped
+
+        def _publish_aux(self, ns: int) -> None:
+            """/clock (every clock_decimation-th step), events (when changed), truth."""
+            sim = self.sim
+            if self.clock_decimation == 1 or self.counts["steps"] % self.clock_decimation == 0:
+                c = self._msg_clock
+                set_stamp_ns(c.clock, ns)
+                self.pub_clock.publish(c)
+                self.published[T.CLOCK.name] += 1
             ev = sim.events()
-            ej = json.dumps(ev, sort_keys=True, default=float)
-            if ej != self._events_json:
-                self._events_json = ej
-                m = self.String()
-                m.data = json.dumps({"time": sim.time, **ev}, sort_keys=True, default=float)
-                self.pub_ev.publish(m)
-                self.published[T.SIM_EVENTS.name] += 1
+            if ev != self._events_dict:  # equal events serialise equally: no JSON per unchanged step
+                self._events_dict = ev
+                ej = json.dumps(ev, sort_keys=True, default=float)
+                if ej != self._events_json:
+                    self._events_json = ej
+                    m = self.String()
+                    m.data = json.dumps({"time": sim.time, **ev}, sort_keys=True, default=float)
+                    self.pub_ev.publish(m)
+                    self.published[T.SIM_EVENTS.name] += 1
             if self.truth_decimation > 0 and self.counts["steps"] % self.truth_decimation == 0:
                 tv = self.F64()
                 fill_float64_array(tv, truth_vector(sim.truth()), label="TRUTH_LAYOUT")
                 self.pub_truth.publish(tv)
                 self.published[T.SIM_TRUTH.name] += 1
-            self.pending_stamp = None if dropped else ns  # before publishing: the answer may come at once
-            for pub, m, topic in ((self.pub_ms, ms, T.MOTOR_STATES), (self.pub_wr, ws, T.WRENCH),
-                                  (self.pub_js, js, T.JOINT_STATES)):  # js last: a controller stepping on it has the rest
-                if topic.name not in dropped:
-                    pub.publish(m)
-                    self.published[topic.name] += 1
-            return not dropped
 
         def _apply(self, tau_model: np.ndarray | None, missing: bool = False):
             """Step with the command of this step (model order). ``missing``: none came (a
@@ -296,11 +394,24 @@ def make_node():
 
         def _on_stamped(self, msg):
             if self.mode != T.LOCKSTEP:
+                rx = time.monotonic_ns()
                 with self.lock:
                     tau = self._command_from_stamped(msg)
-                    if tau is not None:
-                        self.tau = tau
-                        self.counts["commands"] += 1
+                    if tau is None:
+                        self.counts["bad_commands"] += 1
+                        return
+                    tel = self.tel
+                    k = (tel or self).index(stamp_to_ns(msg.header.stamp))
+                    if k < self.tau_idx:  # older than the command in use (reordered)
+                        self.counts["old_commands"] = self.counts.get("old_commands", 0) + 1
+                        return
+                    self.tau = tau
+                    self.tau_idx = k
+                    self.counts["commands"] += 1
+                    if self.counts["commands"] == 1:
+                        print(f"{NODE_NAME}: first command at step {self.sim.steps}", file=sys.stderr, flush=True)
+                    if tel is not None and 0 <= k < tel.capacity and tel.rx[k] < 0:
+                        tel.rx[k] = rx
                 return
             with self.lock:
                 if self.stopped or self.pending_stamp is None or stamp_to_ns(msg.header.stamp) != self.pending_stamp:
@@ -322,33 +433,66 @@ def make_node():
                     self.last_error = f"torque_command has {a.size} values for {len(self.names)} joints"
                     return
                 self.tau = a[self.model_from_cmd]
+                self.tau_idx = -1
                 self.counts["commands"] += 1
+                if self.counts["commands"] == 1:
+                    print(f"{NODE_NAME}: first command at step {self.sim.steps}", file=sys.stderr, flush=True)
 
-        def start(self):
-            if self.thread is not None:
-                self.thread.start()
+        def index(self, stamp_ns: int) -> int:
+            """State index of a command stamp (without telemetry)."""
+            dt = sec_to_ns(self.control_dt)
+            return (stamp_ns + dt // 2) // dt
 
-        def _realtime_loop(self):
+        def run_realtime(self, executor) -> None:
+            """The realtime loop, in the calling thread, which is also the executor's: between
+            steps the executor waits for commands (and runs the timers) until the next deadline.
+            One thread for both, so a command is taken as soon as it arrives, with no GIL
+            hand-over between a loop thread and an executor thread (measured on this 2-core VM:
+            each thread hand-over costs 35-50 us of CPU, and with two threads the step and its
+            publication took 3x their single-thread time). The wait overshoots by the
+            wake-up latency (~60 us here under SCHED_FIFO): steps start that late, every slot;
+            ``spin_us`` > 0 ends the wait that long before the deadline and busy-waits the
+            rest (commands arriving in the busy wait are applied one step later)."""
+            from umvic_ros.nodes.controller_node import _set_realtime
+
+            self.rt_status = _set_realtime(self.fifo_priority, self.cpu)
+            print(f"{NODE_NAME}: realtime loop (executor thread): {self.rt_status}", file=sys.stderr, flush=True)
             period = int(round(1e9 / self.rate_hz))
+            spin = int(self.spin_us * 1000)
+            tel = self.tel
+            mono = time.monotonic_ns
+            spin_once = executor.spin_once
+            ok = self.context.ok
             self.wall0 = time.monotonic()
             with self.lock:
                 self._publish_state()
-            deadline = time.monotonic_ns() + period
-            while not self.done.is_set() and not self.stopped:
-                now = time.monotonic_ns()
-                if now < deadline:
-                    rem = deadline - now
-                    if rem > 150_000:
-                        time.sleep((rem - 100_000) * 1e-9)
-                    while time.monotonic_ns() < deadline:
-                        pass
+            deadline = mono() + period
+            while not self.done.is_set() and not self.stopped and ok():
+                now = mono()
+                while now < deadline - spin:
+                    spin_once(timeout_sec=(deadline - spin - now) * 1e-9)
+                    now = mono()
+                while now < deadline:
+                    now = mono()
                 with self.lock:
+                    k = self.sim.steps
+                    if tel is not None:
+                        if k < tel.capacity:
+                            tel.deadline[k] = deadline
+                            tel.start[k] = now
+                            tel.cmd[k] = self.tau_idx
+                        else:
+                            tel.overflow += 1
                     self._apply(self.tau.copy())
                     if self._finished():
                         break
                     self._publish_state()
+                    if tel is not None and k < tel.capacity:
+                        tel.end[k] = mono()
                 deadline += period
-                late = time.monotonic_ns() - deadline
+                if tel is not None:
+                    tel.loop_cpu_ns = time.thread_time_ns()
+                late = mono() - deadline
                 if late > 0:
                     k = late // period + 1
                     self.counts["missed_deadlines"] += int(k)
@@ -370,10 +514,11 @@ def make_node():
             st.name = f"{self.get_name()}: sim"
             st.hardware_id = "umvic_ros"
             st.message = f"{self.mode}, world {self.world}"
-            with self.lock:  # the realtime thread changes the counts
+            with self.lock:
                 kv = {**{k: str(v) for k, v in self.counts.items()}, "sim_time": f"{self.sim.time:.4f}",
                       "steps_per_wall_s": f"{self.rate():.1f}", "world_hash": self.sim.world_hash,
                       "clamp_count": str(self.sim.clamp_count.tolist()), "last_error": self.last_error,
+                      "realtime_thread": self.rt_status,
                       **{f"published.{k}": str(v) for k, v in self.published.items()}}
                 if self.faults is not None:
                     kv.update({f"faults.{k}": str(v) for k, v in sorted(self.faults.counts.items())})
@@ -390,15 +535,18 @@ def main(args=None):
         return export_main(argv)
     import rclpy
 
+    from umvic_ros.nodes import profiling
     from umvic_ros.nodes.controller_node import _executor
 
     rclpy.init(args=args)
+    profiling.start()
     node = None
     try:
         node = make_node()
         ex = _executor()
         ex.add_node(node)
-        node.start()
+        if node.mode == T.REALTIME:
+            node.run_realtime(ex)  # returns at duration, wall_duration (then spins on) or shutdown
         while rclpy.ok() and not node.done.is_set():
             ex.spin_once(timeout_sec=0.1)
         if node.done.is_set():
@@ -411,9 +559,13 @@ def main(args=None):
     finally:
         if node is not None:
             node.done.set()
-            if node.thread is not None and node.thread.is_alive():
-                node.thread.join(timeout=2.0)
+            if node.tel is not None:
+                node.tel.save(node.telemetry_file, missed_deadlines=node.counts["missed_deadlines"],
+                              loop_thread_cpu_ns=node.tel.loop_cpu_ns,
+                              process_cpu_ns=time.process_time_ns(),
+                              steps=node.counts["steps"], period_ns=int(round(1e9 / node.rate_hz)))
             node.destroy_node()
+        profiling.stop()
         rclpy.try_shutdown()
     return 0
 

@@ -1,0 +1,133 @@
+"""``umvic_bench lockstep``: lockstep steps per second, through DDS and in process (issue 8 item 1).
+
+    umvic_bench lockstep [--duration S] --json FILE [--experiment smoke] [--domain 60]
+
+* ``dds``: ``sea_arm_sim`` (``mode: lockstep``) and ``umvic_controller`` (state-triggered,
+  ``use_sim_time``) as two processes, with the parameters ``umvic_experiment`` gives them for
+  ``--experiment`` (default ``smoke``: world ``free``, config/umvic.yaml) and ``--duration`` s of
+  sim time, without the recorder (``min_subscribers`` 1). ``steps_per_s`` = the simulator's own
+  figure: steps / wall time from its first published state (after discovery) to its last step.
+* ``in_process``: the ROS-free harness (``experiments.harness.run_harness``: the same
+  ``ControlLoop`` and ``SeaArmSim``, same world and parameters, messages as plain objects),
+  ``steps_per_s`` = steps / wall time of its stepping loop (set-up and metrics excluded).
+* ``realtime_multiple`` = steps_per_s / 2000 (the 2 kHz control rate: 1.0 = real time).
+
+Also ``cpu_pct`` of both DDS processes over their lifetime (``/proc/PID/stat``, 100 = one core)
+and ``setup`` (experiment, durations, load averages at the start and the end).
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from umvic_ros.bench.loop import cpu_ticks, loadavg, print_json
+from umvic_ros.nodes import topics as T
+
+RATE_HZ = 2000.0
+
+
+def run_dds(exp, domain: int, out: Path, timeout: float) -> dict:
+    from umvic_ros.experiments.config import CONTROLLER_NODE, controller_parameters
+    from umvic_ros.experiments.runner import (
+        _SIM_DONE,
+        SIM_NODE,
+        Proc,
+        _ros_env,
+        _sim_parameters,
+        _wait_for,
+        _write_params,
+        node_command,
+    )
+
+    ctl_params = controller_parameters(exp)
+    sim_params = _sim_parameters(exp, list(ctl_params["joints"]))
+    sim_params["min_subscribers"] = 1  # no recorder here
+    ctl_file = _write_params(out / f"{CONTROLLER_NODE}.yaml", CONTROLLER_NODE, ctl_params)
+    sim_file = _write_params(out / f"{SIM_NODE}.yaml", SIM_NODE, sim_params)
+    env = _ros_env(domain)
+    procs = []
+    try:
+        ctl = Proc(CONTROLLER_NODE, node_command("umvic_controller", "umvic_ros.nodes.controller_node")
+                   + ["--ros-args", "--params-file", str(ctl_file), "-p", "use_sim_time:=true"],
+                   out / f"{CONTROLLER_NODE}.log", env)
+        procs.append(ctl)
+        sim = Proc(SIM_NODE, node_command("sea_arm_sim", "umvic_ros.nodes.sim_node")
+                   + ["--ros-args", "--params-file", str(sim_file)], out / f"{SIM_NODE}.log", env)
+        procs.append(sim)
+        t0 = {p.name: cpu_ticks(p.pid) for p in procs}
+        w0 = time.monotonic()
+        ticks = dict(t0)
+
+        def done():
+            for p in procs:  # the last reading before the sim exits
+                c = cpu_ticks(p.pid)
+                if c is not None:
+                    ticks[p.name] = c
+            return sim.poll() is not None
+
+        _wait_for(done, timeout, [ctl], f"{exp.duration:g} s of lockstep sim time")
+        wall = time.monotonic() - w0
+        if sim.poll() != 0:
+            raise RuntimeError(f"{SIM_NODE} exited with {sim.poll()}:\n{sim.tail()}")
+        m = _SIM_DONE.search(sim.log.read_text(errors="replace"))
+        if m is None:
+            raise RuntimeError(f"{SIM_NODE} printed no final line:\n{sim.tail()}")
+    finally:
+        for p in reversed(procs):
+            p.stop(timeout=5.0)
+    steps, sim_time, rate = int(m.group(1)), float(m.group(2)), float(m.group(3))
+    hz = os.sysconf("SC_CLK_TCK")
+    cpu = {("sim" if k == SIM_NODE else "controller"): round(100.0 * (ticks[k] - (t0[k] or 0)) / hz / wall, 1)
+           for k in (SIM_NODE, CONTROLLER_NODE) if ticks.get(k) is not None}
+    return {"steps": steps, "sim_time_s": sim_time, "steps_per_s": rate,
+            "realtime_multiple": round(rate / RATE_HZ, 3), "cpu_pct": cpu,
+            "process_wall_s": round(wall, 2)}
+
+
+def run_in_process(exp) -> dict:
+    from umvic_ros.experiments.harness import run_harness
+    from umvic_ros.model import ArmModel
+
+    model = ArmModel()
+    res = run_harness(exp, model=model)
+    steps = int(res.metrics["sim_steps"])
+    rate = steps / res.loop_wall_s
+    return {"steps": steps, "steps_per_s": round(rate, 1), "realtime_multiple": round(rate / RATE_HZ, 3),
+            "loop_wall_s": round(res.loop_wall_s, 3), "us_per_step": round(1e6 / rate, 1)}
+
+
+def run(args) -> dict:
+    from umvic_ros.experiments.config import load_experiment
+
+    exp = load_experiment(args.experiment).with_options(duration=args.duration, mode=T.LOCKSTEP)
+    out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="umvic_bench_lockstep_"))
+    out.mkdir(parents=True, exist_ok=True)
+    load0 = loadavg()
+    dds = run_dds(exp, args.domain, out, args.timeout)
+    inproc = run_in_process(exp)
+    return {"dds": dds, "in_process": inproc,
+            "setup": {"experiment": exp.name, "world": exp.world, "duration_s": exp.duration,
+                      "domain": args.domain, "loadavg_start": load0, "loadavg_end": loadavg(), "out": str(out)}}
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("lockstep", help="lockstep steps per second through DDS and in process (bench/lockstep.py)")
+    p.add_argument("--duration", type=float, default=2.0, help="sim seconds (steps = duration x 2000)")
+    p.add_argument("--experiment", default="smoke", help="experiment whose world and parameters are used")
+    p.add_argument("--json", help="also write the figures to this file")
+    p.add_argument("--domain", type=int, default=int(os.environ.get("ROS_DOMAIN_ID", 60)),
+                   help="ROS_DOMAIN_ID (LOCALHOST discovery); default $ROS_DOMAIN_ID or 60")
+    p.add_argument("--timeout", type=float, default=300.0, help="wall s allowed for the DDS run")
+    p.add_argument("--out", help="directory for parameters and logs (default: a new temp dir)")
+
+    p.set_defaults(func=lambda a: print_json(run(a), a.json))
+
+
+if __name__ == "__main__":
+    from umvic_ros.bench.cli import main as _main
+
+    sys.exit(_main(["lockstep"] + sys.argv[1:]))

@@ -1,0 +1,294 @@
+"""``umvic_bench loop``: the 2 kHz loop of two processes, measured end to end (issue 8 item 1).
+
+    umvic_bench loop --duration 10 --json loop.json [--domain 60] [--rt thread|process|none]
+                     [--sim-cpu 0] [--controller-cpu 1] [--fifo 50] [--controller umvic]
+
+Starts ``sea_arm_sim`` (``mode: realtime``, ``rate_hz`` 2000, world ``free``,
+``command_source: stamped``, ``telemetry_file``) and ``umvic_controller`` (``loop.mode:
+state_triggered``: one step per received state, ``loop.qos: realtime``: best-effort streams,
+``use_sim_time`` false) as two processes, as ``ros2 run`` would, in ROS domain ``--domain``
+with LOCALHOST discovery. The controller starts first; the measurement window opens
+``--warmup`` s after the simulator received its first command and lasts ``--duration`` s; then
+the simulator is stopped (SIGINT: it writes its per-step records, ``sim_node.StepTelemetry``)
+and the controller.
+
+Real-time set-up (``--rt``): ``thread`` (default) = the nodes' own parameters: the sim's loop
+thread SCHED_FIFO ``--fifo`` on ``--sim-cpu`` (its executor thread, which receives the commands,
+at ``--fifo`` - 1 on the same CPU), the controller's executor thread (where state-triggered steps
+run) SCHED_FIFO ``--fifo`` on ``--controller-cpu``; ``process`` = additionally the whole
+process (so every DDS thread too) is started with that policy and CPU, as
+``chrt -f P taskset -c C ros2 run ...`` would; ``none`` = neither.
+
+The simulator is the clock. Its loop has 2 kHz slots on absolute deadlines ``d_k`` (CLOCK_MONOTONIC);
+step k starts at ``start_k`` >= ``d_k``, applies the latest command received, steps the physics
+and publishes state k+1 (joint_states last). Figures, over the steps that started inside the
+window (all times from that one clock, in the simulator process):
+
+* ``rate_hz``: steps per wall second, (steps - 1) / (start_last - start_first).
+* ``period_us`` {p50, p99, max}: start_k - start_(k-1) over consecutive steps.
+* ``missed_deadlines_pct``: 100 x missed / slots, slots = the deadlines from the window's first
+  to its last step; a missed deadline is a slot in which no step started because the previous
+  step (physics + publication) ended after that slot's deadline (skipped, not caught up).
+* ``fresh_torque_pct``: 100 x the share of steps k whose applied torque was computed from state k,
+  the state published immediately before (the ``header.stamp`` of ``torque_command_stamped``,
+  the stamp of the state the controller used, equals state k's stamp).
+* ``state_age_us`` {p50, p99}: start_k - (publish time of the state the applied torque was
+  computed from), over the steps that applied a stamped command: how old the measurement behind
+  the torque is when the plant gets it (>= 500 us for a stale torque).
+* ``round_trip_us`` {p50, p99}: (first receipt at the sim of a command stamped with state j) -
+  (time state j was handed to the joint_states publisher), over the states of the window that
+  got an answer: DDS there and back plus the controller's three callbacks and its step.
+* ``cpu_pct`` {sim, controller}: 100 x the change of utime + stime (``/proc/PID/stat``, all
+  threads) over the window / the window's wall time (100 = one core busy).
+* ``counts``: steps, slots, missed, fresh, stamped (steps that applied a stamped command),
+  answered (states of the window with a command back), states.
+* ``setup``: what was asked and what the nodes reported (``realtime_thread`` ...), ``loadavg``
+  (1, 5, 15 min) at the start and the end.
+
+The controller's own view (its ``~/timing`` and diagnostics: period, compute, state age) is not
+used: the simulator's clock is the one that matters to the plant.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from umvic_ros.nodes import topics as T
+
+SIM = "sea_arm_sim"
+CONTROLLER = "umvic_controller"
+RATE_HZ = 2000.0
+_FIRST = re.compile(r"sea_arm_sim: first command at step (\d+)")
+
+
+# ------------------------------------------------------------------------------ figures
+def _pcts(x: np.ndarray, keys=("p50", "p99")) -> dict:
+    if x.size == 0:
+        return {k: float("nan") for k in keys}
+    out = {}
+    for k in keys:
+        out[k] = round(float(np.max(x) if k == "max" else np.percentile(x, float(k[1:]))), 1)
+    return out
+
+
+def loop_figures(tel: dict, t0_ns: int, t1_ns: int) -> dict:
+    """The figures of the module docstring from ``StepTelemetry`` arrays (``tel``: deadline,
+    start, end, cmd, pub, rx, period_ns) over the steps that started in [t0_ns, t1_ns)."""
+    start, deadline = np.asarray(tel["start"]), np.asarray(tel["deadline"])
+    cmd, pub, rx = np.asarray(tel["cmd"]), np.asarray(tel["pub"]), np.asarray(tel["rx"])
+    period = int(tel["period_ns"])
+    ks = np.flatnonzero((start >= t0_ns) & (start < t1_ns))
+    if ks.size < 2:
+        raise RuntimeError(f"only {ks.size} steps in the window: the simulator did not run")
+    st = start[ks]
+    slots = int(round((deadline[ks[-1]] - deadline[ks[0]]) / period)) + 1
+    missed = slots - ks.size
+    c = cmd[ks]
+    stamped = c >= 0
+    fresh = int(np.count_nonzero(c == ks))
+    src = c[stamped]
+    age = (st[stamped] - pub[src]) * 1e-3
+    age = age[pub[src] >= 0]
+    states = np.arange(ks[0], ks[-1] + 1)
+    states = states[(states < pub.size) & (pub[np.minimum(states, pub.size - 1)] >= 0)]
+    ok = rx[states] >= 0
+    rt = (rx[states][ok] - pub[states][ok]) * 1e-3
+    return {
+        "rate_hz": round((ks.size - 1) / ((st[-1] - st[0]) * 1e-9), 1),
+        "period_us": _pcts(np.diff(st) * 1e-3, ("p50", "p99", "max")),
+        "missed_deadlines_pct": round(100.0 * missed / slots, 3),
+        "state_age_us": _pcts(age),
+        "fresh_torque_pct": round(100.0 * fresh / ks.size, 2),
+        "round_trip_us": _pcts(rt),
+        "counts": {"steps": int(ks.size), "slots": slots, "missed": int(missed), "fresh": fresh,
+                   "stamped": int(np.count_nonzero(stamped)), "states": int(states.size),
+                   "answered": int(np.count_nonzero(ok))},
+    }
+
+
+def cpu_ticks(pid: int) -> int | None:
+    """utime + stime of a process (all its threads), in clock ticks."""
+    try:
+        text = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return None
+    fields = text[text.rindex(")") + 2:].split()  # after "pid (comm) "
+    return int(fields[11]) + int(fields[12])  # fields 14, 15 of proc(5)
+
+
+def loadavg() -> list[float]:
+    return [float(x) for x in Path("/proc/loadavg").read_text().split()[:3]]
+
+
+# ------------------------------------------------------------------------------ the run
+def _rt_preexec(policy_prio: int, cpu: int):
+    def f():
+        os.setsid()  # Proc's start_new_session is replaced by this preexec
+        if cpu >= 0:
+            os.sched_setaffinity(0, {cpu})
+        if policy_prio > 0:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(policy_prio))
+    return f
+
+
+class _RtProc:
+    """``experiments.runner.Proc`` with an optional whole-process SCHED_FIFO / affinity."""
+
+    def __new__(cls, name, cmd, log, env, prio: int, cpu: int):
+        import subprocess
+
+        from umvic_ros.experiments.runner import Proc
+
+        if prio <= 0 and cpu < 0:
+            return Proc(name, cmd, log, env)
+        p = Proc.__new__(Proc)
+        p.name, p.cmd, p.log = name, list(cmd), log
+        p._fh = open(log, "wb")
+        p.popen = subprocess.Popen(p.cmd, stdout=p._fh, stderr=subprocess.STDOUT, env=env,
+                                   preexec_fn=_rt_preexec(prio, cpu))
+        return p
+
+
+def run(args) -> dict:
+    from umvic_ros.experiments.runner import Proc, _ros_env, _wait_for, node_command
+
+    out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="umvic_bench_loop_"))
+    out.mkdir(parents=True, exist_ok=True)
+    tel_file = out / "sim_telemetry.npz"
+    tel_file.unlink(missing_ok=True)
+    rt_thread = args.rt in ("thread", "process")
+    fifo = args.fifo if args.rt != "none" else 0
+    sim_cpu = args.sim_cpu if args.rt != "none" else -1
+    ctl_cpu = args.controller_cpu if args.rt != "none" else -1
+    ctl_params = {"controller": args.controller,
+                  "loop": {"mode": "state_triggered", "qos": T.REALTIME, "sync": args.sync,
+                           "fifo_priority": fifo if rt_thread else 0, "cpu": ctl_cpu if rt_thread else -1}}
+    if args.signal_decimation is not None:
+        ctl_params["loop"]["signal_decimation"] = args.signal_decimation
+    sim_params = {"world": args.world, "mode": T.REALTIME, "rate_hz": RATE_HZ, "duration": 0.0,
+                  "truth_decimation": args.truth_decimation, "clock_decimation": args.clock_decimation,
+                  "command_source": "stamped", "telemetry_file": str(tel_file), "spin_us": args.spin_us,
+                  "fifo_priority": fifo if rt_thread else 0, "cpu": sim_cpu if rt_thread else -1,
+                  "wall_duration": args.warmup + args.duration + args.start_timeout + 5.0}
+    files = {}
+    for node, params in ((CONTROLLER, ctl_params), (SIM, sim_params)):
+        files[node] = out / f"{node}.yaml"
+        files[node].write_text(yaml.safe_dump({node: {"ros__parameters": params}}, sort_keys=False))
+    env = _ros_env(args.domain)
+    if args.profile:
+        Path(args.profile).mkdir(parents=True, exist_ok=True)
+    procs: dict[str, Proc] = {}
+    whole = args.rt == "process"
+    load0 = loadavg()
+    try:
+        for node, script, module, cpu in ((CONTROLLER, "umvic_controller", "umvic_ros.nodes.controller_node", ctl_cpu),
+                                          (SIM, "sea_arm_sim", "umvic_ros.nodes.sim_node", sim_cpu)):
+            e = dict(env)
+            if args.profile:
+                e["UMVIC_PROFILE"] = str(Path(args.profile) / node)
+            procs[node] = _RtProc(node, node_command(script, module) + ["--ros-args", "--params-file", str(files[node])],
+                                  out / f"{node}.log", e, fifo if whole else 0, cpu if whole else -1)
+            if node == CONTROLLER:
+                time.sleep(1.0)  # the controller's subscriptions exist before the sim publishes
+        sim = procs[SIM]
+        _wait_for(lambda: _FIRST.search(sim.log.read_text(errors="replace")) is not None, args.start_timeout,
+                  list(procs.values()), "the simulator's first command")
+        time.sleep(args.warmup)
+        c0 = {k: cpu_ticks(p.pid) for k, p in procs.items()}
+        w0 = time.monotonic_ns()
+        time.sleep(args.duration)
+        w1 = time.monotonic_ns()
+        c1 = {k: cpu_ticks(p.pid) for k, p in procs.items()}
+        for name, p in procs.items():
+            if p.poll() is not None:
+                raise RuntimeError(f"{name} exited with {p.poll()} during the run:\n{p.tail()}")
+        rc = sim.stop(timeout=10.0)
+        if not tel_file.exists():
+            raise RuntimeError(f"{SIM} (exit {rc}) wrote no telemetry {tel_file}:\n{sim.tail()}")
+    finally:
+        for p in reversed(list(procs.values())):
+            p.stop(timeout=10.0)
+    tel = dict(np.load(tel_file))
+    fig = loop_figures(tel, w0, w1)
+    hz = os.sysconf("SC_CLK_TCK")
+    wall = (w1 - w0) * 1e-9
+    fig["cpu_pct"] = {("sim" if k == SIM else "controller"):
+                      (round(100.0 * (c1[k] - c0[k]) / hz / wall, 1) if c0[k] is not None and c1[k] is not None
+                       else float("nan")) for k in (SIM, CONTROLLER)}
+    fig["setup"] = {"duration_s": args.duration, "warmup_s": args.warmup, "rt": args.rt, "fifo_priority": fifo,
+                    "sim_cpu": sim_cpu, "controller_cpu": ctl_cpu, "controller": args.controller,
+                    "world": args.world, "sync": args.sync, "spin_us": args.spin_us,
+                    "signal_decimation": args.signal_decimation, "clock_decimation": args.clock_decimation,
+                    "truth_decimation": args.truth_decimation, "domain": args.domain,
+                    "rmw": os.environ.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp (default)"),
+                    "loadavg_start": load0, "loadavg_end": loadavg(), "out": str(out),
+                    "nodes": _node_reports(procs)}
+    order = ("rate_hz", "period_us", "missed_deadlines_pct", "state_age_us", "fresh_torque_pct", "round_trip_us",
+             "cpu_pct", "counts", "setup")
+    return {k: fig[k] for k in order}
+
+
+def _node_reports(procs) -> dict:
+    """What each node said about its real-time set-up (their final log lines)."""
+    out = {}
+    for name, p in procs.items():
+        try:
+            text = p.log.read_text(errors="replace")
+        except OSError:
+            continue
+        m = re.findall(r"(?:sea_arm_sim|umvic_controller): realtime (.*)", text)
+        if m:
+            out[name] = m[-1]
+    return out
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("loop", help="the 2 kHz two-process loop measured end to end (bench/loop.py)")
+    p.add_argument("--duration", type=float, default=10.0, help="measured wall seconds")
+    p.add_argument("--warmup", type=float, default=1.0, help="s after the first command before the window")
+    p.add_argument("--json", help="also write the figures to this file")
+    p.add_argument("--domain", type=int, default=int(os.environ.get("ROS_DOMAIN_ID", 60)),
+                   help="ROS_DOMAIN_ID (LOCALHOST discovery); default $ROS_DOMAIN_ID or 60")
+    p.add_argument("--rt", choices=("thread", "process", "none"), default="thread",
+                   help="real-time set-up (module docstring)")
+    p.add_argument("--fifo", type=int, default=50, help="SCHED_FIFO priority (0: none)")
+    p.add_argument("--sim-cpu", type=int, default=0)
+    p.add_argument("--controller-cpu", type=int, default=1)
+    p.add_argument("--controller", default="umvic")
+    p.add_argument("--world", default="free")
+    p.add_argument("--sync", choices=("exact", "latest"), default="exact", help="controller loop.sync")
+    p.add_argument("--spin-us", type=float, default=0.0, help="sim spin_us (0: sleep to the deadline)")
+    p.add_argument("--signal-decimation", type=int, default=None,
+                   help="controller loop.signal_decimation (default: the node's)")
+    p.add_argument("--clock-decimation", type=int, default=20, help="sim clock_decimation")
+    p.add_argument("--truth-decimation", type=int, default=0, help="sim truth_decimation (0: none)")
+    p.add_argument("--start-timeout", type=float, default=60.0, help="s to wait for the first command")
+    p.add_argument("--profile", help="cProfile both nodes (every thread) into this directory (slows them)")
+    p.add_argument("--out", help="directory for parameters, logs, telemetry (default: a new temp dir)")
+
+    p.set_defaults(func=lambda a: print_json(run(a), a.json))
+
+
+def print_json(res: dict, path: str | None) -> int:
+    """Print the figures; also write them to ``path`` (its directory created)."""
+    text = json.dumps(res, indent=1)
+    print(text)
+    if path:
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        Path(path).write_text(text + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    from umvic_ros.bench.cli import main as _main
+
+    sys.exit(_main(["loop"] + sys.argv[1:]))
