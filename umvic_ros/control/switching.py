@@ -161,6 +161,8 @@ class SwitchingConversion:
         for f in (self.ddtheta, self.d3theta, self.ddq):
             f.initialised = False
         self._t_meas = None
+        self.a_v0, self.a_v1, self.a_a1, self.a_vs = 0.0, 1.0, 0.0, 1.0
+        self.a_vc = 0.0 if self.variant == "linear_c0" else 1.0
         self.n_a_v0 = 0
         self.n_a_vs0 = 0
         self.n_a_vc0 = 0
