@@ -107,8 +107,8 @@ class SwitchingConversion:
     * with the simulator worlds' sensors (14-bit positions, 0.002 rad/s) at rest: max deviation
       0.50 mrad (simplified and eps 1e-9), 0.62 mrad (eps 6e-3: a_v0 on 1772 of 4000 steps, a_vc = 0
       on 265), linear_c0 0.72 mrad; max |tau| 36.0-36.6 Nm, no clamp.
-    * a_vc dropping removes K th_e = K (th - th_d) from (39), a pull towards th_d, not towards q = 0
-      (unlike a_vs); a_vs = "appendix_b" stays refused (``umvic.A_VS_REFUSED``), and with a nonlinear
+    * a_vc dropping removes K th_e = K (th - th_d) from (39), a term that vanishes at the equilibrium
+      th = th_d (a step of K th_E, not a pull towards q = 0 as with a_vs = 0); a_vs = "appendix_b" stays refused (``umvic.A_VS_REFUSED``), and with a nonlinear
       spring it is refused even for tests (not measured; tau_MD's K(t) (th_d - a_vs q_d) would be wrong).
     """
 
