@@ -41,7 +41,8 @@ window (all times from that one clock, in the simulator process):
 * ``cpu_pct`` {sim, controller}: 100 x the change of utime + stime (``/proc/PID/stat``, all
   threads) over the window / the window's wall time (100 = one core busy).
 * ``counts``: steps, slots, missed, fresh, stamped (steps that applied a stamped command),
-  answered (states of the window with a command back), states.
+  answered (states of the window with a command back), states, window_s (the window's wall
+  length).
 * ``setup``: what was asked and what the nodes reported (``realtime_thread`` ...), ``loadavg``
   (1, 5, 15 min) at the start and the end.
 
@@ -103,7 +104,7 @@ def loop_figures(tel: dict, t0_ns: int, t1_ns: int) -> dict:
     ok = rx[states] >= 0
     rt = (rx[states][ok] - pub[states][ok]) * 1e-3
     return {
-        "rate_hz": round((ks.size - 1) / ((st[-1] - st[0]) * 1e-9), 1),
+        "rate_hz": round(float((ks.size - 1) / ((st[-1] - st[0]) * 1e-9)), 1),
         "period_us": _pcts(np.diff(st) * 1e-3, ("p50", "p99", "max")),
         "missed_deadlines_pct": round(100.0 * missed / slots, 3),
         "state_age_us": _pcts(age),
@@ -111,7 +112,7 @@ def loop_figures(tel: dict, t0_ns: int, t1_ns: int) -> dict:
         "round_trip_us": _pcts(rt),
         "counts": {"steps": int(ks.size), "slots": slots, "missed": int(missed), "fresh": fresh,
                    "stamped": int(np.count_nonzero(stamped)), "states": int(states.size),
-                   "answered": int(np.count_nonzero(ok))},
+                   "answered": int(np.count_nonzero(ok)), "window_s": round((t1_ns - t0_ns) * 1e-9, 4)},
     }
 
 

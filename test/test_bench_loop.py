@@ -1,0 +1,98 @@
+"""``umvic_bench loop`` and ``umvic_bench lockstep`` run for real (issue 8): every key of the
+issue is in the JSON with a sane value, and the counts agree with each other. No timing
+thresholds (those figures are benchmarks, not tests); ``loop_figures`` is checked exactly on
+synthetic telemetry."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from umvic_ros.bench.loop import loop_figures
+
+PERIOD = 500_000
+
+
+def _finite(x) -> bool:
+    return isinstance(x, (int, float)) and math.isfinite(x)
+
+
+def _bench(args, tmp_path, name, timeout):
+    out = tmp_path / f"{name}.json"
+    cmd = [sys.executable, "-m", "umvic_ros.bench.cli", *args, "--json", str(out), "--out", str(tmp_path / name),
+           "--domain", os.environ["ROS_DOMAIN_ID"]]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-4000:]
+    return json.loads(out.read_text())
+
+
+def test_loop_figures_on_synthetic_telemetry():
+    """10 slots; slot 5 skipped (step 4 overran); commands: fresh except steps 2 and 6."""
+    n = 9  # steps 0..8 started, in slots 0..4 and 6..9
+    slots = [0, 1, 2, 3, 4, 6, 7, 8, 9]
+    deadline = np.array([(s + 1) * PERIOD for s in slots], dtype=np.int64)  # times > 0 (< 0: none)
+    start = deadline + 10_000
+    # state 0 60 us before step 0; state k+1 published 100 us after step k started
+    pub = np.r_[start[0] - 60_000, start + 100_000].astype(np.int64)
+    cmd = np.arange(n, dtype=np.int64)
+    cmd[2], cmd[6] = 1, 5  # stale: the previous state's torque
+    rx = pub + 200_000
+    rx[2] = -1  # state 2 never answered
+    tel = {"deadline": deadline, "start": start, "end": start + 50_000, "cmd": cmd, "pub": pub, "rx": rx,
+           "period_ns": PERIOD}
+    f = loop_figures(tel, PERIOD, 11 * PERIOD)
+    c = f["counts"]
+    assert (c["steps"], c["slots"], c["missed"], c["fresh"], c["stamped"]) == (9, 10, 1, 7, 9)
+    assert f["missed_deadlines_pct"] == pytest.approx(10.0)
+    assert f["fresh_torque_pct"] == pytest.approx(100 * 7 / 9, abs=0.01)
+    assert f["period_us"]["max"] == pytest.approx(1000.0)
+    assert f["period_us"]["p50"] == pytest.approx(500.0)
+    assert f["rate_hz"] == pytest.approx(8 / (9 * PERIOD * 1e-9), rel=1e-3)
+    assert f["round_trip_us"]["p50"] == pytest.approx(200.0)
+    assert (c["states"], c["answered"]) == (9, 8)
+    # age = start_k - pub[cmd_k]: step 0 60 us; fresh after a full slot 400 us, after the
+    # skipped slot 900; stale (a slot older) 900 (step 2) and 1400 (step 6, across the gap)
+    ages = [60, 400, 900, 400, 400, 900, 1400, 400, 400]
+    assert f["state_age_us"]["p50"] == pytest.approx(400.0)
+    assert f["state_age_us"]["p99"] == pytest.approx(np.percentile(ages, 99), abs=0.1)
+
+@pytest.mark.timeout(150)
+def test_bench_loop_and_lockstep_json(tmp_path, ros_domain):
+    loop = _bench(["loop", "--duration", "2", "--warmup", "0.5"], tmp_path, "loop", 120)
+    for key in ("rate_hz", "period_us", "missed_deadlines_pct", "state_age_us", "fresh_torque_pct",
+                "round_trip_us", "cpu_pct"):
+        assert key in loop, key
+    assert set(loop["period_us"]) == {"p50", "p99", "max"}
+    assert set(loop["state_age_us"]) == set(loop["round_trip_us"]) == {"p50", "p99"}
+    assert set(loop["cpu_pct"]) == {"sim", "controller"}
+    assert loop["rate_hz"] > 0
+    for group in ("period_us", "state_age_us", "round_trip_us", "cpu_pct"):
+        for k, v in loop[group].items():
+            assert _finite(v) and v >= 0, (group, k, v)
+    assert loop["period_us"]["p50"] <= loop["period_us"]["p99"] <= loop["period_us"]["max"]
+    for k in ("missed_deadlines_pct", "fresh_torque_pct"):
+        assert 0 <= loop[k] <= 100, (k, loop[k])
+    c = loop["counts"]
+    # 2 s at up to 2 kHz; every slot is a step or a missed deadline; commands came back
+    assert 0 < c["steps"] <= c["slots"] <= c["window_s"] * 2000 + 2
+    assert c["window_s"] >= 2.0
+    assert c["steps"] + c["missed"] == c["slots"]
+    assert 0 <= c["fresh"] <= c["stamped"] <= c["steps"]
+    assert 0 < c["answered"] <= c["states"]
+    assert loop["missed_deadlines_pct"] == pytest.approx(100 * c["missed"] / c["slots"], abs=1e-3)
+    assert loop["fresh_torque_pct"] == pytest.approx(100 * c["fresh"] / c["steps"], abs=0.01)
+    assert loop["rate_hz"] == pytest.approx(c["steps"] / c["window_s"], rel=0.05)
+
+    ls = _bench(["lockstep", "--duration", "0.5"], tmp_path, "lockstep", 150)
+    for part in ("dds", "in_process"):
+        d = ls[part]
+        assert d["steps"] == 1000, (part, d)
+        assert _finite(d["steps_per_s"]) and d["steps_per_s"] > 0
+        assert d["realtime_multiple"] == pytest.approx(d["steps_per_s"] / 2000.0, abs=1e-3)
+    assert ls["dds"]["sim_time_s"] == pytest.approx(0.5)
