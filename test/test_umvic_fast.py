@@ -136,3 +136,20 @@ def test_grouped_ramp_bit_identical(model):
     assert n_grouped > 600 and n_held > 10 and max_groups >= 3  # holds split the groups
     assert np.array_equal(a.gains.array, a.targets.array)  # every ramp finished
     assert G.FEW_RAMPS >= 28
+
+
+def test_gravity_rates_preallocated_bit_identical(model):
+    """model.arm.GravityRates (used by the simplified conversion) = ArmModel.gravity_rates."""
+    from umvic_ros.model.arm import GravityRates
+
+    gr = GravityRates(model)
+    rng = np.random.default_rng(11)
+    out = np.zeros((3, 7))
+    for k in range(100):
+        q = rng.uniform(model.q_min, model.q_max)
+        dq = np.zeros(7) if k == 0 else rng.uniform(-1.0, 1.0, 7)
+        ddq = rng.uniform(-2.0, 2.0, 7)
+        gr(q, dq, ddq, *out)
+        ref = model.gravity_rates(q, dq, ddq)
+        for a, b in zip(out, ref):
+            assert np.array_equal(a, b), k

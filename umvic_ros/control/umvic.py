@@ -193,6 +193,7 @@ class _ReferenceConversion:
         self.theta_d, self.dtheta_d = self.Dref[0], self.Dref[1]
         self.ddtheta_d = np.zeros(n)
         self.tau_md_ref = np.zeros(n)
+        self._w_md = np.zeros(n)
         self._t: float | None = None
         self._ref: Reference | None = None
         self._q, self._dq = self.Dref[2], self.Dref[3]
@@ -224,11 +225,14 @@ class _ReferenceConversion:
     def _finish(self, ref: Reference) -> None:
         # tau_MD (8), reference part; the K (th_d - q_d) term for a nonlinear spring uses the
         # measured secant and is added by the law
-        np.subtract(self.dtheta_d, ref.dq, out=self.tau_md_ref)
-        self.tau_md_ref *= self.D
-        self.tau_md_ref += self.J * self.ddtheta_d
+        T, w = self.tau_md_ref, self._w_md
+        np.subtract(self.dtheta_d, ref.dq, out=T)
+        T *= self.D
+        T += np.multiply(self.J, self.ddtheta_d, out=w)
         if not self.spring.nonlinear:
-            self.tau_md_ref += self.K * (self.theta_d - ref.q)
+            w = np.subtract(self.theta_d, ref.q, out=w)
+            w *= self.K
+            T += w
 
 
 class SimplifiedConversion(_ReferenceConversion):
@@ -240,8 +244,18 @@ class SimplifiedConversion(_ReferenceConversion):
 
     name = "simplified"
 
+    def __init__(self, model, spring) -> None:
+        super().__init__(model, spring)
+        from umvic_ros.model.arm import GravityRates
+
+        self._gravity_rates = GravityRates(model)  # = model.gravity_rates, preallocated
+        self._g3 = np.zeros((3, model.n))  # g, d/dt g, d2/dt2 g at q_d
+        self._d3 = np.zeros((3, model.n))  # K^-1 of those (linear spring)
+
     def _compute(self, t, ref) -> None:
-        g, gd, gdd = self.model.gravity_rates(ref.q, ref.dq, ref.ddq)
+        g3 = self._g3
+        g, gd, gdd = g3
+        self._gravity_rates(ref.q, ref.dq, ref.ddq, g, gd, gdd)
         if self.spring.nonlinear:
             sp = self.spring
             d = sp.inverse(g)
@@ -249,7 +263,7 @@ class SimplifiedConversion(_ReferenceConversion):
             dd = gd / ft
             ddd = (gdd - sp.curvature(d) * dd * dd) / ft
         else:
-            d, dd, ddd = g / self.K, gd / self.K, gdd / self.K
+            d, dd, ddd = np.divide(g3, self.K, out=self._d3)
         np.add(ref.q, d, out=self.theta_d)
         np.add(ref.dq, dd, out=self.dtheta_d)
         np.add(ref.ddq, ddd, out=self.ddtheta_d)

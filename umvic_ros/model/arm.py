@@ -17,6 +17,7 @@ stretched out horizontally) g_s1 = -52.88 Nm.
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -166,3 +167,45 @@ def _reorder(sea: SeaParameters, names: tuple[str, ...]) -> SeaParameters:
         link_viscous=sea.link_viscous[idx],
         link_coulomb=sea.link_coulomb[idx],
     )
+
+
+class GravityRates:
+    """Preallocated ``ArmModel.gravity_rates`` for a control loop: the same operations (results
+    bit-identical, test/test_umvic_fast.py) written into the caller's arrays, with its own
+    pinocchio data (one instance per user).
+
+        gr = GravityRates(arm)
+        gr(q, dq, ddq, g, g_dot, g_ddot)      # fills g, d/dt g, d2/dt2 g (n-vectors)
+    """
+
+    def __init__(self, arm: ArmModel) -> None:
+        self.pm = arm.model
+        self._d = self.pm.createData()
+        self._d_dg = self.pm.createData()
+        n = arm.n
+        self._u = np.zeros(n)
+        self._hu = np.zeros(n)
+        self._qx = np.zeros(n)
+        self._Gp = np.zeros((n, n))
+        self._v = np.zeros(n)
+
+    def __call__(self, q, dq, ddq, g, g_dot, g_ddot) -> None:
+        pm = self.pm
+        g[:] = pin.computeGeneralizedGravity(pm, self._d, q)
+        G = pin.computeGeneralizedGravityDerivatives(pm, self._d, q)
+        np.dot(G, dq, out=g_dot)
+        np.dot(G, ddq, out=g_ddot)
+        # (d/dt G) q' by the directional central difference of ArmModel._dG_along
+        s = math.sqrt(dq.dot(dq))  # = np.linalg.norm(dq)
+        if s == 0.0:
+            g_ddot += 0.0
+            return
+        u = np.divide(dq, s, out=self._u)
+        hu = np.multiply(DG_STEP, u, out=self._hu)
+        d = self._d_dg
+        Gp = self._Gp
+        Gp[:] = pin.computeGeneralizedGravityDerivatives(pm, d, np.add(q, hu, out=self._qx))
+        Gp -= pin.computeGeneralizedGravityDerivatives(pm, d, np.subtract(q, hu, out=self._qx))
+        v = np.dot(Gp, u, out=self._v)
+        v *= s * s / (2.0 * DG_STEP)
+        g_ddot += v
