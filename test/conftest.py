@@ -47,3 +47,14 @@ def ros_domain():
             f.close()
         return
     pytest.skip(f"no free ROS domain id in {_domain_range()}")
+
+
+@pytest.fixture(scope="session")
+def ros_context(ros_domain):
+    rclpy = pytest.importorskip("rclpy")
+    ctx = rclpy.context.Context()
+    rclpy.init(context=ctx)
+    try:
+        yield ctx
+    finally:
+        ctx.try_shutdown()

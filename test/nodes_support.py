@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import subprocess
+import threading
 
 import numpy as np
 from geometry_msgs.msg import WrenchStamped
@@ -66,3 +67,33 @@ def stop(p: subprocess.Popen) -> None:
         except subprocess.TimeoutExpired:
             p.kill()
             p.wait()
+
+
+class NodeSpinner:
+    """A test-side node in the process's one Context (fixture ``ros_context``), spun by a
+    SingleThreadedExecutor in a thread; ``close()`` destroys the node and leaves the Context."""
+
+    def __init__(self, ctx, name: str):
+        import rclpy
+
+        self.ctx = ctx
+        self.node = rclpy.create_node(name, context=ctx)
+        self.ex = rclpy.executors.SingleThreadedExecutor(context=ctx)
+        self.ex.add_node(self.node)
+        self._stop = threading.Event()
+        self.thread = threading.Thread(target=self._spin, name=f"{name}_spin", daemon=True)
+
+    def start(self) -> "NodeSpinner":
+        self.thread.start()
+        return self
+
+    def _spin(self) -> None:
+        while not self._stop.is_set() and self.ctx.ok():
+            self.ex.spin_once(timeout_sec=0.05)
+
+    def close(self) -> None:
+        self._stop.set()
+        self.thread.join(timeout=5.0)
+        self.ex.remove_node(self.node)
+        self.ex.shutdown(timeout_sec=1.0)
+        self.node.destroy_node()

@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 import yaml
 
-from nodes_support import JOINTS, stop
+from nodes_support import JOINTS, NodeSpinner, stop
 
 rclpy = pytest.importorskip("rclpy")
 
@@ -48,6 +48,7 @@ PUSH_FORCE = 20.0
 T_PARAM = 2.6  # s of sim time after which the parameter updates are sent
 DURATION_A = 3.2
 DURATION_B = 1.0
+STALL_S = 30.0  # s of wall time without a state: the run has stalled
 PERM = [6, 2, 0, 5, 1, 3, 4]
 EXTRA = ["right_s0", "head_pan", "torso_t0"]
 
@@ -75,37 +76,42 @@ def full_params() -> dict:
 class Harness:
     """Relay + recorder in the test process."""
 
-    def __init__(self, permute: bool):
-        self.ctx = rclpy.context.Context()
-        rclpy.init(context=self.ctx)
-        self.node = rclpy.create_node("test_harness", context=self.ctx)
+    def __init__(self, ctx, permute: bool):
+        self.spinner = NodeSpinner(ctx, "test_harness")
+        self.node = n = self.spinner.node
         q = T.qos_profile(T.JOINT_STATES, T.LOCKSTEP)
         self.permute = permute
         self.lock = threading.Lock()
         self.rec = {k: [] for k in ("js_in", "ms", "wr_in", "cmd", "gains")}
         self.sim_time = 0.0
         self.n_js = 0
-        self.pub_js = self.node.create_publisher(JointState, "test/joint_states", q)
-        self.pub_wr = self.node.create_publisher(WrenchStamped, "test/wrench", q)
+        self.pub_js = n.create_publisher(JointState, "test/joint_states", q)
+        self.pub_wr = n.create_publisher(WrenchStamped, "test/wrench", q)
         self.queue: list = []
-        n = self.node
         n.create_subscription(JointState, "joint_states", self._on_js, q)
         n.create_subscription(WrenchStamped, "wrench", self._on_wr, q)
         n.create_subscription(JointState, "motor_states", lambda m: self._keep("ms", m), q)
         n.create_subscription(JointState, "torque_command_stamped", lambda m: self._keep("cmd", m), q)
         n.create_subscription(JointState, "umvic_controller/gains", lambda m: self._keep("gains", m), q)
         n.create_timer(0.01, self._flush)
-        self.ex = rclpy.executors.SingleThreadedExecutor(context=self.ctx)
-        self.ex.add_node(n)
-        self.thread = threading.Thread(target=self._spin, daemon=True)
-        self.thread.start()
+        self.spinner.start()
 
-    def _spin(self):
-        while self.ctx.ok():
-            try:
-                self.ex.spin_once(timeout_sec=0.05)
-            except Exception:  # shutdown
-                break
+    def wait_progress(self, sim, until=lambda: False, stall_s: float = STALL_S):
+        """Wait until the sim exits or ``until()``; fail, saying where the run stopped, when no
+        state came for ``stall_s`` s of wall time."""
+        last, t_last = -1, time.monotonic()
+        while sim.poll() is None and not until():
+            if self.n_js != last:
+                last, t_last = self.n_js, time.monotonic()
+            elif time.monotonic() - t_last > stall_s:
+                n = self.node
+                with self.lock:
+                    stamps = {k: (stamp_to_ns(v[-1].header.stamp) / 1e6 if v else None) for k, v in self.rec.items()}
+                graph = {t: (n.count_publishers(t), n.count_subscribers(t)) for t in
+                         ("joint_states", "motor_states", "wrench", "test/joint_states", "torque_command_stamped")}
+                pytest.fail(f"lockstep run stalled: {self.n_js} states relayed, {len(self.queue)} queued, last "
+                            f"stamps (ms of sim time) {stamps}, (publishers, subscribers) seen {graph}")
+            time.sleep(0.02)
 
     def _keep(self, key, m):
         with self.lock:
@@ -155,8 +161,7 @@ class Harness:
         return fut.result()
 
     def close(self):
-        self.ctx.try_shutdown()
-        self.thread.join(timeout=2.0)
+        self.spinner.close()
 
 
 def double_array(name, values):
@@ -169,29 +174,10 @@ def start(cmd, log):
     return subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT)
 
 
-class StartupStall(RuntimeError):
-    """No state reached the relay within STARTUP_S of starting the sim (DDS discovery)."""
-
-
-STARTUP_S = 30.0
-
-
-def run(tmp: Path, permute: bool, duration: float, with_params: bool, attempts: int = 3):
-    """One lockstep run; retried (fresh processes and relay) only when the run never STARTED:
-    no state reached the relay within STARTUP_S. A stall or failure after the start is not
-    retried. Seen on this machine: in about one run in four the second relay of a test process
-    received nothing at all."""
-    for i in range(attempts):
-        try:
-            return _run_once(tmp / f"attempt{i}", permute, duration, with_params)
-        except StartupStall:
-            if i == attempts - 1:
-                raise
-
-
-def _run_once(tmp: Path, permute: bool, duration: float, with_params: bool):
+def run(ctx, tmp: Path, permute: bool, duration: float, with_params: bool):
+    """One lockstep run: controller, then the sim once the controller matched the relay."""
     tmp.mkdir(parents=True, exist_ok=True)
-    h = Harness(permute)
+    h = Harness(ctx, permute)
     logs = {k: open(tmp / f"{k}.log", "w") for k in ("controller", "sim")}
     ctl = start([PY, "-m", "umvic_ros.nodes.controller_node", "--ros-args", "--params-file", str(params_file(tmp)),
                  "-p", "use_sim_time:=true", "-r", "joint_states:=test/joint_states", "-r", "wrench:=test/wrench"],
@@ -203,18 +189,17 @@ def _run_once(tmp: Path, permute: bool, duration: float, with_params: bool):
     while (h.pub_js.get_subscription_count() < 1 or h.pub_wr.get_subscription_count() < 1) \
             and ctl.poll() is None and time.monotonic() - t_match < 60:
         time.sleep(0.02)
+    if h.pub_js.get_subscription_count() < 1 or h.pub_wr.get_subscription_count() < 1:
+        stop(ctl)
+        h.close()
+        pytest.fail(f"the controller never matched the relay in 60 s (controller exit {ctl.returncode})")
     sim = start([PY, "-m", "umvic_ros.nodes.sim_node", "--ros-args", "-p", f"duration:={duration}",
                  "-p", "truth_decimation:=0"], logs["sim"])
     out = {"refused": None, "accepted": None, "t_sent": None}
     try:
         t0 = time.monotonic()
-        while h.n_js == 0 and sim.poll() is None and time.monotonic() - t0 < STARTUP_S:
-            time.sleep(0.02)
-        if h.n_js == 0:
-            raise StartupStall(f"no state relayed {STARTUP_S} s after starting the sim")
         if with_params:
-            while h.sim_time < T_PARAM and sim.poll() is None and time.monotonic() - t0 < 150:
-                time.sleep(0.02)
+            h.wait_progress(sim, until=lambda: h.sim_time >= T_PARAM)
             out["t_sent"] = h.sim_time
             name = "/umvic_controller/set_parameters_atomically"
             # K_PM = K_PJ = 1 on s1: the hold equilibrium is unstable against gravity (refused)
@@ -225,7 +210,7 @@ def _run_once(tmp: Path, permute: bool, duration: float, with_params: bool):
             good = SetParameters.Request(parameters=[
                 double_array("gains.K_PJ", [300.0, 300.0, 300.0, 350.0, 80.0, 80.0, 80.0])])
             out["accepted"] = h.call(SetParameters, "/umvic_controller/set_parameters", good).results[0]
-        sim.wait(timeout=150)
+        h.wait_progress(sim)
         out["wall"] = time.monotonic() - t0
         time.sleep(0.3)  # the last messages
     finally:
@@ -241,9 +226,9 @@ def _run_once(tmp: Path, permute: bool, duration: float, with_params: bool):
 
 
 @pytest.fixture(scope="module")
-def runs(tmp_path_factory, ros_domain):
-    a = run(tmp_path_factory.mktemp("run_a"), permute=False, duration=DURATION_A, with_params=True)
-    b = run(tmp_path_factory.mktemp("run_b"), permute=True, duration=DURATION_B, with_params=False)
+def runs(tmp_path_factory, ros_context):
+    a = run(ros_context, tmp_path_factory.mktemp("run_a"), permute=False, duration=DURATION_A, with_params=True)
+    b = run(ros_context, tmp_path_factory.mktemp("run_b"), permute=True, duration=DURATION_B, with_params=False)
     for r in (a, b):
         print(r["sim_log"].strip().splitlines()[-1:] if r["sim_log"].strip() else "(no sim output)")
     return a, b

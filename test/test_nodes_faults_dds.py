@@ -27,7 +27,7 @@ from umvic_ros.model import ArmModel  # noqa: E402
 from umvic_ros.nodes import topics as T  # noqa: E402
 from umvic_ros.nodes.conversions import stamp_to_ns  # noqa: E402
 from umvic_ros.nodes.sim_node import truth_offsets  # noqa: E402
-from nodes_support import stop  # noqa: E402
+from nodes_support import NodeSpinner, stop  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 PY = sys.executable
@@ -59,10 +59,9 @@ random:
 STEPS = int(round(DURATION / 5e-4))
 
 
-def _record(tmp: Path) -> dict:
-    ctx = rclpy.context.Context()
-    rclpy.init(context=ctx)
-    node = rclpy.create_node("test_faults_harness", context=ctx)
+def _record(ctx, tmp: Path) -> dict:
+    spinner = NodeSpinner(ctx, "test_faults_harness")
+    node = spinner.node
     q = T.qos_profile(T.JOINT_STATES, T.LOCKSTEP)
     rec = {"cmd": [], "truth": [], "diag": [], "js": []}
     lock = threading.Lock()
@@ -80,18 +79,7 @@ def _record(tmp: Path) -> dict:
                                  lambda m: None, q)
     node.create_subscription(JointState, "joint_states", keep("js"), q)
     node.create_subscription(DiagnosticArray, "/diagnostics", keep("diag"), T.qos_profile(T.DIAGNOSTICS, T.LOCKSTEP))
-    ex = rclpy.executors.SingleThreadedExecutor(context=ctx)
-    ex.add_node(node)
-
-    def spin():
-        while ctx.ok():
-            try:
-                ex.spin_once(timeout_sec=0.05)
-            except Exception:  # shutdown
-                break
-
-    th = threading.Thread(target=spin, daemon=True)
-    th.start()
+    spinner.start()
     ctl_file = tmp / "controller.yaml"
     ctl_file.write_text(yaml.safe_dump({"umvic_controller": {"ros__parameters": CONTROLLER}}))
     sim_file = tmp / "sim.yaml"
@@ -117,8 +105,7 @@ def _record(tmp: Path) -> dict:
     finally:
         for p in (sim, ctl):
             stop(p)
-        ctx.try_shutdown()
-        th.join(timeout=2.0)
+        spinner.close()
         for f in logs.values():
             f.close()
     rec["sim_log"] = (tmp / "sim.log").read_text()
@@ -127,8 +114,8 @@ def _record(tmp: Path) -> dict:
 
 
 @pytest.fixture(scope="module")
-def faulty_run(tmp_path_factory, ros_domain):
-    return _record(tmp_path_factory.mktemp("faults_dds"))
+def faulty_run(tmp_path_factory, ros_context):
+    return _record(ros_context, tmp_path_factory.mktemp("faults_dds"))
 
 
 def _last_controller_inputs(diags) -> dict:
