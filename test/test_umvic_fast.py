@@ -153,3 +153,21 @@ def test_gravity_rates_preallocated_bit_identical(model):
         ref = model.gravity_rates(q, dq, ddq)
         for a, b in zip(out, ref):
             assert np.array_equal(a, b), k
+
+
+def test_fast_rigid_body_rates_bit_identical(model):
+    """model.derivatives.FastRigidBodyRates (umvic_full_model, esp) = RigidBodyRates."""
+    from umvic_ros.model.derivatives import FastRigidBodyRates, RigidBodyRates
+
+    slow, fast = RigidBodyRates(model), FastRigidBodyRates(model)
+    rng = np.random.default_rng(5)
+    for k in range(100):
+        q = rng.uniform(model.q_min, model.q_max)
+        x = [rng.uniform(-s, s, 7) * (k % 4 != 0) for s in (1.0, 3.0, 10.0, 30.0)]  # every 4th at rest
+        a = slow.inverse_dynamics_rates(q, *x)
+        b = fast.inverse_dynamics_rates(q, *x)
+        assert all(np.array_equal(u, v) for u, v in zip(a, b)), k
+        y = [rng.uniform(-s, s, 7) for s in (1.0, 2.0, 5.0, 1.0, 2.0, 5.0)]
+        a = slow.mixed_dynamics_rates(q, x[0], x[1], x[2], y[0], y[1], y[2], y[3], y[4], y[5])
+        b = fast.mixed_dynamics_rates(q, x[0], x[1], x[2], y[0], y[1], y[2], y[3], y[4], y[5])
+        assert all(np.array_equal(u, v) for u, v in zip(a, b)), k

@@ -77,7 +77,7 @@ import pinocchio as pin
 import yaml
 
 from umvic_ros.control.interface import ControlOutput, Controller, MeasuredState, Reference, register
-from umvic_ros.model.derivatives import RigidBodyRates, TustinDifferentiator
+from umvic_ros.model.derivatives import FastRigidBodyRates, TustinDifferentiator
 from umvic_ros.paths import config_path
 
 #: per-joint gains (> 0), scalar options and their checks
@@ -223,7 +223,7 @@ class EspController(Controller):
         self.model = model
         self.n = model.n
         self.cfg = EspConfig(model, params)
-        self.rb = RigidBodyRates(model)
+        self.rb = FastRigidBodyRates(model)  # = RigidBodyRates, preallocated
         self.K = np.asarray(model.sea.K, dtype=float)
         self.J = np.asarray(model.sea.J, dtype=float)
         self.Kinv = 1.0 / self.K

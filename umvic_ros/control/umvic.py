@@ -284,9 +284,9 @@ class FullModelConversion(_ReferenceConversion):
         if spring.nonlinear:
             raise UmvicConfigError("umvic_full_model: conversion full_model supports the linear spring only")
         super().__init__(model, spring)
-        from umvic_ros.model.derivatives import RigidBodyRates
+        from umvic_ros.model.derivatives import FastRigidBodyRates
 
-        self.rb = RigidBodyRates(model)
+        self.rb = FastRigidBodyRates(model)  # = RigidBodyRates, preallocated
         n = model.n
         self.a = self.K / self.D
         self.phi = np.zeros(n)

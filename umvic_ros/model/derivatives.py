@@ -262,3 +262,96 @@ class TustinDifferentiator:
             self._v += self._tmp
             self._x[:] = x
         return self._v
+
+
+def _inf_fast(x: np.ndarray) -> float:
+    """``_inf`` with Python floats (the same value; NaN as numpy's max), for n ~ 7."""
+    v = x.tolist()
+    if not v:
+        return 0.0
+    t = sum(v)
+    return max(map(abs, v)) if t == t else float(np.max(np.abs(x)))
+
+
+class FastRigidBodyRates(RigidBodyRates):
+    """``RigidBodyRates`` for a control loop: ``inverse_dynamics_rates`` and
+    ``mixed_dynamics_rates`` with the same floating-point operations (results bit-identical,
+    test/test_umvic_fast.py) into preallocated buffers. The returned arrays are views of those
+    buffers, overwritten by the next call of the same method (copy what you keep)."""
+
+    def __init__(self, model, rate_step: float = RATE_STEP) -> None:
+        super().__init__(model, rate_step)
+        n, m = self.n, _OFF.size
+        self._X5 = np.zeros((5, n))  # q, q', q'', q''', q''''
+        self._X9 = np.zeros((9, n))  # mixed: q', w, a, q'', w', a', q''', w'', a''
+        self._Qs, self._Vs, self._As = np.zeros((m, n)), np.zeros((m, n)), np.zeros((m, n))
+        self._Y = np.zeros((m, 3 * n))
+        self._F = np.zeros((m, n))
+        self._Fm = np.zeros((m, n))
+        self._G = np.zeros((m, n))
+        self._out = np.zeros((2, n))
+
+    def _time_scale(self, *derivs: np.ndarray) -> float:
+        rho = 1.0
+        for k, d in enumerate(derivs, start=1):
+            m = _inf_fast(d)
+            if m > 0.0:
+                rho = max(rho, m ** (1.0 / k))
+        return rho
+
+    def _finish_into(self, F: np.ndarray, h: float):
+        d1, d2 = self._out
+        np.dot(_C1, F, out=d1)
+        d1 /= h
+        np.dot(_C2, F, out=d2)
+        d2 /= h * h
+        return F[_CENTER], d1, d2
+
+    def inverse_dynamics_rates(self, q, dq, ddq, d3q, d4q):
+        h = self.rate_step / self._time_scale(dq, ddq, d3q, d4q)
+        P = self._taylor(h)
+        X = self._X5
+        X[0], X[1], X[2], X[3], X[4] = q, dq, ddq, d3q, d4q
+        Qs, Vs, As = np.matmul(P, X, out=self._Qs), np.matmul(P[:, :4], X[1:], out=self._Vs), np.matmul(
+            P[:, :3], X[2:], out=self._As)
+        m, d, F = self.pm, self.data, self._F
+        for j in range(_OFF.size):
+            F[j] = pin.rnea(m, d, Qs[j], Vs[j], As[j])
+        return self._finish_into(F, h)
+
+    def mixed_dynamics_rates(self, q, dq, ddq, d3q, w, dw, ddw, a, da, dda):
+        n = self.n
+        X = self._X9
+        X[0], X[1], X[2], X[3], X[4], X[5], X[6], X[7], X[8] = dq, w, a, ddq, dw, da, d3q, ddw, dda
+        rho, nan = 1.0, False
+        # numpy's power (vectorised; can differ from Python's ** in the last bit) as in the base
+        for r in np.power(np.array([_inf_fast(x) for x in X]), _MIXED_POW).tolist():
+            if r > rho:
+                rho = r
+            elif r != r:
+                nan = True
+        if nan:  # as RigidBodyRates: max(1.0, NaN) = 1.0
+            rho = 1.0
+        h = self.rate_step / rho
+        P = self._taylor(h)
+        Qs = np.matmul(P[:, 1:4], X[[0, 3, 6]], out=self._Qs)
+        Qs += q
+        Y = np.matmul(P[:, :3], X.reshape(3, 3 * n), out=self._Y)
+        Vq, Vw = Y[:, :n], Y[:, n:2 * n]
+        A2 = np.multiply(2.0, Y[:, 2 * n:], out=self._As)
+        Vp = np.add(Vq, Vw, out=self._Vs)
+        mdl, d = self.pm, self.data
+        rnea, grav = pin.rnea, pin.computeGeneralizedGravity
+        Fp, Fm, G = self._F, self._Fm, self._G
+        for j in range(_OFF.size):
+            Fp[j] = rnea(mdl, d, Qs[j], Vp[j], A2[j])
+        Vm = np.subtract(Vq, Vw, out=self._Vs)
+        np.negative(A2, out=A2)
+        for j in range(_OFF.size):
+            Fm[j] = rnea(mdl, d, Qs[j], Vm[j], A2[j])
+            G[j] = grav(mdl, d, Qs[j])
+        Fp -= Fm
+        Fp *= 0.25
+        Fp += G
+        return self._finish_into(Fp, h)
+
