@@ -323,15 +323,8 @@ class FastRigidBodyRates(RigidBodyRates):
         n = self.n
         X = self._X9
         X[0], X[1], X[2], X[3], X[4], X[5], X[6], X[7], X[8] = dq, w, a, ddq, dw, da, d3q, ddw, dda
-        rho, nan = 1.0, False
-        # numpy's power (vectorised; can differ from Python's ** in the last bit) as in the base
-        for r in np.power(np.array([_inf_fast(x) for x in X]), _MIXED_POW).tolist():
-            if r > rho:
-                rho = r
-            elif r != r:
-                nan = True
-        if nan:  # as RigidBodyRates: max(1.0, NaN) = 1.0
-            rho = 1.0
+        # as RigidBodyRates (numpy's vectorised power can differ from Python's ** in the last bit)
+        rho = max(1.0, float(np.max(np.abs(X).max(axis=1) ** _MIXED_POW)))
         h = self.rate_step / rho
         P = self._taylor(h)
         Qs = np.matmul(P[:, 1:4], X[[0, 3, 6]], out=self._Qs)
