@@ -17,6 +17,16 @@ them as .npz so a machine without MuJoCo (a robot PC) can replay a recording.
 
 Timing: ``time.perf_counter_ns`` around each call, garbage collector disabled during the timed
 loop (collected before), one untimed warm-up pass of up to 200 steps after a ``reset``.
+
+What the figures cover (read before comparing them with a target):
+* Every timed pass starts with ``reset`` at the first replayed state, so UMVIC's gains ramp in
+  from ``gains.initial_scale`` over ``gains.ramp_time`` (config/umvic.yaml: 2 s, i.e. the whole
+  default 4000-step window): the bring-up path of ``GainSchedule.update``, costlier than the
+  settled one (no ramp). The replayed states themselves come from the settled closed loop.
+* The controller node (nodes/controller_node.py, as of this writing) calls ``step`` only, never
+  ``prepare``: per state it costs ``step_without_prepare_us`` (th_d computed inside ``step``);
+  ``step_us`` is the latency a node that calls ``prepare(t_next, ref_next)`` after publishing
+  would see.
 """
 
 from __future__ import annotations
