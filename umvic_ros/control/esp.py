@@ -184,7 +184,8 @@ def _check(what: str, arrays, keys, n: int, names) -> list:
     for k, x in zip(keys, out):
         if x.shape != (n,):
             raise ValueError(f"{what}.{k}: shape {x.shape}, expected ({n},)")
-    if not np.isfinite(np.concatenate(out)).all():
+    # a finite sum proves all finite (cheap, Python floats); otherwise the exact test per array
+    if not math.isfinite(sum(sum(x.tolist()) for x in out)):
         for k, x in zip(keys, out):
             if not np.isfinite(x).all():
                 bad = [names[i] for i in np.flatnonzero(~np.isfinite(x))]
