@@ -5,10 +5,14 @@ entries of one matrix product, V with pinocchio's O(n) kinetic energy, and the b
 ramp with whole-array updates. These tests recompute the same quantities the plain way (V with
 M(q) from the CRBA, every product separately, the per-entry ramp path) at random states of the
 7-joint arm and require agreement to 1e-12 relative to the size of the terms (the ramp: bit for
-bit).
+bit). ``test_outputs_match_stored_expectation`` compares torques and record signals over a fixed
+sequence of states with those of the code before the fast paths (test/data/umvic_step_expected.npz,
+written by ``python test/test_umvic_fast.py OUT.npz`` with that code on the path).
 """
 
 from __future__ import annotations
+
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -171,3 +175,49 @@ def test_fast_rigid_body_rates_bit_identical(model):
         a = slow.mixed_dynamics_rates(q, x[0], x[1], x[2], y[0], y[1], y[2], y[3], y[4], y[5])
         b = fast.mixed_dynamics_rates(q, x[0], x[1], x[2], y[0], y[1], y[2], y[3], y[4], y[5])
         assert all(np.array_equal(u, v) for u, v in zip(a, b)), k
+
+
+EXPECTED = Path(__file__).parent / "data" / "umvic_step_expected.npz"
+_EXP_KEYS = ("V", "p_ss", "p_sse", "p_sl", "E_psi", "E_deficit", "tau_pss")
+
+
+def _expectation_run(model) -> dict:
+    """tau and record signals of umvic, motor_pd, umvic_full_model over 120 seeded states (gains
+    ramping for the first 60), prepare() before every second step."""
+    rng = np.random.default_rng(2026)
+    samples = _random_samples(model, rng, 120)
+    out = {}
+    for name in ("umvic", "motor_pd", "umvic_full_model"):
+        p = _params(0.25)
+        p["gains"]["ramp_time"] = 0.03
+        ctrl = make_controller(name, model, p)
+        ctrl.reset(0.0, samples[0][0])
+        rows = {k: [] for k in ("tau",) + _EXP_KEYS}
+        for k, (s, ref) in enumerate(samples):
+            t = (k + 1) * DT
+            if k % 2:
+                ctrl.prepare(t, ref)
+            o = ctrl.step(t, s, ref)
+            rows["tau"].append(np.array(o.tau))
+            for key in _EXP_KEYS:
+                rows[key].append(np.array(o.record.get(key, 0.0), float))
+        out.update({f"{name}/{k}": np.array(v) for k, v in rows.items()})
+    return out
+
+
+def test_outputs_match_stored_expectation(model):
+    """The fast step against the pre-optimisation code's outputs (bit-identical when written on
+    this machine; 1e-12 relative per signal allows other BLAS builds)."""
+    expected = np.load(EXPECTED)
+    got = _expectation_run(model)
+    assert set(got) == set(expected.files)
+    for key in expected.files:
+        e, g = expected[key], got[key]
+        scale = max(float(np.max(np.abs(e))), 1e-300)
+        assert float(np.max(np.abs(g - e))) <= 1e-12 * scale, key
+
+
+if __name__ == "__main__":  # regenerate: python test/test_umvic_fast.py OUT.npz
+    import sys
+
+    np.savez_compressed(sys.argv[1], **_expectation_run(ArmModel()))
