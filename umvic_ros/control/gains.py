@@ -364,6 +364,7 @@ class GainSchedule:
         self._g_s = [0.0] + list(by_s)
         self._g_ok = [True] * len(self._g_s)
         self._g_members = [[]] + list(by_s.values())
+        self._g_cols = [self._stiff_cols(m) for m in self._g_members]
         self._g_held = False
         gmap = np.zeros(self._K_flat.size, dtype=np.intp)
         start = self.gains.array.copy()  # inactive entries: K + 0
@@ -376,6 +377,10 @@ class GainSchedule:
                 delta.flat[e[0]] = e[4]
         self._gmap = gmap.reshape(start.shape)
         self._gstart, self._gdelta, self._gd30 = start, delta, delta * 30.0
+
+    def _stiff_cols(self, members) -> list:
+        """Joints of the stiffness-gain entries among ``members`` (indices into ``_ent``)."""
+        return sorted({self._ent[m][1] for m in members if self._ent[m][2]})
 
     def _group_sync(self) -> None:
         """Group progress and hold flags back into the entries."""
@@ -423,11 +428,11 @@ class GainSchedule:
             at_rest = [abs(a) <= re and abs(b) <= re for a, b in zip(theta_E.tolist(), q_ES.tolist())]
             held = False
             for gi in range(1, len(gs)):
-                members = self._g_members[gi]
-                oks = [(not ent[m][2]) or at_rest[ent[m][1]] for m in members]
-                if all(oks):
+                if all(at_rest[c] for c in self._g_cols[gi]):  # every entry of the group may ramp
                     ok[gi] = True
                     continue
+                members = self._g_members[gi]
+                oks = [(not ent[m][2]) or at_rest[ent[m][1]] for m in members]
                 held = True
                 if not any(oks):
                     ok[gi] = False
@@ -435,10 +440,12 @@ class GainSchedule:
                 # split: the held entries form a new group (same s now, diverging from here)
                 self._g_members[gi] = [m for m, o in zip(members, oks) if o]
                 moved = [m for m, o in zip(members, oks) if not o]
+                self._g_cols[gi] = self._stiff_cols(self._g_members[gi])
                 ok[gi] = True
                 gs.append(gs[gi])
                 ok.append(False)
                 self._g_members.append(moved)
+                self._g_cols.append(self._stiff_cols(moved))
                 self._gmap.flat[[ent[m][0] for m in moved]] = len(gs) - 1
             self.suspended[:] = False
             if held:
