@@ -7,6 +7,10 @@
   ``--experiment`` (default ``smoke``: world ``free``, config/umvic.yaml) and ``--duration`` s of
   sim time, without the recorder (``min_subscribers`` 1). ``steps_per_s`` = the simulator's own
   figure: steps / wall time from its first published state (after discovery) to its last step.
+* ``--lean``: the DDS run without what only a recorder needs at every step: ``/clock`` every
+  20th step, no ``sim/truth``, the controller's ``~/`` signals every 10th step. ``--cpu N``:
+  both processes pinned to CPU N (a lockstep step is a ping-pong between them: on one CPU
+  the hand-over needs no cross-CPU wake-up, 7 against 162 us per pipe round trip here).
 * ``in_process``: the ROS-free harness (``experiments.harness.run_harness``: the same
   ``ControlLoop`` and ``SeaArmSim``, same world and parameters, messages as plain objects),
   ``steps_per_s`` = steps / wall time of its stepping loop (set-up and metrics excluded).
@@ -24,13 +28,17 @@ import tempfile
 import time
 from pathlib import Path
 
-from umvic_ros.bench.loop import cpu_ticks, loadavg, print_json
+from umvic_ros.bench.loop import _RtProc, cpu_ticks, loadavg, print_json
 from umvic_ros.nodes import topics as T
 
 RATE_HZ = 2000.0
+#: --lean: /clock every 20th step (the controller's ROS time then lags the state stamps by up to
+#: 10 ms, which its staleness check on sim time tolerates), no sim/truth, ~/ signals every 10th step
+LEAN_CLOCK_DECIMATION = 20
+LEAN_SIGNAL_DECIMATION = 10
 
 
-def run_dds(exp, domain: int, out: Path, timeout: float) -> dict:
+def run_dds(exp, domain: int, out: Path, timeout: float, cpu: int = -1, lean: bool = False) -> dict:
     from umvic_ros.experiments.config import CONTROLLER_NODE, controller_parameters
     from umvic_ros.experiments.runner import (
         _SIM_DONE,
@@ -46,17 +54,21 @@ def run_dds(exp, domain: int, out: Path, timeout: float) -> dict:
     ctl_params = controller_parameters(exp)
     sim_params = _sim_parameters(exp, list(ctl_params["joints"]))
     sim_params["min_subscribers"] = 1  # no recorder here
+    if lean:  # the law reads none of these (staleness on sim time tolerates a lagging /clock)
+        sim_params.update(truth_decimation=0, clock_decimation=LEAN_CLOCK_DECIMATION)
+        ctl_params.setdefault("loop", {})["signal_decimation"] = LEAN_SIGNAL_DECIMATION
     ctl_file = _write_params(out / f"{CONTROLLER_NODE}.yaml", CONTROLLER_NODE, ctl_params)
     sim_file = _write_params(out / f"{SIM_NODE}.yaml", SIM_NODE, sim_params)
     env = _ros_env(domain)
     procs = []
+    mk = (lambda *a: _RtProc(*a, 0, cpu)) if cpu >= 0 else Proc  # noqa: E731
     try:
-        ctl = Proc(CONTROLLER_NODE, node_command("umvic_controller", "umvic_ros.nodes.controller_node")
-                   + ["--ros-args", "--params-file", str(ctl_file), "-p", "use_sim_time:=true"],
-                   out / f"{CONTROLLER_NODE}.log", env)
+        ctl = mk(CONTROLLER_NODE, node_command("umvic_controller", "umvic_ros.nodes.controller_node")
+                 + ["--ros-args", "--params-file", str(ctl_file), "-p", "use_sim_time:=true"],
+                 out / f"{CONTROLLER_NODE}.log", env)
         procs.append(ctl)
-        sim = Proc(SIM_NODE, node_command("sea_arm_sim", "umvic_ros.nodes.sim_node")
-                   + ["--ros-args", "--params-file", str(sim_file)], out / f"{SIM_NODE}.log", env)
+        sim = mk(SIM_NODE, node_command("sea_arm_sim", "umvic_ros.nodes.sim_node")
+                 + ["--ros-args", "--params-file", str(sim_file)], out / f"{SIM_NODE}.log", env)
         procs.append(sim)
         t0 = {p.name: cpu_ticks(p.pid) for p in procs}
         w0 = time.monotonic()
@@ -107,11 +119,11 @@ def run(args) -> dict:
     out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="umvic_bench_lockstep_"))
     out.mkdir(parents=True, exist_ok=True)
     load0 = loadavg()
-    dds = run_dds(exp, args.domain, out, args.timeout)
+    dds = run_dds(exp, args.domain, out, args.timeout, args.cpu, args.lean)
     inproc = run_in_process(exp)
     return {"dds": dds, "in_process": inproc,
             "setup": {"experiment": exp.name, "world": exp.world, "duration_s": exp.duration,
-                      "domain": args.domain, "loadavg_start": load0, "loadavg_end": loadavg(), "out": str(out)}}
+                      "domain": args.domain, "cpu": args.cpu, "lean": args.lean, "loadavg_start": load0, "loadavg_end": loadavg(), "out": str(out)}}
 
 
 def add_parser(sub) -> None:
@@ -122,6 +134,10 @@ def add_parser(sub) -> None:
     p.add_argument("--domain", type=int, default=int(os.environ.get("ROS_DOMAIN_ID", 60)),
                    help="ROS_DOMAIN_ID (LOCALHOST discovery); default $ROS_DOMAIN_ID or 60")
     p.add_argument("--timeout", type=float, default=300.0, help="wall s allowed for the DDS run")
+    p.add_argument("--lean", action="store_true",
+                   help="DDS run without what only a recorder needs per step (module docstring)")
+    p.add_argument("--cpu", type=int, default=-1,
+                   help="pin both DDS processes to this CPU (lockstep is a ping-pong: no cross-CPU wake-ups)")
     p.add_argument("--out", help="directory for parameters and logs (default: a new temp dir)")
 
     p.set_defaults(func=lambda a: print_json(run(a), a.json))

@@ -40,6 +40,8 @@ window (all times from that one clock, in the simulator process):
   got an answer: DDS there and back plus the controller's three callbacks and its step.
 * ``cpu_pct`` {sim, controller}: 100 x the change of utime + stime (``/proc/PID/stat``, all
   threads) over the window / the window's wall time (100 = one core busy).
+* ``cpu_threads_pct``: the same per thread name (the node's main thread is named after its
+  command; Fast DDS's threads ``dds.*``), where the CPU of a process goes.
 * ``counts``: steps, slots, missed, fresh, stamped (steps that applied a stamped command),
   answered (states of the window with a command back), states, window_s (the window's wall
   length).
@@ -126,6 +128,20 @@ def cpu_ticks(pid: int) -> int | None:
     return int(fields[11]) + int(fields[12])  # fields 14, 15 of proc(5)
 
 
+def thread_ticks(pid: int) -> dict[str, int]:
+    """utime + stime per thread name (``comm``; threads of one name summed), in clock ticks."""
+    out: dict[str, int] = {}
+    for task in Path(f"/proc/{pid}/task").glob("*"):
+        try:
+            text = (task / "stat").read_text()
+        except OSError:
+            continue
+        name = text[text.index("(") + 1:text.rindex(")")]
+        f = text[text.rindex(")") + 2:].split()
+        out[name] = out.get(name, 0) + int(f[11]) + int(f[12])
+    return out
+
+
 def loadavg() -> list[float]:
     return [float(x) for x in Path("/proc/loadavg").read_text().split()[:3]]
 
@@ -168,18 +184,25 @@ def run(args) -> dict:
     tel_file.unlink(missing_ok=True)
     rt_thread = args.rt in ("thread", "process")
     fifo = args.fifo if args.rt != "none" else 0
+    ctl_fifo = (args.controller_fifo if args.controller_fifo is not None else max(fifo - 10, 1)) if fifo else 0
     sim_cpu = args.sim_cpu if args.rt != "none" else -1
     ctl_cpu = args.controller_cpu if args.rt != "none" else -1
     ctl_params = {"controller": args.controller,
                   "loop": {"mode": "state_triggered", "qos": T.REALTIME, "sync": args.sync,
-                           "fifo_priority": fifo if rt_thread else 0, "cpu": ctl_cpu if rt_thread else -1}}
+                           "fifo_priority": ctl_fifo if rt_thread else 0, "cpu": ctl_cpu if rt_thread else -1}}
+    if args.inputs == "spring_torque":  # th, th' from joint_states' effort: no motor_states subscription
+        ctl_params["motor_state_source"] = "spring_torque"
     if args.signal_decimation is not None:
         ctl_params["loop"]["signal_decimation"] = args.signal_decimation
+    for kv in args.controller_param or ():
+        _set_dotted(ctl_params, kv)
     sim_params = {"world": args.world, "mode": T.REALTIME, "rate_hz": RATE_HZ, "duration": 0.0,
                   "truth_decimation": args.truth_decimation, "clock_decimation": args.clock_decimation,
                   "command_source": "stamped", "telemetry_file": str(tel_file), "spin_us": args.spin_us,
                   "fifo_priority": fifo if rt_thread else 0, "cpu": sim_cpu if rt_thread else -1,
                   "wall_duration": args.warmup + args.duration + args.start_timeout + 5.0}
+    for kv in args.sim_param or ():
+        _set_dotted(sim_params, kv)
     files = {}
     for node, params in ((CONTROLLER, ctl_params), (SIM, sim_params)):
         files[node] = out / f"{node}.yaml"
@@ -191,13 +214,14 @@ def run(args) -> dict:
     whole = args.rt == "process"
     load0 = loadavg()
     try:
-        for node, script, module, cpu in ((CONTROLLER, "umvic_controller", "umvic_ros.nodes.controller_node", ctl_cpu),
-                                          (SIM, "sea_arm_sim", "umvic_ros.nodes.sim_node", sim_cpu)):
+        for node, script, module, cpu, prio in (
+                (CONTROLLER, "umvic_controller", "umvic_ros.nodes.controller_node", ctl_cpu, ctl_fifo),
+                (SIM, "sea_arm_sim", "umvic_ros.nodes.sim_node", sim_cpu, fifo)):
             e = dict(env)
             if args.profile:
-                e["UMVIC_PROFILE"] = str(Path(args.profile) / node)
+                e["UMVIC_PROFILE"] = str(Path(args.profile) / "prof")
             procs[node] = _RtProc(node, node_command(script, module) + ["--ros-args", "--params-file", str(files[node])],
-                                  out / f"{node}.log", e, fifo if whole else 0, cpu if whole else -1)
+                                  out / f"{node}.log", e, prio if whole else 0, cpu if whole else -1)
             if node == CONTROLLER:
                 time.sleep(1.0)  # the controller's subscriptions exist before the sim publishes
         sim = procs[SIM]
@@ -205,10 +229,12 @@ def run(args) -> dict:
                   list(procs.values()), "the simulator's first command")
         time.sleep(args.warmup)
         c0 = {k: cpu_ticks(p.pid) for k, p in procs.items()}
+        th0 = {k: thread_ticks(p.pid) for k, p in procs.items()}
         w0 = time.monotonic_ns()
         time.sleep(args.duration)
         w1 = time.monotonic_ns()
         c1 = {k: cpu_ticks(p.pid) for k, p in procs.items()}
+        th1 = {k: thread_ticks(p.pid) for k, p in procs.items()}
         for name, p in procs.items():
             if p.poll() is not None:
                 raise RuntimeError(f"{name} exited with {p.poll()} during the run:\n{p.tail()}")
@@ -225,17 +251,32 @@ def run(args) -> dict:
     fig["cpu_pct"] = {("sim" if k == SIM else "controller"):
                       (round(100.0 * (c1[k] - c0[k]) / hz / wall, 1) if c0[k] is not None and c1[k] is not None
                        else float("nan")) for k in (SIM, CONTROLLER)}
-    fig["setup"] = {"duration_s": args.duration, "warmup_s": args.warmup, "rt": args.rt, "fifo_priority": fifo,
+    fig["cpu_threads_pct"] = {("sim" if k == SIM else "controller"):
+                              {n: round(100.0 * (v - th0[k].get(n, 0)) / hz / wall, 1)
+                               for n, v in sorted(th1[k].items()) if v - th0[k].get(n, 0) > 0}
+                              for k in (SIM, CONTROLLER)}
+    fig["setup"] = {"duration_s": args.duration, "warmup_s": args.warmup, "rt": args.rt, "fifo_priority": fifo, "controller_fifo_priority": ctl_fifo,
                     "sim_cpu": sim_cpu, "controller_cpu": ctl_cpu, "controller": args.controller,
-                    "world": args.world, "sync": args.sync, "spin_us": args.spin_us,
+                    "world": args.world, "sync": args.sync, "inputs": args.inputs, "spin_us": args.spin_us,
                     "signal_decimation": args.signal_decimation, "clock_decimation": args.clock_decimation,
                     "truth_decimation": args.truth_decimation, "domain": args.domain,
+                    "controller_params": args.controller_param or [], "sim_params": args.sim_param or [],
                     "rmw": os.environ.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp (default)"),
                     "loadavg_start": load0, "loadavg_end": loadavg(), "out": str(out),
                     "nodes": _node_reports(procs)}
     order = ("rate_hz", "period_us", "missed_deadlines_pct", "state_age_us", "fresh_torque_pct", "round_trip_us",
-             "cpu_pct", "counts", "setup")
+             "cpu_pct", "cpu_threads_pct", "counts", "setup")
     return {k: fig[k] for k in order}
+
+
+def _set_dotted(params: dict, kv: str) -> None:
+    """``a.b=VALUE`` (VALUE as YAML) into a nested parameter mapping."""
+    key, _, text = kv.partition("=")
+    d = params
+    parts = key.split(".")
+    for part in parts[:-1]:
+        d = d.setdefault(part, {})
+    d[parts[-1]] = yaml.safe_load(text)
 
 
 def _node_reports(procs) -> dict:
@@ -261,18 +302,25 @@ def add_parser(sub) -> None:
                    help="ROS_DOMAIN_ID (LOCALHOST discovery); default $ROS_DOMAIN_ID or 60")
     p.add_argument("--rt", choices=("thread", "process", "none"), default="thread",
                    help="real-time set-up (module docstring)")
-    p.add_argument("--fifo", type=int, default=50, help="SCHED_FIFO priority (0: none)")
+    p.add_argument("--fifo", type=int, default=50, help="SCHED_FIFO priority of the simulator (0: none)")
+    p.add_argument("--controller-fifo", type=int, default=None,
+                   help="SCHED_FIFO priority of the controller (default: --fifo - 10)")
     p.add_argument("--sim-cpu", type=int, default=0)
     p.add_argument("--controller-cpu", type=int, default=1)
     p.add_argument("--controller", default="umvic")
     p.add_argument("--world", default="free")
     p.add_argument("--sync", choices=("exact", "latest"), default="exact", help="controller loop.sync")
+    p.add_argument("--inputs", choices=("motor_states", "spring_torque"), default="motor_states",
+                   help="controller motor_state_source: spring_torque subscribes joint_states and wrench only")
     p.add_argument("--spin-us", type=float, default=0.0, help="sim spin_us (0: sleep to the deadline)")
     p.add_argument("--signal-decimation", type=int, default=None,
                    help="controller loop.signal_decimation (default: the node's)")
     p.add_argument("--clock-decimation", type=int, default=20, help="sim clock_decimation")
     p.add_argument("--truth-decimation", type=int, default=0, help="sim truth_decimation (0: none)")
     p.add_argument("--start-timeout", type=float, default=60.0, help="s to wait for the first command")
+    p.add_argument("--controller-param", action="append", metavar="KEY=VALUE",
+                   help="extra controller parameter (dotted key, YAML value; repeatable)")
+    p.add_argument("--sim-param", action="append", metavar="KEY=VALUE", help="extra simulator parameter")
     p.add_argument("--profile", help="cProfile both nodes (every thread) into this directory (slows them)")
     p.add_argument("--out", help="directory for parameters, logs, telemetry (default: a new temp dir)")
 

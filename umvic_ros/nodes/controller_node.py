@@ -94,6 +94,7 @@ from umvic_ros.nodes.conversions import (
     InputError,
     JointMatcher,
     JointTrajectoryReference,
+    RawReader,
     SpringTorqueMotorEstimate,
     f64_array,
     fill_joint_state,
@@ -1028,10 +1029,21 @@ def make_node(args=None):
             self._msg_stamped = fill_joint_state(self.JointState(), lp.cfg.joints)
             self._sig_msgs: dict = {}
             self._gain_names: dict = {}
-            sub = lambda spec, cb: self.create_subscription(T.msg_class(spec), spec.name, cb, T.qos_profile(spec, mode))
-            self.sub_js = sub(T.JOINT_STATES, lambda m: self._publish(lp.on_joint_state(m, time.monotonic_ns())))
-            self.sub_ms = sub(T.MOTOR_STATES, lambda m: self._publish(lp.on_motor_state(m, time.monotonic_ns())))
-            self.sub_wr = sub(T.WRENCH, lambda m: self._publish(lp.on_wrench(m, time.monotonic_ns())))
+            sub = lambda spec, cb: self.create_subscription(T.msg_class(spec), spec.name, cb,  # noqa: E731
+                                                            T.qos_profile(spec, mode, control=True))
+            mono = time.monotonic_ns
+            if lp.cfg["loop.raw_inputs"]:  # CDR bytes, read by RawReader (params.py)
+                rd = self.raw_reader = RawReader()
+                rsub = lambda spec, cb: self.create_subscription(  # noqa: E731
+                    T.msg_class(spec), spec.name, cb, T.qos_profile(spec, mode, control=True), raw=True)
+                self.sub_js = rsub(T.JOINT_STATES, lambda b: self._publish(lp.on_joint_state(rd.joint_state(b), mono())))
+                self.sub_ms = rsub(T.MOTOR_STATES, lambda b: self._publish(lp.on_motor_state(rd.joint_state(b), mono())))
+                self.sub_wr = rsub(T.WRENCH, lambda b: self._publish(lp.on_wrench(rd.wrench_stamped(b), mono())))
+            else:
+                self.raw_reader = None
+                self.sub_js = sub(T.JOINT_STATES, lambda m: self._publish(lp.on_joint_state(m, mono())))
+                self.sub_ms = sub(T.MOTOR_STATES, lambda m: self._publish(lp.on_motor_state(m, mono())))
+                self.sub_wr = sub(T.WRENCH, lambda m: self._publish(lp.on_wrench(m, mono())))
             self.sub_ref = sub(T.REFERENCE, lambda m: lp.on_reference(m, time.monotonic_ns()))
             for srv, fn in (("~/hold", lp.hold), ("~/resume", lp.resume), ("~/reset_trigger", lp.reset_trigger),
                             ("~/tare_wrench", lp.tare_wrench)):
@@ -1153,6 +1165,8 @@ def make_node(args=None):
         def _publish_diagnostics(self):
             d = self.loop.diagnostics()
             d["loop"]["realtime_thread"] = self.rt_status
+            if self.raw_reader is not None:
+                d["inputs"]["raw_fallbacks"] = str(self.raw_reader.fallbacks)
             arr = DiagnosticArray()
             arr.header.stamp = self.get_clock().now().to_msg()
             for part, kv in d.items():

@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import array
 import math
+import struct
 from typing import Sequence
 
 import numpy as np
@@ -184,6 +185,146 @@ def wrench_fill(msg, w: np.ndarray, frame_id: str = "base"):
     f, t = msg.wrench.force, msg.wrench.torque
     f.x, f.y, f.z, t.x, t.y, t.z = (float(v) for v in w[:6])
     return msg
+
+
+# ------------------------------------------------------------------ raw (serialised) input
+# Taking a message as rclpy's Python object costs ~50 us of the executor thread on this 2-core
+# VM (the object, its Header, Time and arrays are built field by field through their Python
+# setters); a raw subscription (``raw=True``) hands over the CDR bytes, read here with struct and
+# np.frombuffer in a few us. Layout (plain CDR, little endian, as rmw_fastrtps writes ROS 2
+# messages): a 4-byte encapsulation header, then the fields, each aligned to its size relative
+# to the end of that header; a string is a uint32 length (with the NUL) and its bytes; a
+# sequence a uint32 count and its elements (no alignment padding when it is empty). Anything
+# else (another encoding, a size that does not add up) is left to rclpy's deserializer, so the
+# result is always the message the sender published.
+
+_U32 = struct.Struct("<I")
+_STAMP = struct.Struct("<iI")
+_CDR_LE = (b"\x00\x01", b"\x00\x03")  # CDR_LE, PL_CDR_LE (a plain payload either way here)
+
+
+class _Stamp:
+    __slots__ = ("sec", "nanosec")
+
+
+class _Header:
+    __slots__ = ("stamp", "frame_id")
+
+
+class _Vec3:
+    __slots__ = ("x", "y", "z")
+
+
+class RawJointState:
+    """The fields of a sensor_msgs/JointState read from its CDR bytes (position, velocity and
+    effort as read-only float64 arrays over the bytes; ``name`` a tuple)."""
+
+    __slots__ = ("header", "name", "position", "velocity", "effort")
+
+
+class RawWrenchStamped:
+    """geometry_msgs/WrenchStamped read from its CDR bytes (``wrench.force/torque.x/y/z``)."""
+
+    __slots__ = ("header", "wrench")
+
+
+class _Wrench:
+    __slots__ = ("force", "torque")
+
+
+def _header(b, data) -> tuple[_Header, int]:
+    h, st = _Header(), _Stamp()
+    st.sec, st.nanosec = _STAMP.unpack_from(b, 0)
+    (n,) = _U32.unpack_from(b, 8)
+    h.stamp = st
+    h.frame_id = bytes(b[12:12 + max(n - 1, 0)]).decode("utf-8", "replace")
+    return h, 12 + n
+
+
+class RawReader:
+    """Reads JointState / WrenchStamped CDR bytes; falls back to rclpy's deserializer for
+    anything it does not recognise. The name list of a JointState is decoded once per distinct
+    byte pattern (a robot sends the same names every time)."""
+
+    def __init__(self):
+        self._names: dict[bytes, tuple[str, ...]] = {}
+        self.fallbacks = 0
+
+    def _fallback(self, data, type_name: str):
+        from rclpy.serialization import deserialize_message
+
+        from umvic_ros.nodes.topics import msg_class
+
+        self.fallbacks += 1
+        return deserialize_message(data, msg_class(type_name))
+
+    def joint_state(self, data: bytes):
+        try:
+            if data[:2] not in _CDR_LE:
+                raise ValueError("encoding")
+            b = memoryview(data)[4:]
+            size = len(b)
+            h, o = _header(b, data)
+            o = (o + 3) & ~3
+            (count,) = _U32.unpack_from(b, o)
+            start = o
+            o += 4
+            spans = []
+            for _ in range(count):
+                o = (o + 3) & ~3
+                (n,) = _U32.unpack_from(b, o)
+                spans.append((o + 4, o + 3 + n))
+                o += 4 + n
+            if o > size:
+                raise ValueError("names")
+            key = bytes(b[start:o])
+            names = self._names.get(key)
+            if names is None:
+                names = tuple(bytes(b[a:e]).decode("utf-8") for a, e in spans)
+                if len(self._names) > 64:
+                    self._names.clear()
+                self._names[key] = names
+            arrays = []
+            for _ in range(3):
+                o = (o + 3) & ~3
+                (n,) = _U32.unpack_from(b, o)
+                o += 4
+                if n:
+                    o = (o + 7) & ~7
+                    if o + 8 * n > size:
+                        raise ValueError("array")
+                    arrays.append(np.frombuffer(data, dtype="<f8", count=n, offset=4 + o))
+                    o += 8 * n
+                else:
+                    arrays.append(_EMPTY)
+        except (ValueError, struct.error, UnicodeDecodeError):
+            return self._fallback(data, "sensor_msgs/msg/JointState")
+        m = RawJointState()
+        m.header, m.name = h, names
+        m.position, m.velocity, m.effort = arrays
+        return m
+
+    def wrench_stamped(self, data: bytes):
+        try:
+            if data[:2] not in _CDR_LE:
+                raise ValueError("encoding")
+            b = memoryview(data)[4:]
+            h, o = _header(b, data)
+            o = (o + 7) & ~7
+            if o + 48 > len(b):
+                raise ValueError("wrench")
+            v = struct.unpack_from("<6d", b, o)
+        except (ValueError, struct.error):
+            return self._fallback(data, "geometry_msgs/msg/WrenchStamped")
+        m, w = RawWrenchStamped(), _Wrench()
+        w.force, w.torque = _Vec3(), _Vec3()
+        w.force.x, w.force.y, w.force.z, w.torque.x, w.torque.y, w.torque.z = v
+        m.header, m.wrench = h, w
+        return m
+
+
+_EMPTY = np.zeros(0)
+_EMPTY.flags.writeable = False
 
 
 class SpringTorqueMotorEstimate:

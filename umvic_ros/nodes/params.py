@@ -29,6 +29,9 @@ LOOP = [
     Param("stale_min", "float", 0.01, "floor of the automatic stale timeout", "s", lo=0.0, hi=10.0),
     Param("signal_decimation", "int", 0, "publish the ~/ signals every k-th step; 0 = 1 with lockstep QoS, "
           "10 with realtime QoS (timer mode, or qos: realtime)", lo=0, hi=10000),
+    Param("raw_inputs", "bool", True, "take joint_states, motor_states and wrench as their CDR bytes, read by "
+          "nodes/conversions.RawReader (the same values; half the executor CPU per message of rclpy's message "
+          "objects, measured); false: rclpy's messages", read_only=True),
     Param("cpu", "int", -1, "CPU affinity of the thread that computes the steps (timer: the loop "
           "thread; state_triggered: the executor thread) (-1: none)", lo=-1, hi=1023, read_only=True),
     Param("fifo_priority", "int", 0, "SCHED_FIFO priority of that thread (0: do not try)", lo=0, hi=99,

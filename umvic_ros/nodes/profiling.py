@@ -2,7 +2,7 @@
 
 ``UMVIC_PROFILE=PREFIX`` in a node's environment: ``start()`` profiles the calling thread and,
 through ``threading.setprofile``, every thread started afterwards (cProfile of Python 3.11
-profiles only the thread that enabled it); ``stop()`` writes ``PREFIX.<thread name>.prof``
+profiles only the thread that enabled it); ``stop()`` writes ``PREFIX.<script>.<thread name>.prof``
 (pstats files). Without the variable both are no-ops, so the nodes pay nothing.
 Profiling slows the profiled code (every call is hooked): use it for what dominates, not for
 timings.
@@ -11,7 +11,9 @@ timings.
 from __future__ import annotations
 
 import os
+import sys
 import threading
+from pathlib import Path
 
 _profiles: list = []  # (thread name, cProfile.Profile)
 _lock = threading.Lock()
@@ -47,7 +49,7 @@ def stop() -> list[str]:
     with _lock:
         for name, p in _profiles:
             p.disable()
-            path = f"{prefix}.{name}.prof"
+            path = f"{prefix}.{Path(sys.argv[0]).stem}.{name}.prof"
             p.dump_stats(path)
             out.append(path)
         _profiles.clear()

@@ -74,6 +74,7 @@ from umvic_ros.nodes import topics as T
 from umvic_ros.nodes.conversions import (
     InputError,
     JointMatcher,
+    RawReader,
     fill_float64_array,
     fill_joint_state,
     sec_to_ns,
@@ -259,11 +260,13 @@ def make_node():
                     cap = min(cap, int(self.wall_duration * rate * 1.05) + 2)
                 self.tel = StepTelemetry(cap, sec_to_ns(self.control_dt))
             if mode == T.LOCKSTEP or self.command_source != "array":
+                rd = RawReader()  # CDR bytes read directly: half the executor CPU of a message object
                 self.create_subscription(T.msg_class(T.TORQUE_COMMAND_STAMPED), T.TORQUE_COMMAND_STAMPED.name,
-                                         self._on_stamped, T.qos_profile(T.TORQUE_COMMAND_STAMPED, mode))
+                                         lambda b: self._on_stamped(rd.joint_state(b)),
+                                         T.qos_profile(T.TORQUE_COMMAND_STAMPED, mode, control=True), raw=True)
             if mode == T.REALTIME and self.command_source != "stamped":
                 self.create_subscription(T.msg_class(T.TORQUE_COMMAND), T.TORQUE_COMMAND.name, self._on_command,
-                                         T.qos_profile(T.TORQUE_COMMAND, mode))
+                                         T.qos_profile(T.TORQUE_COMMAND, mode, control=True))
             self.create_timer(1.0, self._diagnostics)
             self.rt_status = "not requested"
             if mode == T.LOCKSTEP:
@@ -452,7 +455,9 @@ def make_node():
             publication took 3x their single-thread time). The wait overshoots by the
             wake-up latency (~60 us here under SCHED_FIFO): steps start that late, every slot;
             ``spin_us`` > 0 ends the wait that long before the deadline and busy-waits the
-            rest (commands arriving in the busy wait are applied one step later)."""
+            rest (commands arriving in the busy wait are applied one step later). Once the
+            stamped command computed from the state just published has arrived, the loop
+            busy-waits to the deadline (one wake-up per step instead of two, and no overshoot)."""
             from umvic_ros.nodes.controller_node import _set_realtime
 
             self.rt_status = _set_realtime(self.fifo_priority, self.cpu)
@@ -469,9 +474,12 @@ def make_node():
             deadline = mono() + period
             while not self.done.is_set() and not self.stopped and ok():
                 now = mono()
-                while now < deadline - spin:
+                sim = self.sim
+                while now < deadline - spin and self.tau_idx != sim.steps:
                     spin_once(timeout_sec=(deadline - spin - now) * 1e-9)
                     now = mono()
+                # the command computed from the state just published is in (nothing newer can
+                # come before the next state): busy-wait to the deadline, no second wake-up
                 while now < deadline:
                     now = mono()
                 with self.lock:

@@ -15,7 +15,8 @@ Modes (the ``mode`` argument, the sim node's ``mode`` parameter and the controll
 * ``lockstep``: every topic RELIABLE, KEEP_LAST with depth ``LOCKSTEP_DEPTH``. In lockstep at
   most one state and one command are in flight, so nothing is ever dropped.
 * ``realtime``: the 2 kHz streams (states, wrench, commands, signals) BEST_EFFORT with a short
-  queue (a late sample is worth less than the next one); low-rate topics stay RELIABLE.
+  queue (a late sample is worth less than the next one: the control path's own subscriptions
+  keep only the newest, ``CONTROL_DEPTH``); low-rate topics stay RELIABLE.
 
 Signal messages (``~/...``, published by the controller once per control step, stamped with
 the stamp of the state the step used) use standard messages only:
@@ -53,6 +54,11 @@ MODES = (LOCKSTEP, REALTIME)
 LOCKSTEP_DEPTH = 1000
 #: queue depth of the best-effort streams in realtime
 REALTIME_DEPTH = 10
+#: queue depth of the control path's own subscriptions in realtime (the controller's state
+#: inputs, the simulator's commands): a sample not yet taken is replaced by the next one, so a
+#: late consumer catches up at once instead of working through a backlog (a recorder keeps
+#: ``REALTIME_DEPTH``)
+CONTROL_DEPTH = 1
 
 
 @dataclass(frozen=True)
@@ -172,14 +178,16 @@ def qos_fields(spec: TopicSpec, mode: str) -> dict:
     }
 
 
-def qos_profile(spec: TopicSpec, mode: str):
-    """An rclpy QoSProfile for ``spec`` in ``mode``."""
+def qos_profile(spec: TopicSpec, mode: str, control: bool = False):
+    """An rclpy QoSProfile for ``spec`` in ``mode``; ``control``: a control-path subscription
+    (depth ``CONTROL_DEPTH`` for a realtime stream)."""
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
     f = qos_fields(spec, mode)
+    depth = CONTROL_DEPTH if (control and mode == REALTIME and spec.stream) else f["depth"]
     return QoSProfile(
         history=HistoryPolicy.KEEP_LAST,
-        depth=f["depth"],
+        depth=depth,
         reliability=ReliabilityPolicy.RELIABLE if f["reliability"] == "reliable" else ReliabilityPolicy.BEST_EFFORT,
         durability=DurabilityPolicy.TRANSIENT_LOCAL if f["durability"] == "transient_local" else DurabilityPolicy.VOLATILE,
     )
