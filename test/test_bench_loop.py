@@ -96,3 +96,46 @@ def test_bench_loop_and_lockstep_json(tmp_path, ros_domain):
         assert _finite(d["steps_per_s"]) and d["steps_per_s"] > 0
         assert d["realtime_multiple"] == pytest.approx(d["steps_per_s"] / 2000.0, abs=1e-3)
     assert ls["dds"]["sim_time_s"] == pytest.approx(0.5)
+
+
+def test_raw_reader_reads_what_rclpy_serialises():
+    """conversions.RawReader (the nodes' raw state inputs, issue 8): the same stamps, names and
+    float64 values, bit for bit, as the message rclpy serialised; anything else goes to rclpy's
+    deserializer (counted)."""
+    from geometry_msgs.msg import WrenchStamped
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import JointState
+
+    from umvic_ros.nodes.conversions import RawReader
+
+    r = RawReader()
+    rng = np.random.default_rng(0)
+    for trial in range(200):
+        m = JointState()
+        m.header.stamp.sec, m.header.stamp.nanosec = int(rng.integers(-5, 10**6)), int(rng.integers(0, 10**9))
+        m.header.frame_id = "f" * int(rng.integers(0, 6))
+        m.name = ["j" * int(rng.integers(1, 7)) + str(i) for i in range(int(rng.integers(0, 9)))]
+        for f in ("position", "velocity", "effort"):  # empty sequences too (no padding then)
+            setattr(m, f, rng.standard_normal(int(rng.integers(0, 9))).tolist())
+        x = r.joint_state(serialize_message(m))
+        assert (x.header.stamp.sec, x.header.stamp.nanosec, x.header.frame_id) == \
+            (m.header.stamp.sec, m.header.stamp.nanosec, m.header.frame_id)
+        assert list(x.name) == list(m.name)
+        for f in ("position", "velocity", "effort"):
+            assert np.asarray(getattr(x, f)).tobytes() == np.asarray(getattr(m, f), dtype=float).tobytes(), f
+        w = WrenchStamped()
+        w.header.stamp.sec, w.header.frame_id = trial, "base" if trial % 2 else ""
+        v = rng.standard_normal(6).tolist()
+        f_, t_ = w.wrench.force, w.wrench.torque
+        f_.x, f_.y, f_.z, t_.x, t_.y, t_.z = v
+        y = r.wrench_stamped(serialize_message(w))
+        yf, yt = y.wrench.force, y.wrench.torque
+        assert [yf.x, yf.y, yf.z, yt.x, yt.y, yt.z] == v
+        assert (y.header.stamp.sec, y.header.frame_id) == (trial, w.header.frame_id)
+    assert r.fallbacks == 0
+    # bytes that do not add up (cut short) are not read as a message: the fallback (rclpy's
+    # deserializer) refuses them too
+    data = serialize_message(m)
+    with pytest.raises(Exception):
+        r.joint_state(data[: len(data) // 2])
+    assert r.fallbacks == 1
