@@ -290,6 +290,9 @@ class FastRigidBodyRates(RigidBodyRates):
         self._Fm = np.zeros((m, n))
         self._G = np.zeros((m, n))
         self._out = np.zeros((2, n))
+        self._absX = np.zeros((9, n))
+        self._m9 = np.zeros(9)
+        self._P = np.zeros((m, _POW.size))
 
     def _time_scale(self, *derivs: np.ndarray) -> float:
         rho = 1.0
@@ -298,6 +301,12 @@ class FastRigidBodyRates(RigidBodyRates):
             if m > 0.0:
                 rho = max(rho, m ** (1.0 / k))
         return rho
+
+    def _taylor_into(self, h: float) -> np.ndarray:
+        """``_taylor`` into a buffer (the same operations)."""
+        P = np.power(np.multiply(_OFF, h)[:, None], _POW, out=self._P)
+        P /= _FACT
+        return P
 
     def _finish_into(self, F: np.ndarray, h: float):
         d1, d2 = self._out
@@ -309,7 +318,7 @@ class FastRigidBodyRates(RigidBodyRates):
 
     def inverse_dynamics_rates(self, q, dq, ddq, d3q, d4q):
         h = self.rate_step / self._time_scale(dq, ddq, d3q, d4q)
-        P = self._taylor(h)
+        P = self._taylor_into(h)
         X = self._X5
         X[0], X[1], X[2], X[3], X[4] = q, dq, ddq, d3q, d4q
         Qs, Vs, As = np.matmul(P, X, out=self._Qs), np.matmul(P[:, :4], X[1:], out=self._Vs), np.matmul(
@@ -324,12 +333,14 @@ class FastRigidBodyRates(RigidBodyRates):
         X = self._X9
         X[0], X[1], X[2], X[3], X[4], X[5], X[6], X[7], X[8] = dq, w, a, ddq, dw, da, d3q, ddw, dda
         # as RigidBodyRates (numpy's vectorised power can differ from Python's ** in the last bit)
-        rho = max(1.0, float(np.max(np.abs(X).max(axis=1) ** _MIXED_POW)))
+        m9 = np.maximum.reduce(np.abs(X, out=self._absX), axis=1, out=self._m9)
+        rho = max(1.0, float(np.maximum.reduce(np.power(m9, _MIXED_POW, out=m9))))
         h = self.rate_step / rho
-        P = self._taylor(h)
-        Qs = np.matmul(P[:, 1:4], X[[0, 3, 6]], out=self._Qs)
+        P = self._taylor_into(h)
+        Xr = X.reshape(3, 3 * n)  # rows [q' w a], [q'' w' a'], [q''' w'' a'']
+        Qs = np.matmul(P[:, 1:4], Xr[:, :n], out=self._Qs)  # X[[0, 3, 6]] = Xr[:, :n]
         Qs += q
-        Y = np.matmul(P[:, :3], X.reshape(3, 3 * n), out=self._Y)
+        Y = np.matmul(P[:, :3], Xr, out=self._Y)
         Vq, Vw = Y[:, :n], Y[:, n:2 * n]
         A2 = np.multiply(2.0, Y[:, 2 * n:], out=self._As)
         Vp = np.add(Vq, Vw, out=self._Vs)
