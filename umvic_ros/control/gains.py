@@ -409,11 +409,7 @@ class GainSchedule:
         np.multiply(self._gdelta, hs[1] if len(hs) == 2 else np.array(hs)[self._gmap], out=K)
         K += self._gstart
         if finished:
-            self._sync_s()
-            for e in self._ent:
-                if e[5] >= 1.0:
-                    self._active.flat[e[0]] = False
-            self._compact()
+            self._end_finished_ramps()
 
     def _decide_grouped(self, theta_E, dtheta_E, q_ES) -> None:
         gs, ok = self._g_s, self._g_ok
@@ -480,11 +476,15 @@ class GainSchedule:
                 e[5] = x
                 Kf[e[0]] = e[3] + e[4] * (x * x * x * (10.0 + x * (-15.0 + 6.0 * x)))
         if finished:
-            self._sync_s()
-            for e in self._ent:
-                if e[5] >= 1.0:
-                    self._active.flat[e[0]] = False
-            self._compact()
+            self._end_finished_ramps()
+
+    def _end_finished_ramps(self) -> None:
+        """Deactivate the per-entry ramps that reached s = 1 (ramps may finish at different times)."""
+        self._sync_s()
+        for e in self._ent:
+            if e[5] >= 1.0:
+                self._active.flat[e[0]] = False
+        self._compact()
 
     def _decide_few(self, theta_E, dtheta_E, q_ES) -> None:
         Rf, Sf = self._rates_flat, self._susp_flat
