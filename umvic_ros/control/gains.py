@@ -388,7 +388,7 @@ class GainSchedule:
         """``update`` when a single group ramps, nothing is held and nothing finishes or holds in
         this step (the bring-up ramp while moving): the same operations as _advance_grouped +
         _decide_grouped with fewer Python steps. False (nothing changed) in any other case."""
-        if not self._g_ok[1] or self._g_held:
+        if not self._g_ok[1] or self._g_held or self._t_prev is None:
             return False
         dt = t - self._t_prev
         x = self._g_s[1]
