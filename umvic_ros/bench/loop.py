@@ -48,6 +48,14 @@ window (all times from that one clock, in the simulator process):
 * ``setup``: what was asked and what the nodes reported (``realtime_thread`` ...), ``loadavg``
   (1, 5, 15 min) at the start and the end.
 
+``--probe`` (instead of the loop): the cost of one message and of one wake-up on this
+machine, the units the loop is made of. ``pipe_wakeup``: round trip of one byte between two
+processes through pipes, on two CPUs and on one (``round_trip_us``; ``cpu_us_one_side``);
+``message_objects`` / ``raw``: a publisher (CPU 0) sends ``PROBE_N`` 7-joint JointStates at
+2 kHz, best effort, to a subscriber (CPU 1, EventsExecutor, empty callback, rclpy message
+objects or raw CDR bytes): ``publish_us`` (the publish call), ``executor_thread_cpu_us_per_msg``
+and ``process_cpu_us_per_msg`` at the subscriber.
+
 The controller's own view (its ``~/timing`` and diagnostics: period, compute, state age) is not
 used: the simulator's clock is the one that matters to the plant.
 """
@@ -269,6 +277,111 @@ def run(args) -> dict:
     return {k: fig[k] for k in order}
 
 
+# ------------------------------------------------------------------------------ --probe
+PROBE_N = 6000  # messages per probe run (3 s at 2 kHz)
+
+
+def _probe_child(role: str, raw: bool, cpu: int, n: int) -> None:
+    """One side of ``--probe``: ``pub`` sends ``n`` JointStates (7 joints) at 2 kHz on absolute
+    deadlines (busy-waiting, so only the publish call is measured); ``sub`` receives them with
+    an EventsExecutor and an empty callback. Prints one JSON line."""
+    if cpu >= 0:
+        os.sched_setaffinity(0, {cpu})
+    import rclpy
+    from rclpy.node import Node
+
+    from umvic_ros.nodes.controller_node import _executor
+    from umvic_ros.nodes.conversions import fill_joint_state
+
+    rclpy.init()
+    node = Node(f"umvic_probe_{role}")
+    qos = T.qos_profile(T.JOINT_STATES, T.REALTIME, control=True)
+    JS = T.msg_class(T.JOINT_STATE)
+    if role == "sub":
+        got = [0]
+        node.create_subscription(JS, "umvic_probe", lambda m: got.__setitem__(0, got[0] + 1), qos, raw=raw)
+        ex = _executor()
+        ex.add_node(node)
+        t_end = time.monotonic() + 60.0
+        while got[0] == 0 and time.monotonic() < t_end:
+            ex.spin_once(timeout_sec=0.1)
+        k0, c0, tc0, w0 = got[0], time.process_time(), time.thread_time(), time.monotonic()
+        while time.monotonic() - w0 < n / RATE_HZ * 0.8:
+            ex.spin_once(timeout_sec=0.1)
+        k = max(got[0] - k0, 1)
+        print(json.dumps({"received": k, "executor_thread_cpu_us_per_msg": round((time.thread_time() - tc0) / k * 1e6, 1),
+                          "process_cpu_us_per_msg": round((time.process_time() - c0) / k * 1e6, 1)}), flush=True)
+    else:
+        pub = node.create_publisher(JS, "umvic_probe", qos)
+        while pub.get_subscription_count() == 0:
+            time.sleep(0.05)
+        time.sleep(1.0)
+        m = fill_joint_state(JS(), [f"j{i}" for i in range(7)], np.arange(7.0), np.arange(7.0), np.arange(7.0))
+        spent, period, deadline = 0, int(1e9 / RATE_HZ), time.monotonic_ns()
+        for _ in range(n):
+            t = time.monotonic_ns()
+            pub.publish(m)
+            spent += time.monotonic_ns() - t
+            deadline += period
+            while time.monotonic_ns() < deadline:
+                pass
+        print(json.dumps({"publish_us": round(spent / n * 1e-3, 1)}), flush=True)
+    node.destroy_node()
+    rclpy.try_shutdown()
+
+
+def _pingpong(same_cpu: bool, n: int = 5000) -> dict:
+    """Round trip of one byte between two processes through pipes (a wake-up each way)."""
+    r1, w1 = os.pipe()
+    r2, w2 = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # pragma: no cover - child
+        try:
+            os.sched_setaffinity(0, {0 if same_cpu else 1})
+            for _ in range(n):
+                os.read(r1, 1)
+                os.write(w2, b"x")
+        finally:
+            os._exit(0)
+    old = os.sched_getaffinity(0)
+    os.sched_setaffinity(0, {0})
+    time.sleep(0.2)
+    c, t = time.process_time(), time.perf_counter()
+    for _ in range(n):
+        os.write(w1, b"x")
+        os.read(r2, 1)
+    w, c = time.perf_counter() - t, time.process_time() - c
+    os.waitpid(pid, 0)
+    os.sched_setaffinity(0, old)
+    for fd in (r1, w1, r2, w2):
+        os.close(fd)
+    return {"round_trip_us": round(w / n * 1e6, 1), "cpu_us_one_side": round(c / n * 1e6, 1)}
+
+
+def probe(args) -> dict:
+    """``--probe``: what one message and one wake-up cost on this machine (module docstring)."""
+    import subprocess
+
+    from umvic_ros.experiments.runner import _ros_env
+
+    env = _ros_env(args.domain)
+    out: dict = {"pipe_wakeup": {"two_cpus": _pingpong(False), "one_cpu": _pingpong(True)}}
+    for raw in (False, True):
+        cmd = [sys.executable, "-c", "import sys; from umvic_ros.bench.loop import _probe_child; "
+               "_probe_child(sys.argv[1], sys.argv[2] == '1', int(sys.argv[3]), int(sys.argv[4]))"]
+        sub = subprocess.Popen(cmd + ["sub", str(int(raw)), "1", str(PROBE_N)], env=env, stdout=subprocess.PIPE, text=True)
+        time.sleep(0.5)
+        pub = subprocess.run(cmd + ["pub", "0", "0", str(PROBE_N)], env=env, stdout=subprocess.PIPE, text=True,
+                             timeout=120)
+        s_out, _ = sub.communicate(timeout=120)
+        key = "raw" if raw else "message_objects"
+        out[key] = {**json.loads(pub.stdout.strip().splitlines()[-1]), **json.loads(s_out.strip().splitlines()[-1])}
+    out["setup"] = {"messages": PROBE_N, "rate_hz": RATE_HZ, "publisher_cpu": 0, "subscriber_cpu": 1,
+                    "qos": "best effort, keep last 1", "rmw": os.environ.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp (default)"),
+                    "loadavg": loadavg()}
+    return out
+
+
 def _set_dotted(params: dict, kv: str) -> None:
     """``a.b=VALUE`` (VALUE as YAML) into a nested parameter mapping."""
     key, _, text = kv.partition("=")
@@ -324,7 +437,9 @@ def add_parser(sub) -> None:
     p.add_argument("--profile", help="cProfile both nodes (every thread) into this directory (slows them)")
     p.add_argument("--out", help="directory for parameters, logs, telemetry (default: a new temp dir)")
 
-    p.set_defaults(func=lambda a: print_json(run(a), a.json))
+    p.add_argument("--probe", action="store_true",
+                   help="instead of the loop: what one DDS message and one wake-up cost here (module docstring)")
+    p.set_defaults(func=lambda a: print_json(probe(a) if a.probe else run(a), a.json))
 
 
 def print_json(res: dict, path: str | None) -> int:
