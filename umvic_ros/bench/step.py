@@ -23,6 +23,9 @@ What the figures cover (read before comparing them with a target):
   from ``gains.initial_scale`` over ``gains.ramp_time`` (config/umvic.yaml: 2 s, i.e. the whole
   default 4000-step window): the bring-up path of ``GainSchedule.update``, costlier than the
   settled one (no ramp). The replayed states themselves come from the settled closed loop.
+  ``step_settled_us`` (controllers with a ``GainSchedule``) times the same pass as ``step_us``
+  with the gains at their targets from the start (``gains.reset(t0, initial=targets)`` after
+  ``reset``): tracking after bring-up.
 * The controller node (nodes/controller_node.py, as of this writing) calls ``step`` only, never
   ``prepare``: per state it costs ``step_without_prepare_us`` (th_d computed inside ``step``);
   ``step_us`` is the latency a node that calls ``prepare(t_next, ref_next)`` after publishing
@@ -131,14 +134,17 @@ def _stats(ns: np.ndarray) -> dict:
             "mean": float(us.mean())}
 
 
-def _timed_pass(ctrl, ts, states, refs, prepare: str) -> np.ndarray:
-    """prepare: "none" | "outside" (prepare untimed before step) | "inside" (timed with step)."""
+def _timed_pass(ctrl, ts, states, refs, prepare: str, settled: bool = False) -> np.ndarray:
+    """prepare: "none" | "outside" (prepare untimed before step) | "inside" (timed with step).
+    settled: gains at their targets from the start (no bring-up ramp)."""
     n = len(ts)
     out = np.empty(n, dtype=np.int64)
     clock = time.perf_counter_ns
     step = ctrl.step
     prep = getattr(ctrl, "prepare", None)
     ctrl.reset(float(ts[0]), states[0])
+    if settled:
+        ctrl.gains.reset(float(ts[0]), initial=ctrl.gains.targets)
     gc.collect()
     was = gc.isenabled()
     gc.disable()
@@ -181,6 +187,10 @@ def time_controller(name: str, model, params: Mapping, replay: Replay, warmup: i
     res["step_without_prepare_us"] = _stats(_timed_pass(ctrl, ts, states, refs, "none")) if has_prepare else None
     if res["step_without_prepare_us"] is None:
         del res["step_without_prepare_us"]
+    gains = getattr(ctrl, "gains", None)
+    if callable(getattr(gains, "reset", None)) and getattr(gains, "targets", None) is not None:
+        res["step_settled_us"] = _stats(_timed_pass(ctrl, ts, states, refs, "outside" if has_prepare else "none",
+                                                    settled=True))
     res["n_steps"] = len(ts)
     res["has_prepare"] = has_prepare
     return res
@@ -236,7 +246,7 @@ def format_table(result: dict) -> str:
         if "error" in r:
             lines.append(f"{name:<18} ERROR {r['error']}")
             continue
-        for key in ("step_us", "step_incl_prepare_us", "step_without_prepare_us"):
+        for key in ("step_us", "step_incl_prepare_us", "step_without_prepare_us", "step_settled_us"):
             if key in r:
                 s = r[key]
                 lines.append(f"{name:<18} {key:<22} {s['p50']:8.1f} {s['p99']:8.1f} {s['max']:8.1f}")
