@@ -293,7 +293,7 @@ class GainSchedule:
         if not self._pending and not self.ramping:
             self._t_prev = t
             return self.gains, self.rates, 0.0
-        if self._grouped and not self._pending and len(self._g_s) == 2 and self._one_group(t, theta_E, dtheta_E, q_ES):
+        if self._grouped and not self._pending and not self._g_held and self._groups_moving(t, theta_E, dtheta_E, q_ES):
             return self.gains, self.rates, 0.0
         dt = 0.0 if self._t_prev is None else t - self._t_prev
         self._t_prev = t
@@ -384,32 +384,43 @@ class GainSchedule:
         """Joints of the stiffness-gain entries among ``members`` (indices into ``_ent``)."""
         return sorted({self._ent[m][1] for m in members if self._ent[m][2]})
 
-    def _one_group(self, t: float, theta_E, dtheta_E, q_ES) -> bool:
-        """``update`` when a single group ramps, nothing is held and nothing finishes or holds in
-        this step (the bring-up ramp while moving): the same operations as _advance_grouped +
-        _decide_grouped with fewer Python steps. False (nothing changed) in any other case."""
-        if not self._g_ok[1] or self._g_held or self._t_prev is None:
+    def _groups_moving(self, t: float, theta_E, dtheta_E, q_ES) -> bool:
+        """``update`` when no group is held and none finishes or starts holding in this step (the
+        bring-up ramp while moving): the same operations as _advance_grouped + _decide_grouped
+        with fewer Python steps and one gather. False (nothing changed) in any other case."""
+        if self._t_prev is None:
             return False
         dt = t - self._t_prev
-        x = self._g_s[1]
+        xs = self._g_s[1:]
         if dt > 0.0:
-            x += dt * self._ramp_rate
-            if x >= 1.0:
+            step = dt * self._ramp_rate
+            xs = [x + step for x in xs]
+            if max(xs) >= 1.0:
                 return False
         if self._any_stiff and not _abs_max(dtheta_E) > self.rest_velocity:
             re = self.rest_error
-            for c in self._g_cols[1]:
-                if not (abs(theta_E[c]) <= re and abs(q_ES[c]) <= re):
-                    return False
+            for cols in self._g_cols[1:]:
+                for c in cols:
+                    if not (abs(theta_E[c]) <= re and abs(q_ES[c]) <= re):
+                        return False
         self._t_prev = t
-        if dt > 0.0:
-            self._g_s[1] = x
-            K = self.gains.array
-            np.multiply(self._gdelta, x * x * x * (10.0 + x * (-15.0 + 6.0 * x)), out=K)
-            K += self._gstart
-        u = x - x * x
-        R = self.rates.array
-        np.multiply(self._gd30, u, out=R)
+        K, R = self.gains.array, self.rates.array
+        if len(xs) == 1:  # scalars
+            x = xs[0]
+            if dt > 0.0:
+                self._g_s[1] = x
+                np.multiply(self._gdelta, x * x * x * (10.0 + x * (-15.0 + 6.0 * x)), out=K)
+                K += self._gstart
+            u = x - x * x
+        else:
+            self._g_s[1:] = xs
+            HU = np.array([[0.0] + [x * x * x * (10.0 + x * (-15.0 + 6.0 * x)) for x in xs],
+                           [0.0] + [x - x * x for x in xs]])[:, self._gmap]
+            if dt > 0.0:
+                np.multiply(self._gdelta, HU[0], out=K)
+                K += self._gstart
+            u = HU[1]
+        np.multiply(self._gd30, u, out=R)  # group 0 (inactive): 0
         R *= u
         R *= self._ramp_rate
         return True
