@@ -378,6 +378,7 @@ class GainSchedule:
                 start.flat[e[0]] = e[3]
                 delta.flat[e[0]] = e[4]
         self._gmap = gmap.reshape(start.shape)
+        self._gmap2 = None  # see _groups_moving
         self._gstart, self._gdelta, self._gd30 = start, delta, delta * 30.0
 
     def _stiff_cols(self, members) -> list:
@@ -414,8 +415,11 @@ class GainSchedule:
             u = x - x * x
         else:
             self._g_s[1:] = xs
-            HU = np.array([[0.0] + [x * x * x * (10.0 + x * (-15.0 + 6.0 * x)) for x in xs],
-                           [0.0] + [x - x * x for x in xs]])[:, self._gmap]
+            G = len(self._g_s)
+            if self._gmap2 is None or self._gmap2_G != G:  # groups changed: [gmap, gmap + G]
+                self._gmap2, self._gmap2_G = np.stack([self._gmap, self._gmap + G]), G
+            HU = np.array([0.0] + [x * x * x * (10.0 + x * (-15.0 + 6.0 * x)) for x in xs]
+                          + [0.0] + [x - x * x for x in xs])[self._gmap2]
             if dt > 0.0:
                 np.multiply(self._gdelta, HU[0], out=K)
                 K += self._gstart
