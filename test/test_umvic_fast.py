@@ -106,11 +106,12 @@ class _PerEntryOnly(GainSchedule):
         self._grouped = False
 
 
-def test_grouped_ramp_bit_identical(model):
+@pytest.mark.parametrize("ramp_time", [0.2, 0.25])  # 1 / 0.25 = 4: the power-of-two rate form
+def test_grouped_ramp_bit_identical(model, ramp_time):
     """The grouped whole-array ramp equals the per-entry path bit for bit, through holds
     (th_E' ~ 0 with joints away from rest: groups split), a trigger-like decrease and a restore."""
     targets = {"K_PM": K_PM, "K_DM": K_DM, "K_PJ": K_PJ, "K_DJ": K_DJ}
-    kw = dict(ramp_time=0.2, joint_names=model.joint_names, initial_scale=0.25, rest_velocity=0.01,
+    kw = dict(ramp_time=ramp_time, joint_names=model.joint_names, initial_scale=0.25, rest_velocity=0.01,
               rest_error=2e-3)
     a, b = GainSchedule(targets, **kw), _PerEntryOnly(targets, **kw)
     rng = np.random.default_rng(3)

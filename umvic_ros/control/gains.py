@@ -380,6 +380,8 @@ class GainSchedule:
         self._gmap = gmap.reshape(start.shape)
         self._gmap2 = None  # see _groups_moving
         self._gstart, self._gdelta, self._gd30 = start, delta, delta * 30.0
+        # scaling by a power of two is exact, so ((30 delta) u) u / T == ((30 delta / T) u) u bit for bit
+        self._gd30r = self._gd30 * self._ramp_rate if math.frexp(self._ramp_rate)[0] == 0.5 else None
 
     def _stiff_cols(self, members) -> list:
         """Joints of the stiffness-gain entries among ``members`` (indices into ``_ent``)."""
@@ -424,9 +426,13 @@ class GainSchedule:
                 np.multiply(self._gdelta, HU[0], out=K)
                 K += self._gstart
             u = HU[1]
-        np.multiply(self._gd30, u, out=R)  # group 0 (inactive): 0
-        R *= u
-        R *= self._ramp_rate
+        if self._gd30r is not None:  # 1 / ramp_time a power of two: (30 delta / T) u u, the same bits
+            np.multiply(self._gd30r, u, out=R)
+            R *= u
+        else:
+            np.multiply(self._gd30, u, out=R)  # group 0 (inactive): 0
+            R *= u
+            R *= self._ramp_rate
         return True
 
     def _group_sync(self) -> None:
