@@ -28,7 +28,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from umvic_ros.bench.loop import _RtProc, cpu_ticks, loadavg, print_json
+from umvic_ros.bench.loop import _RtProc, cpu_ticks, keep_warm, loadavg, print_json
 from umvic_ros.nodes import topics as T
 
 RATE_HZ = 2000.0
@@ -119,11 +119,17 @@ def run(args) -> dict:
     out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="umvic_bench_lockstep_"))
     out.mkdir(parents=True, exist_ok=True)
     load0 = loadavg()
-    dds = run_dds(exp, args.domain, out, args.timeout, args.cpu, args.lean)
+    warm = [keep_warm(args.cpu)] if args.keep_warm and args.cpu >= 0 else []
+    try:
+        dds = run_dds(exp, args.domain, out, args.timeout, args.cpu, args.lean)
+    finally:
+        for w in warm:
+            w.kill()
+            w.wait()
     inproc = run_in_process(exp)
     return {"dds": dds, "in_process": inproc,
             "setup": {"experiment": exp.name, "world": exp.world, "duration_s": exp.duration,
-                      "domain": args.domain, "cpu": args.cpu, "lean": args.lean, "loadavg_start": load0, "loadavg_end": loadavg(), "out": str(out)}}
+                      "domain": args.domain, "cpu": args.cpu, "lean": args.lean, "keep_warm": args.keep_warm, "loadavg_start": load0, "loadavg_end": loadavg(), "out": str(out)}}
 
 
 def add_parser(sub) -> None:
@@ -136,6 +142,8 @@ def add_parser(sub) -> None:
     p.add_argument("--timeout", type=float, default=300.0, help="wall s allowed for the DDS run")
     p.add_argument("--lean", action="store_true",
                    help="DDS run without what only a recorder needs per step (module docstring)")
+    p.add_argument("--keep-warm", action="store_true",
+                   help="with --cpu: a SCHED_IDLE busy loop on that CPU during the DDS run (bench/loop.py keep_warm)")
     p.add_argument("--cpu", type=int, default=-1,
                    help="pin both DDS processes to this CPU (lockstep is a ping-pong: no cross-CPU wake-ups)")
     p.add_argument("--out", help="directory for parameters and logs (default: a new temp dir)")

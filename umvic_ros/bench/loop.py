@@ -12,12 +12,15 @@ with LOCALHOST discovery. The controller starts first; the measurement window op
 the simulator is stopped (SIGINT: it writes its per-step records, ``sim_node.StepTelemetry``)
 and the controller.
 
-Real-time set-up (``--rt``): ``thread`` (default) = the nodes' own parameters: the sim's loop
+Real-time set-up (``--rt``): ``thread`` = the nodes' own parameters: the sim's loop
 thread SCHED_FIFO ``--fifo`` on ``--sim-cpu`` (its executor thread, which receives the commands,
 at ``--fifo`` - 1 on the same CPU), the controller's executor thread (where state-triggered steps
 run) SCHED_FIFO ``--fifo`` on ``--controller-cpu``; ``process`` = additionally the whole
 process (so every DDS thread too) is started with that policy and CPU, as
-``chrt -f P taskset -c C ros2 run ...`` would; ``none`` = neither.
+``chrt -f P taskset -c C ros2 run ...`` would (default); ``none`` = neither. The controller's
+priority is ``--controller-fifo`` (default ``--fifo`` - 10). ``--keep-warm`` (default on): a
+SCHED_IDLE busy loop on each loop CPU during the run (``keep_warm``: on this virtual machine an
+idle vCPU runs the next step 3-5x slower); ``--no-keep-warm`` to compare.
 
 The simulator is the clock. Its loop has 2 kHz slots on absolute deadlines ``d_k`` (CLOCK_MONOTONIC);
 step k starts at ``start_k`` >= ``d_k``, applies the latest command received, steps the physics
@@ -62,6 +65,7 @@ used: the simulator's clock is the one that matters to the plant.
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import re
@@ -156,12 +160,15 @@ def loadavg() -> list[float]:
 
 # ------------------------------------------------------------------------------ the run
 def _rt_preexec(policy_prio: int, cpu: int):
-    def f():
+    def f():  # where not permitted the process runs without (the node reports its own set-up)
         os.setsid()  # Proc's start_new_session is replaced by this preexec
-        if cpu >= 0:
-            os.sched_setaffinity(0, {cpu})
-        if policy_prio > 0:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(policy_prio))
+        try:
+            if cpu >= 0:
+                os.sched_setaffinity(0, {cpu})
+            if policy_prio > 0:
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(policy_prio))
+        except OSError:
+            pass
     return f
 
 
@@ -221,7 +228,10 @@ def run(args) -> dict:
     procs: dict[str, Proc] = {}
     whole = args.rt == "process"
     load0 = loadavg()
+    warm = []
     try:
+        if args.keep_warm:
+            warm = [keep_warm(c) for c in sorted({sim_cpu, ctl_cpu}) if c >= 0]
         for node, script, module, cpu, prio in (
                 (CONTROLLER, "umvic_controller", "umvic_ros.nodes.controller_node", ctl_cpu, ctl_fifo),
                 (SIM, "sea_arm_sim", "umvic_ros.nodes.sim_node", sim_cpu, fifo)):
@@ -252,6 +262,9 @@ def run(args) -> dict:
     finally:
         for p in reversed(list(procs.values())):
             p.stop(timeout=10.0)
+        for w in warm:
+            w.kill()
+            w.wait()
     tel = dict(np.load(tel_file))
     fig = loop_figures(tel, w0, w1)
     hz = os.sysconf("SC_CLK_TCK")
@@ -266,7 +279,7 @@ def run(args) -> dict:
     fig["setup"] = {"duration_s": args.duration, "warmup_s": args.warmup, "rt": args.rt, "fifo_priority": fifo, "controller_fifo_priority": ctl_fifo,
                     "sim_cpu": sim_cpu, "controller_cpu": ctl_cpu, "controller": args.controller,
                     "world": args.world, "sync": args.sync, "inputs": args.inputs, "spin_us": args.spin_us,
-                    "signal_decimation": args.signal_decimation, "clock_decimation": args.clock_decimation,
+                    "signal_decimation": args.signal_decimation, "keep_warm": args.keep_warm, "clock_decimation": args.clock_decimation,
                     "truth_decimation": args.truth_decimation, "domain": args.domain,
                     "controller_params": args.controller_param or [], "sim_params": args.sim_param or [],
                     "rmw": os.environ.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp (default)"),
@@ -382,6 +395,25 @@ def probe(args) -> dict:
     return out
 
 
+def keep_warm(cpu: int):
+    """A busy loop on ``cpu`` at SCHED_IDLE (it runs only when nothing else wants that CPU, so it
+    takes no time from any other process), so that the CPU never idles between two steps. On
+    this virtual machine an idle vCPU comes back slowly and cold: physics + sensors of one step
+    took 132 us after a 300 us sleep against 27 us back to back, and 36 us with this loop
+    running beside (measured, FIFO on CPU 0). A robot PC gets the same from ``idle=poll`` or
+    the ``haltpoll`` cpuidle governor on its control cores."""
+    import subprocess
+
+    def pre():
+        try:
+            os.sched_setaffinity(0, {cpu})
+            os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+        except OSError:  # not permitted: no busy loop at normal priority
+            os._exit(0)
+
+    return subprocess.Popen([sys.executable, "-c", "while True: pass"], preexec_fn=pre)
+
+
 def _set_dotted(params: dict, kv: str) -> None:
     """``a.b=VALUE`` (VALUE as YAML) into a nested parameter mapping."""
     key, _, text = kv.partition("=")
@@ -413,7 +445,7 @@ def add_parser(sub) -> None:
     p.add_argument("--json", help="also write the figures to this file")
     p.add_argument("--domain", type=int, default=int(os.environ.get("ROS_DOMAIN_ID", 60)),
                    help="ROS_DOMAIN_ID (LOCALHOST discovery); default $ROS_DOMAIN_ID or 60")
-    p.add_argument("--rt", choices=("thread", "process", "none"), default="thread",
+    p.add_argument("--rt", choices=("thread", "process", "none"), default="process",
                    help="real-time set-up (module docstring)")
     p.add_argument("--fifo", type=int, default=50, help="SCHED_FIFO priority of the simulator (0: none)")
     p.add_argument("--controller-fifo", type=int, default=None,
@@ -434,6 +466,8 @@ def add_parser(sub) -> None:
     p.add_argument("--controller-param", action="append", metavar="KEY=VALUE",
                    help="extra controller parameter (dotted key, YAML value; repeatable)")
     p.add_argument("--sim-param", action="append", metavar="KEY=VALUE", help="extra simulator parameter")
+    p.add_argument("--keep-warm", action=argparse.BooleanOptionalAction, default=True,
+                   help="a SCHED_IDLE busy loop on each loop CPU for the run (keep_warm; --no-keep-warm: none)")
     p.add_argument("--profile", help="cProfile both nodes (every thread) into this directory (slows them)")
     p.add_argument("--out", help="directory for parameters, logs, telemetry (default: a new temp dir)")
 

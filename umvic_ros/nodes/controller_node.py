@@ -1223,6 +1223,7 @@ def _executor():
 
 def main(args=None):
     from umvic_ros.nodes import profiling
+    from umvic_ros.nodes.profiling import freeze_heap
 
     rclpy, _ = _ros()
     rclpy.init(args=args)
@@ -1233,6 +1234,7 @@ def main(args=None):
         # EventsExecutor in both modes: measured 2-3x the lockstep rate of SingleThreadedExecutor
         executor = _executor()
         executor.add_node(node)
+        freeze_heap()
         lc = node.loop.cfg
         if lc["loop.mode"] == "state_triggered" and (lc["loop.fifo_priority"] > 0 or lc["loop.cpu"] >= 0):
             # the steps run in the executor's callbacks: this thread gets the loop's set-up

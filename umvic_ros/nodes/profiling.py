@@ -1,4 +1,5 @@
-"""Opt-in cProfile of a node process, every thread (for ``umvic_bench loop --profile``, issue 8).
+"""Opt-in cProfile of a node process, every thread (for ``umvic_bench loop --profile``, issue 8),
+and ``freeze_heap`` (the nodes call it once their start-up is done).
 
 ``UMVIC_PROFILE=PREFIX`` in a node's environment: ``start()`` profiles the calling thread and,
 through ``threading.setprofile``, every thread started afterwards (cProfile of Python 3.11
@@ -54,3 +55,14 @@ def stop() -> list[str]:
             out.append(path)
         _profiles.clear()
     return out
+
+
+def freeze_heap() -> None:
+    """Collect once, then move every object of the start-up (models, MuJoCo, messages, modules)
+    into the collector's permanent generation (``gc.freeze``): a full collection then scans only
+    what the loop allocated since, instead of the whole heap. Measured in the 2 kHz sim loop on
+    this machine: gaps between steps of 6-12 ms (full collections of the whole heap) without."""
+    import gc
+
+    gc.collect()
+    gc.freeze()

@@ -545,6 +545,7 @@ def main(args=None):
 
     from umvic_ros.nodes import profiling
     from umvic_ros.nodes.controller_node import _executor
+    from umvic_ros.nodes.profiling import freeze_heap
 
     rclpy.init(args=args)
     profiling.start()
@@ -553,6 +554,7 @@ def main(args=None):
         node = make_node()
         ex = _executor()
         ex.add_node(node)
+        freeze_heap()
         if node.mode == T.REALTIME:
             node.run_realtime(ex)  # returns at duration, wall_duration (then spins on) or shutdown
         while rclpy.ok() and not node.done.is_set():
