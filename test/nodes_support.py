@@ -9,6 +9,7 @@ import numpy as np
 from geometry_msgs.msg import WrenchStamped
 from sensor_msgs.msg import JointState
 
+from umvic_ros.control.config import set_dotted
 from umvic_ros.nodes.conversions import fill_joint_state, set_stamp_ns, wrench_fill
 
 JOINTS = ("left_s0", "left_s1", "left_e0", "left_e1", "left_w0", "left_w1", "left_w2")
@@ -23,11 +24,7 @@ def short_params(base: dict, **over) -> dict:
     p["trajectory"].update({"home_time": 1.0, "settle_time": 0.5, "fade_in": 0.5})
     p.setdefault("loop", {})["stale_timeout"] = 5.0
     for k, v in over.items():
-        d = p
-        parts = k.split(".")
-        for part in parts[:-1]:
-            d = d.setdefault(part, {})
-        d[parts[-1]] = v
+        set_dotted(p, k, v)
     return p
 
 

@@ -63,15 +63,6 @@ def test_whole_file_and_flat_names_accepted(model, params):
     assert np.array_equal(a.gains.K_DJ, b.gains.K_DJ)
 
 
-def _set(p, dotted, value):
-    d = p
-    parts = dotted.split(".")
-    for k in parts[:-1]:
-        d = d.setdefault(k, {})
-    d[parts[-1]] = value
-    return p
-
-
 @pytest.mark.parametrize("key,value,match", [
     ("gains.K_XX", [1.0] * 7, r"gains\.K_XX: unknown key"),
     ("nonsense", 1, r"nonsense: unknown key"),
@@ -98,7 +89,7 @@ def _set(p, dotted, value):
 ])
 def test_refusals_name_the_key(model, params, key, value, match):
     with pytest.raises(ConfigError, match=match):
-        load_config(_set(params, key, value), model)
+        load_config(C.set_dotted(params, key, value), model)
 
 
 def test_missing_required(model, params):

@@ -369,16 +369,24 @@ def flatten(mapping: Mapping, prefix: str = "") -> dict[str, Any]:
     return out
 
 
-def _nest(flat: Mapping[str, Any]) -> dict:
+def set_dotted(mapping: dict, key: str, value) -> dict:
+    """Set ``value`` at dotted ``key`` ("gains.K_PJ") in a nested mapping, creating sections;
+    returns ``mapping``."""
+    parts = key.split(".")
+    d = mapping
+    for p in parts[:-1]:
+        d = d.setdefault(p, {})
+        if not isinstance(d, dict):
+            raise ConfigError(f"{key}: conflicts with a value at {p}")
+    d[parts[-1]] = value
+    return mapping
+
+
+def nest(flat: Mapping[str, Any]) -> dict:
+    """{dotted key: value} -> nested mapping; the inverse of ``flatten``."""
     out: dict = {}
     for k, v in flat.items():
-        parts = k.split(".")
-        d = out
-        for p in parts[:-1]:
-            d = d.setdefault(p, {})
-            if not isinstance(d, dict):
-                raise ConfigError(f"{k}: conflicts with a value at {p}")
-        d[parts[-1]] = v
+        set_dotted(out, k, v)
     return out
 
 
@@ -620,7 +628,7 @@ def _load_section(name: str, spec: SectionSpec, given: Mapping[str, Any], ctx: C
             warnings.append(f"{name}: section not validated (its owner, {spec.owner}, has not registered a schema)")
         return Values(given)
     if spec.parse is not None:
-        return spec.parse(_nest(given), ctx)
+        return spec.parse(nest(given), ctx)
     specs = {p.key: p for p in spec.params}
     unknown = sorted(k for k in given if k not in specs)
     if unknown:
