@@ -70,3 +70,17 @@ def test_match_stamps():
     assert ia.tolist() == [0, 1, 2] and ib.tolist() == [1, 3, 0]
     ia, ib = match_stamps(a, np.zeros(0))
     assert len(ia) == len(ib) == 0
+
+
+def test_sim_published_counts_leave_out_fault_dropped_states():
+    """The runner's published count of the sim's per-step topics comes from the sim's counts
+    line (states dropped by a fault injection were never published, so they are not lost)."""
+    from umvic_ros.experiments.runner import sim_published
+
+    log = ("sea_arm_sim: 3000 steps, sim time 1.5000 s, 250.0 steps per wall second (lockstep)\n"
+           'sea_arm_sim: counts {"commands": 2950, "published": {"/clock": 3000, "joint_states": 2950, '
+           '"motor_states": 2950, "wrench": 2990}, "steps": 3000}\n')
+    assert sim_published(log, 3000) == {"/joint_states": 2950, "/motor_states": 2950, "/wrench": 2990,
+                                        "/clock": 3000}
+    # no counts line (an older sim): one message per step
+    assert set(sim_published(log.splitlines()[0], 3000).values()) == {3000}

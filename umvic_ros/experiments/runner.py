@@ -19,8 +19,9 @@ SIGINT, and the recorder drains (until the per-step streams are quiet) and close
 way out, so a failed or interrupted run leaves nothing behind. A process that exits early
 fails the run with the end of its log.
 
-``messages_published`` per topic: the simulator's own step count for its per-step topics
-(one state message of each kind per step), and for the other topics the highest DDS
+``messages_published`` per topic: the simulator's own count for its per-step topics (its
+``counts`` line: one state message of each kind per step, less the states a fault injection
+dropped), and for the other topics the highest DDS
 publication sequence number the recorder saw (``messages_published_source`` says which).
 """
 
@@ -37,7 +38,7 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Sequence
+from typing import Callable, Mapping, Sequence
 
 import yaml
 
@@ -59,6 +60,16 @@ LOCKSTEP_ATTEMPTS = 3
 #: after the simulator ended, wait until the recorder got nothing new for this long (s)
 CATCH_UP_QUIET_S = 4.0
 _SIM_DONE = re.compile(r"sea_arm_sim: (\d+) steps, sim time ([0-9.]+) s, ([0-9.]+) steps per wall second")
+_SIM_COUNTS = re.compile(r"sea_arm_sim: counts (\{.*\})")
+
+
+def sim_published(log_text: str, steps: int) -> dict[str, int]:
+    """Messages the sim published on each per-step topic (resolved name): its own counts line
+    (``sea_arm_sim: counts {...}``, which leaves out the states a fault injection dropped), else
+    one per step."""
+    m = _SIM_COUNTS.search(log_text)
+    counts = json.loads(m.group(1)).get("published", {}) if m else {}
+    return {spec.resolved(): int(counts.get(spec.name, steps)) for spec in SIM_STEP_TOPICS}
 
 
 class RunError(RuntimeError):
@@ -182,9 +193,10 @@ def _last_diagnostics(run) -> dict[str, dict[str, str]]:
 
 def _run_processes(exp: Experiment, out: Path, bag: Path, meta: dict, env: dict, nice: int, ctl_file: Path,
                    sim_file: Path, wall_timeout: float, domain_id: int, log: Callable[[str], None]):
-    """One attempt: start the three processes, run, stop them; returns the sim's final line."""
+    """One attempt: start the three processes, run, stop them; returns the sim's final line
+    (steps, sim time, steps per wall second) and what it published per step topic."""
     procs: list[Proc] = []
-    sim_line = None
+    sim_line, sim_pub = None, {}
     try:
         ready = out / "logs" / "recorder.ready"
         status = out / "logs" / "recorder_status.json"
@@ -215,18 +227,20 @@ def _run_processes(exp: Experiment, out: Path, bag: Path, meta: dict, env: dict,
         _wait_for(lambda: sim.poll() is not None, wall_timeout, [rec, ctl], f"{exp.duration:g} s of sim time")
         if sim.poll() != 0:
             raise RunError(f"{SIM_NODE} exited with {sim.poll()}:\n{sim.tail()}")
-        m = _SIM_DONE.search(sim.log.read_text(errors="replace"))
+        sim_log = sim.log.read_text(errors="replace")
+        m = _SIM_DONE.search(sim_log)
         sim_line = m.groups() if m else None
         if sim_line is not None:
-            # let the recorder catch up: in lockstep until it has one message per step on the
-            # sim's streams and torque_command (reliable repairs wait for ~3 s heartbeats), in
-            # realtime (best effort: no repairs) until the sim's streams are quiet
-            steps = int(sim_line[0])
-            watched = [spec.resolved(CONTROLLER_NODE) for spec in SIM_STEP_TOPICS + (T.TORQUE_COMMAND,)]
+            # let the recorder catch up: in lockstep until it has every message the sim published
+            # on its streams and one torque_command per state (reliable repairs wait for ~3 s
+            # heartbeats), in realtime (best effort: no repairs) until the sim's streams are quiet
+            sim_pub = sim_published(sim_log, int(sim_line[0]))
+            watched = {spec.resolved(CONTROLLER_NODE): sim_pub[spec.resolved()] for spec in SIM_STEP_TOPICS}
+            watched[T.TORQUE_COMMAND.resolved(CONTROLLER_NODE)] = sim_pub[T.JOINT_STATES.resolved()]
             if exp.mode == T.LOCKSTEP:
-                _wait_recorded(status, watched, steps, CATCH_UP_QUIET_S, [rec, ctl])
+                _wait_recorded(status, watched, CATCH_UP_QUIET_S, [rec, ctl])
             else:
-                _wait_recorded(status, watched[:len(SIM_STEP_TOPICS)], None, 0.5, [rec, ctl])
+                _wait_recorded(status, {k: None for k in list(watched)[:len(SIM_STEP_TOPICS)]}, 0.5, [rec, ctl])
         # the controller first (in realtime its timer loop would go on publishing), then the
         # recorder, which drains until the streams are quiet
         ctl.stop()
@@ -236,7 +250,7 @@ def _run_processes(exp: Experiment, out: Path, bag: Path, meta: dict, env: dict,
     finally:
         for p in reversed(procs):
             p.stop(timeout=5.0)
-    return sim_line
+    return sim_line, sim_pub
 
 
 def run_experiment(exp: Experiment, out: Path | str, *, domain_id: int, figures: bool = True,
@@ -299,7 +313,7 @@ def run_experiment(exp: Experiment, out: Path | str, *, domain_id: int, figures:
     for attempt in range(1, attempts + 1):
         if attempt > 1:
             shutil.rmtree(bag, ignore_errors=True)
-        sim_line = _run_processes(exp, out, bag, meta, env, nice, ctl_file, sim_file, wall_timeout, domain_id, log)
+        sim_line, sim_pub = _run_processes(exp, out, bag, meta, env, nice, ctl_file, sim_file, wall_timeout, domain_id, log)
         late = _late_start(stats_file, exp)
         if not late or attempt == attempts:
             break
@@ -313,10 +327,8 @@ def run_experiment(exp: Experiment, out: Path | str, *, domain_id: int, figures:
     for name, st in stats.items():
         if st.get("published_seq") is not None:
             published[name], source[name] = st["published_seq"], "dds_sequence"
-    if sim_line is not None:
-        steps = int(sim_line[0])
-        for spec in SIM_STEP_TOPICS:
-            published[spec.resolved()], source[spec.resolved()] = steps, SIM_NODE
+    for name, n in sim_pub.items():
+        published[name], source[name] = n, SIM_NODE
     diags = _last_diagnostics(run)
     sim_diag = next((v for k, v in diags.items() if k.startswith(SIM_NODE)), {})
     extra = {
@@ -363,15 +375,14 @@ def _received(status: Path) -> dict[str, int]:
         return {}
 
 
-def _wait_recorded(status: Path, topics: Sequence[str], expect: int | None, quiet: float,
-                   watch: Sequence[Proc]) -> None:
-    """Until each of ``topics`` has ``expect`` messages received, or none of them got a new
-    message for ``quiet`` s."""
+def _wait_recorded(status: Path, expect: Mapping[str, int | None], quiet: float, watch: Sequence[Proc]) -> None:
+    """Until each topic of ``expect`` has its number of messages received (None: no number), or
+    none of them got a new message for ``quiet`` s."""
     last, t_change = None, time.monotonic()
     while True:
         rx = _received(status)
-        got = [rx.get(k, 0) for k in topics]
-        if expect is not None and all(n >= expect for n in got):
+        got = [rx.get(k, 0) for k in expect]
+        if all(n is not None and g >= n for g, n in zip(got, expect.values())):
             return
         if got != last:
             last, t_change = got, time.monotonic()
