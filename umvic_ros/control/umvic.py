@@ -864,7 +864,14 @@ def _register_section() -> None:
             Param("eps_dtheta", "float", EPS_DTHETA, "numerical zero of |th_e'_i| for the PSS", "rad/s", lo=0.0),
             Param("pss_reg", "float", PSS_REG, "regularisation of min_norm_reg: th_e' p / (|th_e'|^2 + reg^2)",
                   "rad/s", lo=0.0),
-            Param("log_energy", "bool", True, "evaluate V (eq. 13, with M(q)) and psi for the record"),
+            Param("log_energy", "bool", True, "evaluate V (eq. 13, link kinetic energy in O(n)) and psi for the record"),
+            Param("a_vs", "str", "one", "switching / linear_c0: a_vs of eq. (6): one (always 1) | appendix_b "
+                  "(refused: see A_VS_REFUSED)", choices=("one", "appendix_b")),
+            Param("eps_switch", "float", 1e-9, "switching / linear_c0: numerical zero of th_E' (a_v1), q' (a_a1) "
+                  "and of the velocity entries of a_vst (51)", "rad/s", lo=0.0, lo_open=True),
+            Param("filter_cutoff_hz", "float", 100.0, "switching / linear_c0: cutoff of the filtered "
+                  "derivatives of the a_v0 branch (motor acceleration and jerk, link acceleration)", "Hz",
+                  lo=0.0, lo_open=True),
             Param("spring.type", "str", "cubic", "nonlinear spring model (omit the spring section for the "
                   "SEA file's linear K)", choices=("cubic",)),
             Param("spring.K3", "per_joint", [], "cubic coefficient, f = K delta + K3 delta^3", "Nm/rad^3", lo=0.0,
