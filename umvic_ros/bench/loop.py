@@ -47,7 +47,8 @@ window (all times from that one clock, in the simulator process):
   command; Fast DDS's threads ``dds.*``), where the CPU of a process goes.
 * ``counts``: steps, slots, missed, fresh, stamped (steps that applied a stamped command),
   answered (states of the window with a command back), states, window_s (the window's wall
-  length).
+  length), stalls (gaps of more than 5 ms between two step starts) and missed_in_stalls (the
+  missed slots inside them).
 * ``setup``: what was asked and what the nodes reported (``realtime_thread`` ...), ``loadavg``
   (1, 5, 15 min) at the start and the end.
 
@@ -82,6 +83,8 @@ from umvic_ros.nodes import topics as T
 SIM = "sea_arm_sim"
 CONTROLLER = "umvic_controller"
 RATE_HZ = 2000.0
+#: a gap between two step starts longer than this is a stall (counts ``stalls``, ``missed_in_stalls``)
+STALL_NS = 5_000_000
 _FIRST = re.compile(r"sea_arm_sim: first command at step (\d+)")
 
 
@@ -117,6 +120,9 @@ def loop_figures(tel: dict, t0_ns: int, t1_ns: int) -> dict:
     states = states[(states < pub.size) & (pub[np.minimum(states, pub.size - 1)] >= 0)]
     ok = rx[states] >= 0
     rt = (rx[states][ok] - pub[states][ok]) * 1e-3
+    gaps = np.diff(st)
+    stall = gaps > STALL_NS
+    stall_slots = int(np.sum(np.round(gaps[stall] / period)) - np.count_nonzero(stall))
     return {
         "rate_hz": round(float((ks.size - 1) / ((st[-1] - st[0]) * 1e-9)), 1),
         "period_us": _pcts(np.diff(st) * 1e-3, ("p50", "p99", "max")),
@@ -126,7 +132,8 @@ def loop_figures(tel: dict, t0_ns: int, t1_ns: int) -> dict:
         "round_trip_us": _pcts(rt),
         "counts": {"steps": int(ks.size), "slots": slots, "missed": int(missed), "fresh": fresh,
                    "stamped": int(np.count_nonzero(stamped)), "states": int(states.size),
-                   "answered": int(np.count_nonzero(ok)), "window_s": round((t1_ns - t0_ns) * 1e-9, 4)},
+                   "answered": int(np.count_nonzero(ok)), "window_s": round(float(t1_ns - t0_ns) * 1e-9, 4),
+                   "stalls": int(np.count_nonzero(stall)), "missed_in_stalls": stall_slots},
     }
 
 

@@ -1115,16 +1115,16 @@ def make_node(args=None):
             if out is None:
                 return
             if out.publish:
-                m = self._msg_cmd
-                m.data = f64_array(out.tau)
-                self.pub_cmd.publish(m)
-                if out.stamped:
+                if out.stamped:  # first: the simulator steps on this one
                     js = self._msg_stamped
                     set_stamp_ns(js.header.stamp, out.stamp_ns)
                     idx = self.loop.cfg.cmd_from_model
                     set_joint_arrays(js, self._zeros if out.q is None else out.q[idx],
                                      self._zeros if out.dq is None else out.dq[idx], out.tau)
                     self.pub_cmd_stamped.publish(js)
+                m = self._msg_cmd
+                m.data = f64_array(out.tau)
+                self.pub_cmd.publish(m)
             if out.signals:
                 self._publish_signals(out)
 
