@@ -29,7 +29,13 @@ in lockstep. ``loop.sync: latest`` steps on each joint_states with the latest ot
 (robots that stream topics at different rates). In ``timer`` mode a dedicated thread runs at
 ``loop.rate_hz`` on absolute deadlines (SCHED_FIFO priority ``loop.fifo_priority`` and CPU
 ``loop.cpu`` when permitted) with the latest state, t from the node clock, while an
-EventsExecutor delivers messages.
+EventsExecutor delivers messages. In ``state_triggered`` mode those two parameters apply to
+the executor thread, where the steps run. ``loop.raw_inputs`` (default true): the three state
+topics are taken as CDR bytes and read by ``conversions.RawReader`` (the same values, about
+half the executor CPU per message). ``torque_command_stamped`` is published before
+``torque_command``; the output messages are built once and refilled. The README section
+"Real-time on a robot PC" and ``umvic_bench loop`` (bench/loop.py) give the set-up and the
+figures measured.
 
 Staleness. The state is stale when it is older than ``loop.stale_timeout`` s, measured on the
 ROS clock against its stamp when ``use_sim_time`` is true (so a lockstep simulation, whose
