@@ -64,7 +64,8 @@ def test_loop_figures_on_synthetic_telemetry():
 
 @pytest.mark.timeout(150)
 def test_bench_loop_and_lockstep_json(tmp_path, ros_domain):
-    loop = _bench(["loop", "--duration", "2", "--warmup", "0.5"], tmp_path, "loop", 120)
+    # no SCHED_FIFO and no busy loops here: the suite may share the machine with other tests
+    loop = _bench(["loop", "--duration", "2", "--warmup", "0.5", "--rt", "none", "--no-keep-warm"], tmp_path, "loop", 120)
     for key in ("rate_hz", "period_us", "missed_deadlines_pct", "state_age_us", "fresh_torque_pct",
                 "round_trip_us", "cpu_pct"):
         assert key in loop, key
@@ -88,6 +89,9 @@ def test_bench_loop_and_lockstep_json(tmp_path, ros_domain):
     assert loop["missed_deadlines_pct"] == pytest.approx(100 * c["missed"] / c["slots"], abs=1e-3)
     assert loop["fresh_torque_pct"] == pytest.approx(100 * c["fresh"] / c["steps"], abs=0.01)
     assert loop["rate_hz"] == pytest.approx(c["steps"] / c["window_s"], rel=0.05)
+    assert 0 <= c["missed_in_stalls"] <= c["missed"]
+    assert set(loop["cpu_threads_pct"]) == {"sim", "controller"}
+    assert loop["setup"]["rt"] == "none" and loop["setup"]["keep_warm"] is False
 
     ls = _bench(["lockstep", "--duration", "0.5"], tmp_path, "lockstep", 150)
     for part in ("dds", "in_process"):
