@@ -49,8 +49,9 @@ window (all times from that one clock, in the simulator process):
   answered (states of the window with a command back), states, window_s (the window's wall
   length), stalls (gaps of more than 5 ms between two step starts) and missed_in_stalls (the
   missed slots inside them).
-* ``setup``: what was asked and what the nodes reported (``realtime_thread`` ...), ``loadavg``
-  (1, 5, 15 min) at the start and the end.
+* ``setup``: what was asked and what the nodes reported (their real-time set-up; the
+  controller's own compute time per step, ``controller_compute_us`` {p50, p99}: the ControlLoop
+  step with the law, from its exit line), ``loadavg`` (1, 5, 15 min) at the start and the end.
 
 ``--probe`` (instead of the loop): the cost of one message and of one wake-up on this
 machine, the units the loop is made of. ``pipe_wakeup``: round trip of one byte between two
@@ -442,6 +443,11 @@ def _node_reports(procs) -> dict:
         m = re.findall(r"(?:sea_arm_sim|umvic_controller): realtime (.*)", text)
         if m:
             out[name] = m[-1]
+        m = re.findall(r"umvic_controller: loop (\{.*\})", text)
+        if m:  # the controller's own step statistics (last 4000 steps), ms -> us
+            d = json.loads(m[-1])
+            out["controller_compute_us"] = {k: round(float(d[f"compute_ms_{k}"]) * 1e3, 1) for k in ("p50", "p99")
+                                            if f"compute_ms_{k}" in d}
     return out
 
 

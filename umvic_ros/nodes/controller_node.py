@@ -1264,6 +1264,13 @@ def main(args=None):
     finally:
         if node is not None:
             node.stop()
+            try:  # the loop's own statistics, once at exit (umvic_bench loop reads them)
+                import json
+
+                print(f"{NODE_NAME}: loop {json.dumps(node.loop.diagnostics()['loop'], sort_keys=True)}",
+                      file=sys.stderr, flush=True)
+            except Exception:  # noqa: BLE001 - a report at exit must not mask the exit
+                pass
             node.destroy_node()
         profiling.stop()
         rclpy.try_shutdown()
