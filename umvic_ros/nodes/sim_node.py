@@ -277,7 +277,8 @@ def make_node():
             """Publish the state of this step; True when a command for it is awaited (every
             state topic was published), False after a dropout (faults). The messages are built
             once and refilled (rclpy copies a message when it is published). Order: lockstep
-            /clock, events, truth, then the state topics; realtime the state topics first."""
+            /clock, events, the state topics, truth (evaluation only: computed while the
+            controller works on the state); realtime the state topics first."""
             sim = self.sim
             faults = self.faults
             s = sim.sensors(fresh=faults is not None)  # copied into the messages below
@@ -293,8 +294,8 @@ def make_node():
             set_joint_arrays(ms, s.theta, s.dtheta, getattr(sim, "tau_applied", self._zeros))
             wrench_fill(ws, s.wrench)
             realtime = self.mode == T.REALTIME
-            if not realtime:
-                self._publish_aux(ns)
+            if not realtime:  # the controller's ROS time (/clock) before the state it steps on
+                self._publish_aux(ns, truth=False)
             self.pending_stamp = None if dropped else ns  # before publishing: the answer may come at once
             tel = self.tel
             for pub, m, topic in ((self.pub_ms, ms, T.MOTOR_STATES), (self.pub_wr, ws, T.WRENCH),
@@ -306,11 +307,20 @@ def make_node():
                     self.published[topic.name] += 1
             if realtime:
                 self._publish_aux(ns)
+            elif self.truth_decimation > 0:  # evaluation only: computed while the controller works
+                self._publish_aux(ns, clock_events=False)
             return not dropped
 
-        def _publish_aux(self, ns: int) -> None:
+        def _publish_aux(self, ns: int, clock_events: bool = True, truth: bool = True) -> None:
             """/clock (every clock_decimation-th step), events (when changed), truth."""
             sim = self.sim
+            if truth and self.truth_decimation > 0 and self.counts["steps"] % self.truth_decimation == 0:
+                tv = self.F64()
+                fill_float64_array(tv, truth_vector(sim.truth()), label="TRUTH_LAYOUT")
+                self.pub_truth.publish(tv)
+                self.published[T.SIM_TRUTH.name] += 1
+            if not clock_events:
+                return
             if self.clock_decimation == 1 or self.counts["steps"] % self.clock_decimation == 0:
                 c = self._msg_clock
                 set_stamp_ns(c.clock, ns)
@@ -326,11 +336,6 @@ def make_node():
                     m.data = json.dumps({"time": sim.time, **ev}, sort_keys=True, default=float)
                     self.pub_ev.publish(m)
                     self.published[T.SIM_EVENTS.name] += 1
-            if self.truth_decimation > 0 and self.counts["steps"] % self.truth_decimation == 0:
-                tv = self.F64()
-                fill_float64_array(tv, truth_vector(sim.truth()), label="TRUTH_LAYOUT")
-                self.pub_truth.publish(tv)
-                self.published[T.SIM_TRUTH.name] += 1
 
         def _apply(self, tau_model: np.ndarray | None, missing: bool = False):
             """Step with the command of this step (model order). ``missing``: none came (a
