@@ -24,8 +24,8 @@ idle vCPU runs the next step 3-5x slower); ``--no-keep-warm`` to compare.
 
 The simulator is the clock. Its loop has 2 kHz slots on absolute deadlines ``d_k`` (CLOCK_MONOTONIC);
 step k starts at ``start_k`` >= ``d_k``, applies the latest command received, steps the physics
-and publishes state k+1 (joint_states last). Figures, over the steps that started inside the
-window (all times from that one clock, in the simulator process):
+and publishes state k+1 (joint_states last). Figures, over the steps whose slot deadline lies
+inside the window (all times from that one clock, in the simulator process):
 
 * ``rate_hz``: steps per wall second, (steps - 1) / (start_last - start_first).
 * ``period_us`` {p50, p99, max}: start_k - start_(k-1) over consecutive steps.
@@ -47,8 +47,12 @@ window (all times from that one clock, in the simulator process):
   command; Fast DDS's threads ``dds.*``), where the CPU of a process goes.
 * ``counts``: steps, slots, missed, fresh, stamped (steps that applied a stamped command),
   answered (states of the window with a command back), states, window_s (the window's wall
-  length), stalls (gaps of more than 5 ms between two step starts) and missed_in_stalls (the
-  missed slots inside them).
+  length), stalls (gaps of more than 5 ms between two step starts), missed_in_stalls (the
+  missed slots inside them) and stalls_in_wait (stalls in which the step itself took < 5 ms:
+  the time went by while the loop waited for its next deadline).
+* ``state_publish_us`` {p50, p99}: start_k -> state k+1 handed to the joint_states publisher
+  (physics, sensors, the other two state topics): how much of the slot is left for the round
+  trip.
 * ``setup``: what was asked and what the nodes reported (their real-time set-up; the
   controller's own compute time per step, ``controller_compute_us`` {p50, p99}: the ControlLoop
   step with the law, from its exit line), ``loadavg`` (1, 5, 15 min) at the start and the end.
@@ -101,11 +105,11 @@ def _pcts(x: np.ndarray, keys=("p50", "p99")) -> dict:
 
 def loop_figures(tel: dict, t0_ns: int, t1_ns: int) -> dict:
     """The figures of the module docstring from ``StepTelemetry`` arrays (``tel``: deadline,
-    start, end, cmd, pub, rx, period_ns) over the steps that started in [t0_ns, t1_ns)."""
+    start, end, cmd, pub, rx, period_ns) over the steps whose slot deadline is in [t0_ns, t1_ns)."""
     start, deadline = np.asarray(tel["start"]), np.asarray(tel["deadline"])
     cmd, pub, rx = np.asarray(tel["cmd"]), np.asarray(tel["pub"]), np.asarray(tel["rx"])
     period = int(tel["period_ns"])
-    ks = np.flatnonzero((start >= t0_ns) & (start < t1_ns))
+    ks = np.flatnonzero((deadline >= t0_ns) & (deadline < t1_ns) & (start >= 0))
     if ks.size < 2:
         raise RuntimeError(f"only {ks.size} steps in the window: the simulator did not run")
     st = start[ks]
@@ -124,6 +128,12 @@ def loop_figures(tel: dict, t0_ns: int, t1_ns: int) -> dict:
     gaps = np.diff(st)
     stall = gaps > STALL_NS
     stall_slots = int(np.sum(np.round(gaps[stall] / period)) - np.count_nonzero(stall))
+    end = np.asarray(tel["end"])[ks]
+    in_wait = int(np.count_nonzero(stall & (end[:-1] >= 0) & (end[:-1] - st[:-1] < STALL_NS)))
+    nxt = ks + 1  # state k+1 is published by step k
+    pub_next = pub[np.minimum(nxt, pub.size - 1)]
+    okp = (nxt < pub.size) & (pub_next >= 0)
+    to_pub = (pub_next[okp] - st[okp]) * 1e-3
     return {
         "rate_hz": round(float((ks.size - 1) / ((st[-1] - st[0]) * 1e-9)), 1),
         "period_us": _pcts(np.diff(st) * 1e-3, ("p50", "p99", "max")),
@@ -134,7 +144,9 @@ def loop_figures(tel: dict, t0_ns: int, t1_ns: int) -> dict:
         "counts": {"steps": int(ks.size), "slots": slots, "missed": int(missed), "fresh": fresh,
                    "stamped": int(np.count_nonzero(stamped)), "states": int(states.size),
                    "answered": int(np.count_nonzero(ok)), "window_s": round(float(t1_ns - t0_ns) * 1e-9, 4),
-                   "stalls": int(np.count_nonzero(stall)), "missed_in_stalls": stall_slots},
+                   "stalls": int(np.count_nonzero(stall)), "missed_in_stalls": stall_slots,
+                   "stalls_in_wait": in_wait},
+        "state_publish_us": _pcts(to_pub),
     }
 
 
@@ -294,7 +306,7 @@ def run(args) -> dict:
                     "loadavg_start": load0, "loadavg_end": loadavg(), "out": str(out),
                     "nodes": _node_reports(procs)}
     order = ("rate_hz", "period_us", "missed_deadlines_pct", "state_age_us", "fresh_torque_pct", "round_trip_us",
-             "cpu_pct", "cpu_threads_pct", "counts", "setup")
+             "cpu_pct", "cpu_threads_pct", "state_publish_us", "counts", "setup")
     return {k: fig[k] for k in order}
 
 
