@@ -1,9 +1,14 @@
 """Integration over real DDS: sea_arm_sim and umvic_controller as separate processes in lockstep.
 
 The test process is a third participant: it records what the controller receives and sends,
-and relays ``joint_states`` and ``wrench`` from the sim to the controller (remapped to
-``test/joint_states`` and ``test/wrench``), adding a scripted push to the wrench and, in the
-second run, permuting the joint order and adding joints of other limbs. Both runs go through
+and relays every state topic from the sim to the controller (``joint_states``, ``motor_states``
+and ``wrench``, remapped to ``test/...``), adding a scripted push to the wrench and, in the
+second run, permuting the joint order and adding joints of other limbs. The relay holds each
+message until the controller has matched it: the sim starts once ITS subscribers are matched,
+and with the controller reading ``motor_states`` straight from the sim, the relay's match alone
+let the first motor state go out before the controller's reader was matched (volatile: lost;
+the lockstep run then waited forever for the command of state 0: seen in about one run in
+four). Both runs go through
 the same relay, so they are comparable step by step (lockstep is deterministic).
 """
 
@@ -87,10 +92,11 @@ class Harness:
         self.n_js = 0
         self.pub_js = n.create_publisher(JointState, "test/joint_states", q)
         self.pub_wr = n.create_publisher(WrenchStamped, "test/wrench", q)
+        self.pub_ms = n.create_publisher(JointState, "test/motor_states", q)
         self.queue: list = []
         n.create_subscription(JointState, "joint_states", self._on_js, q)
         n.create_subscription(WrenchStamped, "wrench", self._on_wr, q)
-        n.create_subscription(JointState, "motor_states", lambda m: self._keep("ms", m), q)
+        n.create_subscription(JointState, "motor_states", self._on_ms, q)
         n.create_subscription(JointState, "torque_command_stamped", lambda m: self._keep("cmd", m), q)
         n.create_subscription(JointState, "umvic_controller/gains", lambda m: self._keep("gains", m), q)
         n.create_timer(0.01, self._flush)
@@ -108,7 +114,8 @@ class Harness:
                 with self.lock:
                     stamps = {k: (stamp_to_ns(v[-1].header.stamp) / 1e6 if v else None) for k, v in self.rec.items()}
                 graph = {t: (n.count_publishers(t), n.count_subscribers(t)) for t in
-                         ("joint_states", "motor_states", "wrench", "test/joint_states", "torque_command_stamped")}
+                         ("joint_states", "motor_states", "wrench", "test/joint_states", "test/motor_states",
+                          "test/wrench", "torque_command_stamped")}
                 pytest.fail(f"lockstep run stalled: {self.n_js} states relayed, {len(self.queue)} queued, last "
                             f"stamps (ms of sim time) {stamps}, (publishers, subscribers) seen {graph}")
             time.sleep(0.02)
@@ -142,6 +149,14 @@ class Harness:
             m = out
         self._keep("js_in", m)
         self._send(self.pub_js, m)
+
+    def matched(self) -> bool:
+        """The controller has matched each of the relay's publishers."""
+        return all(p.get_subscription_count() >= 1 for p in (self.pub_js, self.pub_ms, self.pub_wr))
+
+    def _on_ms(self, m):
+        self._keep("ms", m)
+        self._send(self.pub_ms, m)
 
     def _on_wr(self, m):
         t = stamp_to_ns(m.header.stamp) * 1e-9
@@ -180,16 +195,16 @@ def run(ctx, tmp: Path, permute: bool, duration: float, with_params: bool):
     h = Harness(ctx, permute)
     logs = {k: open(tmp / f"{k}.log", "w") for k in ("controller", "sim")}
     ctl = start([PY, "-m", "umvic_ros.nodes.controller_node", "--ros-args", "--params-file", str(params_file(tmp)),
-                 "-p", "use_sim_time:=true", "-r", "joint_states:=test/joint_states", "-r", "wrench:=test/wrench"],
+                 "-p", "use_sim_time:=true", "-r", "joint_states:=test/joint_states", "-r", "wrench:=test/wrench",
+                 "-r", "motor_states:=test/motor_states"],
                 logs["controller"])
     # the relay republishes each state once (volatile): start the sim only when the controller
     # has matched the relay's publishers, or a first state relayed before that is lost and the
     # lockstep sim waits for its command forever (seen under load)
     t_match = time.monotonic()
-    while (h.pub_js.get_subscription_count() < 1 or h.pub_wr.get_subscription_count() < 1) \
-            and ctl.poll() is None and time.monotonic() - t_match < 60:
+    while not h.matched() and ctl.poll() is None and time.monotonic() - t_match < 60:
         time.sleep(0.02)
-    if h.pub_js.get_subscription_count() < 1 or h.pub_wr.get_subscription_count() < 1:
+    if not h.matched():
         stop(ctl)
         h.close()
         pytest.fail(f"the controller never matched the relay in 60 s (controller exit {ctl.returncode})")
