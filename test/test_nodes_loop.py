@@ -366,3 +366,40 @@ def test_sim_export_mjcf_needs_no_ros(tmp_path):
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     assert "<mujoco" in out.read_text()
+
+
+def test_prepare_ahead_gives_the_same_torques_and_is_used(model, base):
+    """The node prepares the law's reference part for the next state after publishing
+    (ControlLoop.prepare_next): the torques are bit-identical to a loop that does not, the
+    prepared values are used on schedule, and a state that comes late (one skipped) or a
+    prepare for the wrong time only costs a recomputation."""
+    params = short_params(base)
+    skip = 700  # the state of this step never comes: the next one is 1 ms after the last
+
+    def run(ahead):
+        lp = ControlLoop(model, params)
+        pl = SpongPlant(model, dt=5e-4, substeps=1)
+        x = pl.at_rest(HOME + OFFSET)
+        K = np.asarray(model.sea.K)
+        taus = []
+        for k in range(1000):
+            tau = np.empty(model.n)
+            if k != skip:
+                o = feed(lp, *state_msgs(k * DT_NS, x, K))
+                taus.append(o.tau.copy())
+                if ahead:
+                    lp.prepare_next(k * DT_NS)
+                tau[lp.cfg.cmd_from_model] = o.tau
+            else:
+                tau[lp.cfg.cmd_from_model] = taus[-1]
+            x = pl.step(x, tau)
+        return lp, np.array(taus)
+
+    plain, tau_plain = run(False)
+    ahead, tau_ahead = run(True)
+    assert np.array_equal(tau_plain, tau_ahead)
+    conv = ahead.controller.conversion
+    assert plain.controller.conversion.n_prepared_hits == 0
+    # every step in RUN but the first and the one after the skipped state used the prepared part
+    assert conv.n_prepared_hits == 999 - 2, conv.n_prepared_hits
+    assert ahead.counts["prepare.ahead"] == 999 and "prepare.failed" not in ahead.counts

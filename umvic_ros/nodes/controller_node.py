@@ -566,6 +566,27 @@ class ControlLoop:
         publish = not self.cfg["shadow"]
         return Output(stamp_ns, tau[self.cfg.cmd_from_model], publish, state.q, state.dq, sig)
 
+    def prepare_next(self, stamp_ns: int) -> None:
+        """Off the state-to-torque path, once the command for the state at ``stamp_ns`` is out
+        (state-triggered mode): the law's reference-only part (``prepare``: th_d, th_d', th_d''
+        and tau_MD's reference part, eqs. 9, 32, 33) for the next expected state, one nominal
+        period (1 / loop.rate_hz) later. The law's step uses it only when that state comes at
+        exactly that time with the same q_d, q_d', q_d'' (its cache compares them), else it
+        computes them itself: a late, early or dropped state, or a changed reference, costs
+        time, never a different torque."""
+        with self.lock:
+            prepare = getattr(self.controller, "prepare", None)
+            if prepare is None or self.state != RUN or self.cfg["loop.mode"] != "state_triggered":
+                return
+            t = self.t_of(stamp_ns + int(round(1e9 / self.cfg["loop.rate_hz"])))
+            try:
+                ref = (self.hold_ref or self.ext_traj or self.traj).sample(t)
+                prepare(t, ref)
+                self.count("prepare.ahead")
+            except (ValueError, FloatingPointError, KeyError) as e:  # the step computes it again
+                self.count("prepare.failed")
+                self.last_error = f"prepare: {e}"
+
     def _restart(self, t: float, state: MeasuredState) -> None:
         """Start the law at the measured pose: gains ramp in, trajectory from q."""
         self.controller.reset(t, state)
@@ -1131,6 +1152,7 @@ def make_node(args=None):
                 m = self._msg_cmd
                 m.data = f64_array(out.tau)
                 self.pub_cmd.publish(m)
+                self.loop.prepare_next(out.stamp_ns)  # the next state's reference part, while the sim steps
             if out.signals:
                 self._publish_signals(out)
 
