@@ -23,6 +23,8 @@ def _check(result, n_steps):
                 assert math.isfinite(s[q]) and s[q] > 0.0, (name, key, q, s)
             assert s["p50"] <= s["p99"] <= s["max"]
     assert result["trajectory_sample_us"]["p50"] > 0.0
+    noise = result["machine_noise_us"]  # a fixed busy wait: never shorter than its work
+    assert noise["work_us"] <= noise["p50"] <= noise["p99"] <= noise["max"]
 
 
 def test_step_writes_and_prints_json(tmp_path, capsys):

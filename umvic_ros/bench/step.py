@@ -26,10 +26,14 @@ What the figures cover (read before comparing them with a target):
   ``step_settled_us`` (controllers with a ``GainSchedule``) times the same pass as ``step_us``
   with the gains at their targets from the start (``gains.reset(t0, initial=targets)`` after
   ``reset``): tracking after bring-up.
-* The controller node (nodes/controller_node.py, as of this writing) calls ``step`` only, never
-  ``prepare``: per state it costs ``step_without_prepare_us`` (th_d computed inside ``step``);
-  ``step_us`` is the latency a node that calls ``prepare(t_next, ref_next)`` after publishing
-  would see.
+* The controller node calls ``prepare`` for the next expected state right after publishing a
+  command (``ControlLoop.prepare_next``, nodes/controller_node.py), so ``step_us`` is its
+  state-to-torque cost when states come on schedule; a state off schedule (late, early, after
+  a dropout) costs ``step_without_prepare_us`` (th_d computed inside ``step``).
+* ``machine_noise_us`` is what this timer reports for a FIXED amount of busy work
+  (``NOISE_WORK_US``, the p50 target of the step), interleaved like the step passes: its p99 -
+  p50 is the machine's own timing tail (interrupts, the hypervisor), which any step of that
+  length carries.
 """
 
 from __future__ import annotations
@@ -126,6 +130,33 @@ def record_closed_loop(model, params: Mapping, n_steps: int, record_from: float 
                   np.array(R).reshape(-1, 5, n),
                   f"closed loop: {controller} on SeaArmSim(world={world!r}, seed={seed}), "
                   f"t = {T[0]:.4f} .. {T[-1]:.4f} s, dt = {DT}")
+
+
+NOISE_WORK_US = 20.0
+
+
+def time_machine_noise(n: int, work_us: float = NOISE_WORK_US, gap_us: float = 20.0) -> dict:
+    """perf_counter_ns around ``work_us`` of busy waiting, ``n`` times, ``gap_us`` apart (the
+    rest of a replayed step), gc disabled: the timing tail of the machine itself."""
+    clock = time.perf_counter_ns
+    work, gap = int(work_us * 1e3), int(gap_us * 1e3)
+    out = np.empty(n, dtype=np.int64)
+    gc.collect()
+    was = gc.isenabled()
+    gc.disable()
+    try:
+        for k in range(n):
+            t0 = clock()
+            while clock() - t0 < work:
+                pass
+            out[k] = clock() - t0
+            t1 = clock()
+            while clock() - t1 < gap:
+                pass
+    finally:
+        if was:
+            gc.enable()
+    return {"work_us": work_us, **_stats(out)}
 
 
 def _stats(ns: np.ndarray) -> dict:
@@ -229,6 +260,7 @@ def run_step_bench(model, params: Mapping, n_steps: int = 4000, controllers: Seq
         except Exception as e:  # a controller that cannot run on these parameters: say so
             result["controllers"][name] = {"error": f"{type(e).__name__}: {e}"}
     result["trajectory_sample_us"] = time_trajectory(model, params, replay)
+    result["machine_noise_us"] = time_machine_noise(len(replay))
     result["n_joints"] = model.n
     result["n_steps"] = len(replay)
     result["states"] = replay.source
@@ -252,6 +284,10 @@ def format_table(result: dict) -> str:
                 lines.append(f"{name:<18} {key:<22} {s['p50']:8.1f} {s['p99']:8.1f} {s['max']:8.1f}")
     s = result["trajectory_sample_us"]
     lines.append(f"{'trajectory':<18} {'sample':<22} {s['p50']:8.1f} {s['p99']:8.1f} {s['max']:8.1f}")
+    s = result.get("machine_noise_us")
+    if s:
+        what = f"fixed {s['work_us']:g} us busy"
+        lines.append(f"{'machine noise':<18} {what:<22} {s['p50']:8.1f} {s['p99']:8.1f} {s['max']:8.1f}")
     return "\n".join(lines)
 
 
