@@ -181,3 +181,46 @@ def test_sim_node_refuses_an_invalid_fault_file(tmp_path, ros_domain):
     r = subprocess.run([PY, "-m", "umvic_ros.nodes.sim_node", "--ros-args", "-p", f"faults_file:={f}"],
                        cwd=ROOT, capture_output=True, text=True, timeout=100)
     assert r.returncode != 0 and "events[0].topics" in r.stderr and "joint_state" in r.stderr, r.stderr[-2000:]
+
+
+@pytest.mark.timeout(120)
+def test_lockstep_publishes_an_unanswered_state_again(tmp_path, ros_context):
+    """A controller that never saw the first state (its reader matched a moment too late: the
+    state topics are volatile) gets it again after ``resend_after``; the run then goes on."""
+    from umvic_ros.nodes.conversions import fill_joint_state, set_stamp_ns
+
+    spinner = NodeSpinner(ros_context, "test_resend_controller")
+    node = spinner.node
+    q = T.qos_profile(T.JOINT_STATES, T.LOCKSTEP)
+    pub = node.create_publisher(JointState, "torque_command_stamped", q)
+    seen: list[int] = []
+
+    def on_js(m):  # the holding torque K (th - q) = effort; the first copy of state 0 is ignored
+        seen.append(stamp_to_ns(m.header.stamp))
+        if len(seen) == 1:
+            return
+        out = JointState()
+        out.header.stamp = m.header.stamp
+        fill_joint_state(out, list(m.name), effort=list(m.effort))
+        pub.publish(out)
+
+    node.create_subscription(JointState, "joint_states", on_js, q)
+    for topic, typ in (("motor_states", JointState), ("wrench", T.msg_class(T.WRENCH))):
+        node.create_subscription(typ, topic, lambda m: None, q)
+    spinner.start()
+    log = open(tmp_path / "sim.log", "w")
+    sim = subprocess.Popen([PY, "-m", "umvic_ros.nodes.sim_node", "--ros-args", "-p", "duration:=0.01",
+                            "-p", "resend_after:=0.5", "-p", "truth_decimation:=0"],
+                           cwd=ROOT, env=dict(os.environ), stdout=log, stderr=subprocess.STDOUT)
+    try:
+        sim.wait(timeout=90)
+    finally:
+        stop(sim)
+        spinner.close()
+        log.close()
+    text = (tmp_path / "sim.log").read_text()
+    assert "published it again (1 resends)" in text, text
+    counts = json.loads(re.search(r"sea_arm_sim: counts (\{.*\})", text).group(1))
+    assert counts["steps"] == 20 and counts["resends"] == 1 and counts["commands"] == 20, counts
+    assert counts["published"]["joint_states"] == 20  # distinct states; the resend is counted apart
+    assert seen[:2] == [0, 0] and len(set(seen)) == 20

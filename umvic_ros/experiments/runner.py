@@ -65,11 +65,13 @@ _SIM_COUNTS = re.compile(r"sea_arm_sim: counts (\{.*\})")
 
 def sim_published(log_text: str, steps: int) -> dict[str, int]:
     """Messages the sim published on each per-step topic (resolved name): its own counts line
-    (``sea_arm_sim: counts {...}``, which leaves out the states a fault injection dropped), else
-    one per step."""
+    (``sea_arm_sim: counts {...}``, which leaves out the states a fault injection dropped and
+    adds the lockstep resends of an overdue state), else one per step."""
     m = _SIM_COUNTS.search(log_text)
-    counts = json.loads(m.group(1)).get("published", {}) if m else {}
-    return {spec.resolved(): int(counts.get(spec.name, steps)) for spec in SIM_STEP_TOPICS}
+    counts = json.loads(m.group(1)) if m else {}
+    pub, resent = counts.get("published", {}), int(counts.get("resends", 0))  # a resend: each state topic again
+    return {spec.resolved(): int(pub.get(spec.name, steps)) + (resent if spec is not T.CLOCK else 0)
+            for spec in SIM_STEP_TOPICS}
 
 
 class RunError(RuntimeError):

@@ -19,7 +19,12 @@ Modes (parameter ``mode``):
   and controller give the same run however fast DDS is. Commands with other stamps are counted
   and ignored. The first state is published once the controller's subscriptions and its
   command publisher are matched (``min_subscribers``: subscriptions needed on each state
-  topic, default 1).
+  topic, default 1); while it waits, it says every 5 s what is missing. A state whose command
+  has not come after ``resend_after`` s of wall time (default 1.0; 0: never) is published
+  again, same stamp and content (counted: ``resends``): the state topics are volatile, so a
+  controller reader matched a moment after the first state went out (a recorder or a relay
+  made the subscription count) would otherwise never see it and the run would wait forever;
+  the controller ignores the repeats of what it already has.
 * ``realtime`` (best effort): steps at ``rate_hz`` on absolute wall-clock deadlines with the
   latest ``torque_command`` (Float64MultiArray in the order of the ``joints`` parameter; or a
   stamped command, by name, if that is what arrives), and publishes the state after each step.
@@ -194,6 +199,7 @@ def make_node():
             # lockstep starts once each state topic has this many subscriptions (a test or a
             # recorder next to the controller gets the first state too)
             self.min_subscribers = max(int(p("min_subscribers", 1).value), 1)
+            self.resend_after = float(p("resend_after", 1.0).value)  # s of wall time; 0: never
             # realtime loop set-up and telemetry (module docstring)
             self.cpu = int(p("cpu", -1).value)
             self.fifo_priority = int(p("fifo_priority", 0).value)
@@ -249,6 +255,10 @@ def make_node():
             self._events_json = None
             self._events_dict = None
             self.pending_stamp: int | None = None
+            self.pending_since = 0.0  # monotonic s when the pending state was published
+            self.counts["resends"] = 0
+            self._wait_log = 0.0
+            self._wait_lines = 0
             self.done = threading.Event()
             self.wall0 = None
             self.tel = None
@@ -271,6 +281,8 @@ def make_node():
             self.rt_status = "not requested"
             if mode == T.LOCKSTEP:
                 self._start_timer = self.create_timer(0.05, self._lockstep_start)
+                if self.resend_after > 0:
+                    self.create_timer(min(0.25, self.resend_after), self._resend)
 
         # -------------------------------------------------------------- publishing
         def _publish_state(self) -> bool:
@@ -297,6 +309,7 @@ def make_node():
             if not realtime:  # the controller's ROS time (/clock) before the state it steps on
                 self._publish_aux(ns, truth=False)
             self.pending_stamp = None if dropped else ns  # before publishing: the answer may come at once
+            self.pending_since = time.monotonic()
             tel = self.tel
             for pub, m, topic in ((self.pub_ms, ms, T.MOTOR_STATES), (self.pub_wr, ws, T.WRENCH),
                                   (self.pub_js, js, T.JOINT_STATES)):  # js last: a controller stepping on it has the rest
@@ -387,10 +400,46 @@ def make_node():
                     and self.pub_wr.get_subscription_count() >= m
                     and self.count_publishers(T.TORQUE_COMMAND_STAMPED.name) > 0):
                 self._start_timer.cancel()
+                if self._wait_lines:
+                    print(f"{NODE_NAME}: lockstep starts", file=sys.stderr, flush=True)
                 time.sleep(0.2)  # let the remaining discovery (other topics) settle
                 self.wall0 = time.monotonic()
                 with self.lock:
                     self._advance()
+            else:  # say what is missing, every 5 s
+                now = time.monotonic()
+                if self._wait_log == 0.0:
+                    self._wait_log = now
+                elif now - self._wait_log >= 5.0:
+                    self._wait_log = now
+                    self._wait_lines += 1
+                    print(f"{NODE_NAME}: lockstep waits for {self._waiting_for()}", file=sys.stderr, flush=True)
+
+        def _waiting_for(self) -> str:
+            m = self.min_subscribers
+            have = {"joint_states": self.pub_js.get_subscription_count(),
+                    "motor_states": self.pub_ms.get_subscription_count(),
+                    "wrench": self.pub_wr.get_subscription_count()}
+            miss = [f"{k} subscriptions {v}/{m}" for k, v in have.items() if v < m]
+            if self.count_publishers(T.TORQUE_COMMAND_STAMPED.name) == 0:
+                miss.append(f"a {T.TORQUE_COMMAND_STAMPED.name} publisher")
+            return ", ".join(miss)
+
+        def _resend(self):
+            """Lockstep: publish the pending state again when its command is overdue."""
+            with self.lock:
+                if self.stopped or self.pending_stamp is None or self.done.is_set() \
+                        or time.monotonic() - self.pending_since < self.resend_after:
+                    return
+                for pub, m, topic in ((self.pub_ms, self._msg_ms, T.MOTOR_STATES), (self.pub_wr, self._msg_ws, T.WRENCH),
+                                      (self.pub_js, self._msg_js, T.JOINT_STATES)):
+                    pub.publish(m)  # not in ``published`` (distinct states): counted as resends
+                self.pending_since = time.monotonic()
+                self.counts["resends"] += 1
+                n = self.counts["resends"]
+            if n == 1 or n % 10 == 0:
+                print(f"{NODE_NAME}: no command for the state at sim time {self.sim.time:.4f} s within "
+                      f"{self.resend_after:g} s: published it again ({n} resends)", file=sys.stderr, flush=True)
 
         def _command_from_stamped(self, msg) -> np.ndarray | None:
             try:
