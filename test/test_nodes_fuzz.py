@@ -38,10 +38,16 @@ def mutate(k, js, ms, ws, fs):
         if step != k:
             continue
         if kind == "js_value":
-            a = list(getattr(js, field)); a[j] = v; setattr(js, field, a)
+            a = list(getattr(js, field))
+            if j < len(a):  # an earlier fault of this step may have shortened it (js_length)
+                a[j] = v
+            setattr(js, field, a)
         elif kind == "ms_value":
             f = field if field != "effort" else "velocity"
-            a = list(getattr(ms, f)); a[j] = v; setattr(ms, f, a)
+            a = list(getattr(ms, f))
+            if j < len(a):
+                a[j] = v
+            setattr(ms, f, a)
         elif kind == "wr_value":
             setattr(ws.wrench.force, "xyz"[j % 3], v)
         elif kind == "js_names":
