@@ -84,7 +84,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 import yaml
 
-from umvic_ros.control.config import ConfigError, flatten, load_config
+from umvic_ros.control.config import ConfigError, flatten, load_config, nest  # noqa: F401 (nest: used by tests)
 from umvic_ros.control.interface import MeasuredState, Reference, make_controller
 try:  # control/task.py (task switching on the measured pose), added to this node by its author
     from umvic_ros.control.task import with_task
@@ -122,18 +122,6 @@ RUNTIME_KEYS = ("torque_scale", "shadow", "loop.stale_timeout", "loop.stale_peri
 
 def is_runtime(name: str) -> bool:
     return name in RUNTIME_KEYS or name.startswith(RUNTIME_PREFIXES)
-
-
-def nest(flat: Mapping[str, Any]) -> dict:
-    """{dotted: value} -> nested mapping (the form make_controller reads)."""
-    out: dict = {}
-    for name, v in flat.items():
-        d = out
-        parts = name.split(".")
-        for part in parts[:-1]:
-            d = d.setdefault(part, {})
-        d[parts[-1]] = v
-    return out
 
 
 def load_params_file(path, node_name: str = NODE_NAME) -> dict:
