@@ -242,6 +242,10 @@ def make_node():
             self._msg_ms = fill_joint_state(self.JS(), self.names)
             self._msg_ws = self.WS()
             self._msg_clock = self.Clock()
+            # the state topics in publication order: joint_states last (a controller stepping on it
+            # has the rest)
+            self._state_out = ((self.pub_ms, self._msg_ms, T.MOTOR_STATES), (self.pub_wr, self._msg_ws, T.WRENCH),
+                               (self.pub_js, self._msg_js, T.JOINT_STATES))
             self.lock = threading.Lock()
             self.counts = {"steps": 0, "bad_commands": 0, "unmatched_stamps": 0, "missed_deadlines": 0,
                            "commands": 0}
@@ -311,8 +315,7 @@ def make_node():
             self.pending_stamp = None if dropped else ns  # before publishing: the answer may come at once
             self.pending_since = time.monotonic()
             tel = self.tel
-            for pub, m, topic in ((self.pub_ms, ms, T.MOTOR_STATES), (self.pub_wr, ws, T.WRENCH),
-                                  (self.pub_js, js, T.JOINT_STATES)):  # js last: a controller stepping on it has the rest
+            for pub, m, topic in self._state_out:
                 if topic.name not in dropped:
                     if tel is not None and topic is T.JOINT_STATES and sim.steps < tel.capacity:
                         tel.pub[sim.steps] = time.monotonic_ns()
@@ -395,10 +398,7 @@ def make_node():
         # -------------------------------------------------------------- lockstep
         def _lockstep_start(self):
             # wait until the controller is listening to every state topic and publishes commands
-            m = self.min_subscribers
-            if (self.pub_js.get_subscription_count() >= m and self.pub_ms.get_subscription_count() >= m
-                    and self.pub_wr.get_subscription_count() >= m
-                    and self.count_publishers(T.TORQUE_COMMAND_STAMPED.name) > 0):
+            if not self._waiting_for():
                 self._start_timer.cancel()
                 if self._wait_lines:
                     print(f"{NODE_NAME}: lockstep starts", file=sys.stderr, flush=True)
@@ -416,10 +416,10 @@ def make_node():
                     print(f"{NODE_NAME}: lockstep waits for {self._waiting_for()}", file=sys.stderr, flush=True)
 
         def _waiting_for(self) -> str:
+            """What the lockstep start still lacks ("" when nothing): ``min_subscribers``
+            subscriptions on each state topic and a command publisher."""
             m = self.min_subscribers
-            have = {"joint_states": self.pub_js.get_subscription_count(),
-                    "motor_states": self.pub_ms.get_subscription_count(),
-                    "wrench": self.pub_wr.get_subscription_count()}
+            have = {topic.name: pub.get_subscription_count() for pub, _, topic in self._state_out}
             miss = [f"{k} subscriptions {v}/{m}" for k, v in have.items() if v < m]
             if self.count_publishers(T.TORQUE_COMMAND_STAMPED.name) == 0:
                 miss.append(f"a {T.TORQUE_COMMAND_STAMPED.name} publisher")
@@ -431,8 +431,7 @@ def make_node():
                 if self.stopped or self.pending_stamp is None or self.done.is_set() \
                         or time.monotonic() - self.pending_since < self.resend_after:
                     return
-                for pub, m, topic in ((self.pub_ms, self._msg_ms, T.MOTOR_STATES), (self.pub_wr, self._msg_ws, T.WRENCH),
-                                      (self.pub_js, self._msg_js, T.JOINT_STATES)):
+                for pub, m, _ in self._state_out:
                     pub.publish(m)  # not in ``published`` (distinct states): counted as resends
                 self.pending_since = time.monotonic()
                 self.counts["resends"] += 1
