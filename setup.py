@@ -27,6 +27,7 @@ setup(
     name=package_name,
     version="0.1.0",
     packages=find_packages(exclude=["test", "test.*"]),
+    package_data={"umvic_ros.params": ["schema.yaml"]},
     data_files=data_files,
     install_requires=["setuptools"],
     extras_require={

@@ -1,7 +1,8 @@
-# Parameters of the umvic_controller node (CONTRACTS section 1):
+# Parameters of the umvic_controller node:
 #   ros2 run umvic_ros umvic_controller --ros-args --params-file config/umvic.yaml
-# Validated by umvic_ros.control.config.load_config (unknown keys, wrong types/lengths, NaN/inf,
-# out-of-range values and unsafe gain sets are refused with the dotted key and the reason).
+# Validated by umvic_ros.params.loader.load_config against umvic_ros/params/schema.yaml (unknown
+# keys, wrong types/lengths, NaN/inf, out-of-range values and unsafe gain sets are refused with
+# the dotted key and the reason).
 # Per-joint arrays are in the order of `joints`. Units: rad, s, Nm, Nm/rad, Nms/rad, J, N.
 # Write floats with a decimal point (2.0, not 2): ROS declares a parameter's type from the file.
 umvic_controller:
@@ -67,7 +68,7 @@ umvic_controller:
     torque_scale: 1.0         # factor on the commanded torque, [0, 1]
     shadow: false             # true: compute and publish signals, send no torque command
     loop:
-      # the loop, safety sections: schema and meaning in umvic_ros/nodes/params.py (nodes owner)
+      # the loop, safety sections: schema and meaning in umvic_ros/params/schema.yaml
       mode: state_triggered   # state_triggered (one step per received state) | timer (own loop at rate_hz)
       rate_hz: 2000.0         # Hz, timer loop rate
       stale_timeout: 0.0      # s, state older than this is stale (safe behaviour); 0 = automatic

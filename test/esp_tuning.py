@@ -23,7 +23,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from plant import SpongPlant  # noqa: E402
 
-from umvic_ros.control import MeasuredState, Reference, make_controller  # noqa: E402
+from umvic_ros.control.interface import MeasuredState, Reference
+from umvic_ros.params import build_controller  # noqa: E402
 from umvic_ros.model import ArmModel  # noqa: E402
 
 #: start pose (rad): |g_s1| <= 40 Nm over the references below
@@ -118,7 +119,7 @@ def config_reference(model, q0, period_scale: float = 1.0):
     started at q0; ``period_scale`` < 1 makes it faster (periods and ramp durations scaled)."""
     import yaml
 
-    from umvic_ros.control.config import load_config
+    from umvic_ros.params import load_config
     from umvic_ros.control.trajectory import make_trajectory
     from umvic_ros.paths import config_path
 
@@ -129,7 +130,7 @@ def config_reference(model, q0, period_scale: float = 1.0):
     tr["period"] = [v * period_scale for v in tr["period"]]
     tr["ramp_duration"] = [v * period_scale for v in tr["ramp_duration"]]
     cfg = load_config(p, model)
-    return make_trajectory(cfg, q0, 0.0)
+    return make_trajectory(cfg.trajectory, cfg.model, q0, 0.0, check="homing")
 
 
 def run(model, ctrl, ref, seconds, plant=None, x0=None, clamp=True, dt=5e-4, substeps=2, keep=(), sensors=None):
@@ -182,7 +183,7 @@ def timing(model, params, states, refs, repeats: int = 5):
     ``repeats`` passes (the least disturbed by other load). Not a timed test: prints figures."""
     best = None
     for _ in range(repeats):
-        ctrl = make_controller("esp", model, params)
+        ctrl = build_controller("esp", model, params)
         ctrl.reset(0.0, states[0])
         us = np.zeros(len(states))
         for k, (st, r) in enumerate(zip(states, refs)):
@@ -225,7 +226,7 @@ def main(argv=None):
                 esp[k] = float(v)
             except ValueError:
                 esp[k] = v
-    ctrl = make_controller("esp", model, {"esp": esp})
+    ctrl = build_controller("esp", model, {"esp": esp})
     if args.traj == "config":
         q0 = world_start_pose(model)
         ref = config_reference(model, q0, 1.0 if args.speed == "slow" else args.fast_scale)

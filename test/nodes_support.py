@@ -9,8 +9,8 @@ import numpy as np
 from geometry_msgs.msg import WrenchStamped
 from sensor_msgs.msg import JointState
 
-from umvic_ros.control.config import set_dotted
-from umvic_ros.nodes.conversions import fill_joint_state, set_stamp_ns, wrench_fill
+from umvic_ros.params import set_dotted
+from umvic_ros.nodes.msgs import fill_joint_state, joint_sample, reference_sample, set_stamp_ns, wrench_fill, wrench_sample
 
 JOINTS = ("left_s0", "left_s1", "left_e0", "left_e1", "left_w0", "left_w1", "left_w2")
 HOME = np.array([0.0, 0.3, 0.0, 1.7, 0.0, 0.3, 0.0])
@@ -47,9 +47,20 @@ def state_msgs(stamp_ns, x, K, wrench=None, names=JOINTS, order=None, extra=None
     return js, ms, ws
 
 
+def as_sample(msg):
+    """A JointState, WrenchStamped or JointTrajectory message as the runtime's sample (nodes/msgs.py)."""
+    kind = type(msg).__name__
+    if kind == "WrenchStamped":
+        return wrench_sample(msg)
+    if kind == "JointTrajectory":
+        return reference_sample(msg)
+    return joint_sample(msg)
+
+
 def feed(loop, js, ms, ws, recv_ns=0):
-    """Deliver one state set; returns the Output of the state-triggered step."""
-    outs = [loop.on_joint_state(js, recv_ns), loop.on_motor_state(ms, recv_ns), loop.on_wrench(ws, recv_ns)]
+    """Deliver one state set (messages, as samples); returns the Output of the state-triggered step."""
+    outs = [loop.on_joint_state(joint_sample(js), recv_ns), loop.on_motor_state(joint_sample(ms), recv_ns),
+            loop.on_wrench(wrench_sample(ws), recv_ns)]
     outs = [o for o in outs if o is not None]
     assert len(outs) <= 1
     return outs[0] if outs else None

@@ -9,7 +9,7 @@ import numpy as np
 
 from umvic_ros.bags import BagWriter
 from umvic_ros.bags import messages as bm
-from umvic_ros.nodes import topics as T
+from umvic_ros.runtime import topics as T
 
 JOINTS = ("left_s0", "left_s1", "left_e0", "left_e1", "left_w0", "left_w1", "left_w2")
 TAU_MAX = np.array([50.0, 50, 50, 50, 15, 15, 15])

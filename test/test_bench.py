@@ -6,7 +6,7 @@ import math
 import pytest
 
 from umvic_ros.bench import cli
-from umvic_ros.control.interface import controller_names
+from umvic_ros.control.factory import controller_names
 
 pytest.importorskip("mujoco")  # the replay states come from a closed loop on the simulator
 

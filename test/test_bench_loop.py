@@ -103,14 +103,14 @@ def test_bench_loop_and_lockstep_json(tmp_path, ros_domain):
 
 
 def test_raw_reader_reads_what_rclpy_serialises():
-    """conversions.RawReader (the nodes' raw state inputs, issue 8): the same stamps, names and
-    float64 values, bit for bit, as the message rclpy serialised; anything else goes to rclpy's
+    """msgs.RawReader (the nodes' raw state inputs): the same stamps, names and float64 values, bit
+    for bit, as the samples of the message rclpy serialised; anything else goes to rclpy's
     deserializer (counted)."""
     from geometry_msgs.msg import WrenchStamped
     from rclpy.serialization import serialize_message
     from sensor_msgs.msg import JointState
 
-    from umvic_ros.nodes.conversions import RawReader
+    from umvic_ros.nodes.msgs import RawReader, joint_sample, wrench_sample
 
     r = RawReader()
     rng = np.random.default_rng(0)
@@ -122,8 +122,7 @@ def test_raw_reader_reads_what_rclpy_serialises():
         for f in ("position", "velocity", "effort"):  # empty sequences too (no padding then)
             setattr(m, f, rng.standard_normal(int(rng.integers(0, 9))).tolist())
         x = r.joint_state(serialize_message(m))
-        assert (x.header.stamp.sec, x.header.stamp.nanosec, x.header.frame_id) == \
-            (m.header.stamp.sec, m.header.stamp.nanosec, m.header.frame_id)
+        assert x.stamp_ns == joint_sample(m).stamp_ns
         assert list(x.name) == list(m.name)
         for f in ("position", "velocity", "effort"):
             assert np.asarray(getattr(x, f)).tobytes() == np.asarray(getattr(m, f), dtype=float).tobytes(), f
@@ -133,9 +132,8 @@ def test_raw_reader_reads_what_rclpy_serialises():
         f_, t_ = w.wrench.force, w.wrench.torque
         f_.x, f_.y, f_.z, t_.x, t_.y, t_.z = v
         y = r.wrench_stamped(serialize_message(w))
-        yf, yt = y.wrench.force, y.wrench.torque
-        assert [yf.x, yf.y, yf.z, yt.x, yt.y, yt.z] == v
-        assert (y.header.stamp.sec, y.header.frame_id) == (trial, w.header.frame_id)
+        assert y.wrench.tolist() == v == wrench_sample(w).wrench.tolist()
+        assert y.stamp_ns == trial * 1_000_000_000
     assert r.fallbacks == 0
     # bytes that do not add up (cut short) are not read as a message: the fallback (rclpy's
     # deserializer) refuses them too

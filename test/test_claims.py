@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import yaml
 
-from umvic_ros.control.config import ConfigError, load_config
+from umvic_ros.params import ConfigError, load_config
 from umvic_ros.control.task import SwitchedTrajectory, with_task
 from umvic_ros.control.trajectory import WaypointTrajectory
 from umvic_ros.experiments import claims as C
@@ -170,7 +170,7 @@ def test_switch_happens_on_the_controllers_fk_and_keeps_the_reference_c4(arm):
     cfg = _task_cfg(arm)
     w = load_world("bar_button", arm)
     first = WaypointTrajectory(w.path(0.0), 0.0, times=[4.0], waypoints=[w.path(0.85)])
-    traj = with_task(cfg, arm, first)
+    traj = with_task(cfg.task, arm, first)
     assert isinstance(traj, SwitchedTrajectory)
     # measured poses along the path: below the bar the rule is false, beyond it (f 0.7) true
     assert traj.observe(1.0, w.path(0.6)) is False and not traj.switched
@@ -201,4 +201,4 @@ def test_task_config_is_validated(arm):
         _task_cfg(arm, then={"waypoints": [0.0, 9.0, 0.0, 0.5, 0.0, 0.0, 0.0], "waypoint_times": [3.0],
                              "blend_time": 0.5})
     off = load_config(controller_parameters(load_experiment("hbi1")), arm)
-    assert with_task(off, arm, "traj") == "traj"  # no task: the trajectory as is
+    assert with_task(off.task, arm, "traj") == "traj"  # no task: the trajectory as is

@@ -12,8 +12,8 @@ import pytest
 
 from esp_tuning import Q0, Sensors, SinusoidRamp, make_reference, run
 from plant import SpongPlant
-from umvic_ros.control import MeasuredState, Reference, make_controller
-from umvic_ros.control.esp import EspConfig
+from umvic_ros.control.interface import MeasuredState, Reference
+from umvic_ros.params import build_controller
 from umvic_ros.model import ArmModel
 
 DELTA = np.array([0.02, -0.02, 0.02, -0.02, 0.03, 0.03, 0.03])
@@ -21,6 +21,11 @@ DELTA = np.array([0.02, -0.02, 0.02, -0.02, 0.03, 0.03, 0.03])
 #: config/controllers/esp.yaml with damping ratios 0.7
 EXACT_GAINS = {"K_P": [843.0] * 4 + [250.0] * 3, "K_D": [19.0] * 4 + [4.4] * 3,
                "D_q": [44.0, 44.0, 22.0, 22.0, 2.0, 2.0, 0.4]}
+from umvic_ros.params import load_config
+
+#: the gains of config/umvic.yaml (model order): a whole ``gains`` section for the ESP bring-up rules
+FULL_GAINS = {"K_PM": [200.0] * 4 + [40.0] * 3, "K_DM": [10.0] * 4 + [2.0] * 3, "K_PJ": [300.0] * 4 + [80.0] * 3,
+              "K_DJ": [5.0] * 4 + [1.0] * 3}
 
 
 @pytest.fixture(scope="module")
@@ -33,7 +38,7 @@ def exact_run(arm):
     """D = 0 plant at rest 0.02-0.03 rad away from the start of a slow sinusoid; nominal gains
     from t = 0 (no ramp); no clamp (the law's own dynamics)."""
     plant = SpongPlant(arm, dt=5e-4, substeps=2, D=np.zeros(7))
-    ctrl = make_controller("esp", arm, {"esp": {**EXACT_GAINS, "ramp_time": 0.0, "accel_damping": False}})
+    ctrl = build_controller("esp", arm, {"esp": {**EXACT_GAINS, "ramp_time": 0.0, "accel_damping": False}})
     x0 = plant.at_rest(Q0 + DELTA)
     return run(arm, ctrl, make_reference("slow"), 3.0, plant=plant, x0=x0, clamp=False,
                keep=("V", "P_diss", "P_ramp", "eta", "q_tilde"))
@@ -87,7 +92,7 @@ def test_energy_balance_residual_is_discretisation_two_link():
     for dt in (1e-3, 5e-4):
         plant = SpongPlant(m2, dt=dt, substeps=1, D=np.zeros(2))
         x0 = plant.at_rest(np.array([0.5, 0.2]))
-        res = run(m2, make_controller("esp", m2, params), Ref(), 1.0, plant=plant, x0=x0, clamp=False,
+        res = run(m2, build_controller("esp", m2, params), Ref(), 1.0, plant=plant, x0=x0, clamp=False,
                   keep=("V", "P_diss"))
         V, P = res["rec"]["V"], res["rec"]["P_diss"]
         integral = np.concatenate([[0.0], np.cumsum(0.5 * (P[1:] + P[:-1]) * dt)])
@@ -97,7 +102,7 @@ def test_energy_balance_residual_is_discretisation_two_link():
 
 
 def test_bumpless_start_at_equilibrium_and_gain_ramp(arm):
-    ctrl = make_controller("esp", arm, {"esp": {"ramp_time": 2.0, "ramp_from": 0.1}})
+    ctrl = build_controller("esp", arm, {"esp": {"ramp_time": 2.0, "ramp_from": 0.1}})
     plant = SpongPlant(arm)
     x = plant.at_rest(Q0)
     ctrl.reset(1.0, x.measured())
@@ -123,7 +128,7 @@ def test_bumpless_start_at_equilibrium_and_gain_ramp(arm):
 def test_ramped_gains_balance_includes_ramp_power(arm):
     """With the bring-up ramp, V' = -P_diss + P_ramp (1/2 eta^T K_P' eta): checked over the ramp."""
     plant = SpongPlant(arm, dt=5e-4, substeps=2, D=np.zeros(7))
-    ctrl = make_controller("esp", arm, {"esp": {**EXACT_GAINS, "ramp_time": 0.5, "ramp_from": 0.2,
+    ctrl = build_controller("esp", arm, {"esp": {**EXACT_GAINS, "ramp_time": 0.5, "ramp_from": 0.2,
                                                 "accel_damping": False}})
     res = run(arm, ctrl, make_reference("slow"), 0.6, plant=plant, x0=plant.at_rest(Q0 + DELTA), clamp=False,
               keep=("V", "P_diss", "P_ramp"))
@@ -137,14 +142,14 @@ def test_ramped_gains_balance_includes_ramp_power(arm):
 
 def test_real_plant_slow_sinusoid_with_torque_limits(arm):
     """Frozen gains, plant D > 0 (config/sea_arm.yaml), Baxter limits clamped like the node."""
-    res = run(arm, make_controller("esp", arm, {}), make_reference("slow"), 2.0)
+    res = run(arm, build_controller("esp", arm, {}), make_reference("slow"), 2.0)
     assert res["sat"].sum() == 0
     rms = np.sqrt(np.mean(res["err"] ** 2, axis=0))
     assert rms.max() < 2e-5  # measured max |err| 7.9e-6 rad (ideal sensors)
 
 
 def test_filtered_derivative_option_tracks(arm):
-    ctrl = make_controller("esp", arm, {"esp": {"accel_source": "filtered"}})
+    ctrl = build_controller("esp", arm, {"esp": {"accel_source": "filtered"}})
     res = run(arm, ctrl, make_reference("slow"), 2.0, keep=("ddq_hat",))
     assert res["sat"].sum() == 0
     assert np.abs(res["err"]).max() < 2e-5  # measured 6.4e-6 (model-based: 7.9e-6)
@@ -153,7 +158,7 @@ def test_filtered_derivative_option_tracks(arm):
 def test_real_plant_with_world_sensor_noise_stays_bounded(arm):
     """Encoder quantisation and velocity noise of config/worlds/free.yaml (seeded): no
     saturation, errors at the quantisation level (3.8e-4 rad step), torque chatter bounded."""
-    res = run(arm, make_controller("esp", arm, {}), make_reference("slow"), 2.0, sensors=Sensors.from_world("free"))
+    res = run(arm, build_controller("esp", arm, {}), make_reference("slow"), 2.0, sensors=Sensors.from_world("free"))
     assert res["sat"].sum() == 0
     assert np.abs(res["err"]).max() < 6e-4  # measured 2.1e-4
     assert np.sqrt(np.mean(np.diff(res["tau"], axis=0) ** 2, axis=0)).max() < 0.5  # Nm per step; measured 0.16
@@ -162,10 +167,10 @@ def test_real_plant_with_world_sensor_noise_stays_bounded(arm):
 @pytest.mark.parametrize(
     "esp, message",
     [
-        ({"K_p": [1.0] * 7}, "esp: unknown keys \\['K_p'\\]"),
+        ({"K_p": [1.0] * 7}, "esp.K_p: unknown key"),
         ({"K_P": [1.0] * 6}, "esp.K_P: 6 values for 7 joints"),
-        ({"K_D": [1.0, 1, 1, -2, 1, 1, 1]}, "esp.K_D of left_e1 is -2.0"),
-        ({"D_q": [1.0, 1, 1, 1, 1, float("nan"), 1]}, "esp.D_q of left_w1 is nan"),
+        ({"K_D": [1.0, 1, 1, -2, 1, 1, 1]}, "esp.K_D of left_e1: -2 outside"),
+        ({"D_q": [1.0, 1, 1, 1, 1, float("nan"), 1]}, "esp.D_q of left_w1: nan is not finite"),
         ({"ramp_time": -1.0}, "esp.ramp_time"),
         ({"ramp_from": 1.5}, "esp.ramp_from"),
         ({"accel_source": "magic"}, "esp.accel_source"),
@@ -175,23 +180,25 @@ def test_real_plant_with_world_sensor_noise_stays_bounded(arm):
 )
 def test_bad_parameters_are_refused_naming_the_key(arm, esp, message):
     with pytest.raises(ValueError, match=message):
-        make_controller("esp", arm, {"esp": esp})
+        build_controller("esp", arm, {"esp": esp})
 
 
 def test_joint_order_of_the_mapping_and_gains_ramp_time_fallback(arm):
     joints = list(reversed(arm.joint_names))
     K_P = [float(i + 1) for i in range(7)]  # in reversed order
-    cfg = EspConfig(arm, {"joints": joints, "esp": {"K_P": K_P}, "gains": {"ramp_time": 0.7, "initial_scale": 0.3}})
+    gains = {k: v[::-1] for k, v in FULL_GAINS.items()}
+    cfg = load_config({"joints": joints, "controller": "esp", "esp": {"K_P": K_P},
+                       "gains": {**gains, "ramp_time": 0.7, "initial_scale": 0.3}}, arm, partial=True).esp
     np.testing.assert_array_equal(cfg.K_P, K_P[::-1])
     assert cfg.ramp_time == 0.7 and cfg.ramp_from == 0.3
-    cfg = EspConfig(arm, {"esp": {"ramp_time": 1.5}, "gains": {"ramp_time": 0.7}})
+    cfg = load_config({"esp": {"ramp_time": 1.5}, "gains": {**FULL_GAINS, "ramp_time": 0.7}}, arm, partial=True).esp
     assert cfg.ramp_time == 1.5
     with pytest.raises(ValueError, match="joints"):
-        EspConfig(arm, {"joints": joints[:-1]})
+        load_config({"joints": joints[:-1]}, arm, partial=True)
 
 
 def test_bad_state_and_reference_are_refused(arm):
-    ctrl = make_controller("esp", arm, {})
+    ctrl = build_controller("esp", arm, {})
     x = SpongPlant(arm).at_rest(Q0).measured()
     z = np.zeros(7)
     with pytest.raises(RuntimeError, match="reset"):
@@ -214,7 +221,7 @@ def test_trigger_request_scales_K_P(arm):
     restores ramp (quintic, gains.ramp_time) back to exactly the frozen K_P, with K_P' = the
     derivative of that ramp; reset forgets the request."""
     nom = [300.0, 300.0, 300.0, 300.0, 80.0, 80.0, 80.0]
-    ctrl = make_controller("esp", arm, {"gains": {"K_PJ": nom, "ramp_time": 2.0}})
+    ctrl = build_controller("esp", arm, {"gains": {**FULL_GAINS, "K_PJ": nom, "ramp_time": 2.0}})
     x = SpongPlant(arm).at_rest(Q0).measured()
     ctrl.reset(0.0, x)
     K_P = np.array(ctrl.cfg.K_P)

@@ -18,7 +18,7 @@ from umvic_ros.bags import typestore
 from umvic_ros.bags.run import Run
 from umvic_ros.experiments.config import load_experiment
 from umvic_ros.experiments.runner import RunError, run_experiment
-from umvic_ros.nodes import topics as T
+from umvic_ros.runtime import topics as T
 
 
 
@@ -80,7 +80,7 @@ def test_lockstep_records_every_torque_command(lockstep_run):
 def test_lockstep_metrics_and_figures(lockstep_run):
     res = lockstep_run
     m = json.loads(res.metrics_path.read_text())
-    for key in ("experiment", "world", "world_hash", "controller", "duration_s", "energy_store_clamps",
+    for key in ("experiment", "world", "world_hash", "controller", "duration_s", "store_empty_steps",
                 "pss_power_delivered_frac", "trigger_events", "messages_published", "messages_recorded"):
         assert key in m, key
     assert (m["experiment"], m["world"], m["controller"], m["mode"]) == ("smoke", "free", "umvic", "lockstep")

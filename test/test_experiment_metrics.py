@@ -10,10 +10,11 @@ import pytest
 
 from run_bag import JOINTS, TAU_MAX, write_run_bag
 from umvic_ros.bags.run import Run
-from umvic_ros.experiments.metrics import compute_metrics, match_stamps
+from umvic_ros.bags.run import match_stamps
+from umvic_ros.experiments.metrics import compute_metrics
 
 REQUIRED = {"experiment", "world", "world_hash", "controller", "duration_s", "joints",
-            "energy_store_clamps", "pss_power_delivered_frac", "trigger_events",
+            "store_empty_steps", "pss_power_delivered_frac", "trigger_events",
             "messages_published", "messages_recorded"}
 PER_JOINT = {"rms_error_rad", "max_abs_torque_Nm", "max_abs_torque_cmd_Nm", "saturation_samples"}
 
@@ -48,7 +49,7 @@ def test_keys_and_known_numbers(synthetic):
         assert m["joints"][j]["saturation_samples"] == syn.saturated[i]
     assert m["joints"]["left_s0"]["saturation_samples"] == 0
     assert m["joints"]["left_w2"]["saturation_samples"] > 0
-    assert m["energy_store_clamps"] == 2
+    assert m["store_empty_steps"] == 2
     assert m["pss_power_delivered_frac"] == pytest.approx(0.97)
     assert m["trigger_events"] == 1
 

@@ -63,8 +63,8 @@ def test_family_runs_through_dds_like_the_harness(family, tmp_path, ros_domain):
     # per step, at every stamp the bag has: the same states, commands and law output (bit-identical
     # in lockstep: same code, same seed, same message flow)
     from umvic_ros.bags.run import Run
-    from umvic_ros.experiments.metrics import match_stamps
-    from umvic_ros.nodes import topics as T
+    from umvic_ros.bags.run import match_stamps
+    from umvic_ros.runtime import topics as T
 
     bag = Run(tmp_path / "dds" / "bag")
     for spec in (T.JOINT_STATES, T.MOTOR_STATES, T.TORQUE_COMMAND_STAMPED, T.SIG_TAU, T.SIG_Q_D, T.SIG_GAINS):

@@ -3,17 +3,8 @@
 import numpy as np
 import pytest
 
-from umvic_ros.control.gains import (
-    DJ,
-    DM,
-    PJ,
-    PM,
-    GainError,
-    GainSchedule,
-    GainSet,
-    gravity_gradient_samples,
-    validate_gains,
-)
+from umvic_ros.control.gains.schedule import DJ, DM, PJ, PM, GainError, GainSchedule, GainSet
+from umvic_ros.control.gains.validation import gravity_gradient_samples, validate_gains
 from umvic_ros.model import ArmModel
 
 N = 7
@@ -24,6 +15,13 @@ NOMINAL = {
     "K_DJ": [5.0] * 4 + [1.0] * 3,
 }
 DT = 5e-4
+#: the rules a schedule takes besides its targets (rest thresholds of config/umvic.yaml, no bring-up scaling)
+RULES = {"initial_scale": 1.0, "rest_velocity": 0.01, "rest_error": 2e-3}
+
+
+def schedule(targets, ramp_time, **kw):
+    """A GainSchedule with RULES unless given."""
+    return GainSchedule(targets, ramp_time, **{**RULES, **kw})
 
 
 @pytest.fixture(scope="module")
@@ -34,7 +32,7 @@ def model():
 @pytest.fixture(params=["floats", "arrays"], autouse=False)
 def ramp_path(request, monkeypatch):
     """Both implementations of the ramp hot path (plain floats for few ramps, numpy for many)."""
-    import umvic_ros.control.gains as G
+    import umvic_ros.control.gains.schedule as G
 
     monkeypatch.setattr(G, "FEW_RAMPS", 32 if request.param == "floats" else 0)
     return request.param
@@ -56,7 +54,7 @@ def _run(s, t0, t1, th_E, dth_E, q_ES):
 
 # ------------------------------------------------------------------ schedule
 def test_bring_up_ramp_reaches_targets_with_consistent_rate(ramp_path):
-    s = GainSchedule(NOMINAL, ramp_time=2.0, n=N, initial_scale=0.1)
+    s = schedule(NOMINAL, 2.0, n=N, initial_scale=0.1)
     s.reset(0.0)
     ts, K, R = _run(s, 0.0, 2.5, *_moving())
     target = GainSet.from_mapping(NOMINAL, N).array
@@ -78,7 +76,7 @@ def test_bring_up_ramp_reaches_targets_with_consistent_rate(ramp_path):
 
 
 def test_idle_path_returns_the_same_buffers_with_zero_rates():
-    s = GainSchedule(NOMINAL, 2.0, n=N)
+    s = schedule(NOMINAL, 2.0, n=N)
     K1, R1, e1 = s.update(0.0, *_moving())
     K2, R2, e2 = s.update(DT, *_moving())
     assert K1 is K2 and R1 is R2 and e1 == e2 == 0.0
@@ -88,7 +86,7 @@ def test_idle_path_returns_the_same_buffers_with_zero_rates():
 
 def test_increase_suspended_while_motor_error_rate_is_zero(ramp_path):
     """Theorem 2: K' = 0 while th_E' ~ 0, unless also th_E ~ q_ES ~ 0 on that joint (V.C)."""
-    s = GainSchedule(NOMINAL, 2.0, n=N, rest_velocity=1e-3, rest_error=1e-3)
+    s = schedule(NOMINAL, 2.0, n=N, rest_velocity=1e-3, rest_error=1e-3)
     s.update(0.0, *_moving())
     low = np.array(NOMINAL["K_PJ"]) * 0.5
     s.set_targets({"K_PJ": low})
@@ -112,7 +110,7 @@ def test_increase_suspended_while_motor_error_rate_is_zero(ramp_path):
 
 
 def test_decrease_is_abrupt_and_releases_the_stored_energy(ramp_path):
-    s = GainSchedule(NOMINAL, 2.0, n=N)
+    s = schedule(NOMINAL, 2.0, n=N)
     s.update(0.0, *_moving())
     th_E = np.linspace(0.01, 0.07, N)
     q_ES = np.linspace(-0.03, 0.03, N)
@@ -133,7 +131,7 @@ def test_decrease_is_abrupt_and_releases_the_stored_energy(ramp_path):
 
 
 def test_retarget_mid_ramp_and_decrease_during_ramp(ramp_path):
-    s = GainSchedule(NOMINAL, 1.0, n=N, initial_scale=0.5)
+    s = schedule(NOMINAL, 1.0, n=N, initial_scale=0.5)
     s.reset(0.0)
     _run(s, 0.0, 0.5, *_moving())
     k_mid = s.gains.K_PJ[3]
@@ -148,7 +146,7 @@ def test_retarget_mid_ramp_and_decrease_during_ramp(ramp_path):
 
 
 def test_schedule_rejects_bad_targets():
-    s = GainSchedule(NOMINAL, 2.0, n=N)
+    s = schedule(NOMINAL, 2.0, n=N)
     with pytest.raises(KeyError, match="K_XX"):
         s.set_targets({"K_XX": np.ones(N)})
     with pytest.raises(GainError, match="not finite"):
@@ -156,7 +154,7 @@ def test_schedule_rejects_bad_targets():
     with pytest.raises(GainError, match="3 values for 7"):
         s.set_targets({"K_PJ": [1.0, 2.0, 3.0]})
     with pytest.raises(GainError, match="ramp_time"):
-        GainSchedule(NOMINAL, 0.0, n=N)
+        schedule(NOMINAL, 0.0, n=N)
 
 
 # ---------------------------------------------------------------- validation

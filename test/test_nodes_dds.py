@@ -25,7 +25,7 @@ import numpy as np
 import pytest
 import yaml
 
-from nodes_support import JOINTS, NodeSpinner, stop
+from nodes_support import JOINTS, NodeSpinner, as_sample, stop
 
 rclpy = pytest.importorskip("rclpy")
 
@@ -35,12 +35,15 @@ from rcl_interfaces.msg import ParameterType, ParameterValue  # noqa: E402
 from rcl_interfaces.srv import SetParameters, SetParametersAtomically  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 
-from umvic_ros.control.interface import MeasuredState, make_controller  # noqa: E402
+from umvic_ros.control.interface import MeasuredState
+from umvic_ros.params import build_controller  # noqa: E402
 from umvic_ros.control.trajectory import make_trajectory  # noqa: E402
 from umvic_ros.model import ArmModel  # noqa: E402
-from umvic_ros.nodes import topics as T  # noqa: E402
-from umvic_ros.nodes.controller_node import ControlLoop, default_params, flatten, nest  # noqa: E402
-from umvic_ros.nodes.conversions import stamp_to_ns  # noqa: E402
+from umvic_ros.runtime import topics as T  # noqa: E402
+from umvic_ros.nodes.controller_node import default_params
+from umvic_ros.params import flatten, nest
+from umvic_ros.runtime.loop import ControlLoop  # noqa: E402
+from umvic_ros.nodes.msgs import msg_class, qos_profile, stamp_to_ns  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 PY = sys.executable
@@ -84,7 +87,7 @@ class Harness:
     def __init__(self, ctx, permute: bool):
         self.spinner = NodeSpinner(ctx, "test_harness")
         self.node = n = self.spinner.node
-        q = T.qos_profile(T.JOINT_STATES, T.LOCKSTEP)
+        q = qos_profile(T.JOINT_STATES, T.LOCKSTEP)
         self.permute = permute
         self.lock = threading.Lock()
         self.rec = {k: [] for k in ("js_in", "ms", "wr_in", "cmd", "gains")}
@@ -334,7 +337,7 @@ def test_parameter_service_refuses_unsafe_gains_and_applies_valid_ones(runs):
 
 def replay(rec, model, params, until_ns):
     """The recorded controller inputs through an in-process ControlLoop."""
-    lp = ControlLoop(model, params)
+    lp = ControlLoop.from_params(model, params)
     js, ms, wr = by_stamp(rec["js_in"]), by_stamp(rec["ms"]), by_stamp(rec["wr_in"])
     outs = {}
     for s in sorted(js):
@@ -343,7 +346,7 @@ def replay(rec, model, params, until_ns):
         o = None
         for cb, m in ((lp.on_motor_state, ms.get(s)), (lp.on_wrench, wr.get(s)), (lp.on_joint_state, js[s])):
             if m is not None:
-                o = cb(m, 0) or o
+                o = cb(as_sample(m), 0) or o
         if o is not None:
             outs[s] = o
     return outs
@@ -363,9 +366,9 @@ def test_published_torque_equals_the_core_output(runs):
     assert worst <= 1e-9, worst
     # and, before the push, the bare core on the same states (no trigger, no clamp in this run)
     js, ms, wr = by_stamp(a["rec"]["js_in"]), by_stamp(a["rec"]["ms"]), by_stamp(a["rec"]["wr_in"])
-    from umvic_ros.control.config import load_config
+    from umvic_ros.params import load_config
 
-    core = make_controller("umvic", model, params)
+    core = build_controller("umvic", model, params)
     lim = np.asarray(model.sea.tau_max)
     worst, n = 0.0, 0
     traj = None
@@ -380,7 +383,7 @@ def test_published_torque_equals_the_core_output(runs):
                                                      w.torque.z]))
         if traj is None:
             core.reset(t, st)
-            traj = make_trajectory(load_config(params, model), q, t)
+            traj = make_trajectory(load_config(params, model).trajectory, model, q, t, check="homing")
         tau = core.step(t, st, traj.sample(t)).tau
         worst = max(worst, float(np.abs(np.clip(tau, -lim, lim) - np.asarray(cmd[s].effort)).max()))
         n += 1

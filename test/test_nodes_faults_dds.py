@@ -24,9 +24,9 @@ from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64MultiArray  # noqa: E402
 
 from umvic_ros.model import ArmModel  # noqa: E402
-from umvic_ros.nodes import topics as T  # noqa: E402
-from umvic_ros.nodes.conversions import stamp_to_ns  # noqa: E402
-from umvic_ros.nodes.sim_node import truth_offsets  # noqa: E402
+from umvic_ros.runtime import topics as T  # noqa: E402
+from umvic_ros.nodes.msgs import msg_class, qos_profile, stamp_to_ns  # noqa: E402
+from umvic_ros.sim.truth import truth_offsets  # noqa: E402
 from nodes_support import NodeSpinner, stop  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -62,7 +62,7 @@ STEPS = int(round(DURATION / 5e-4))
 def _record(ctx, tmp: Path) -> dict:
     spinner = NodeSpinner(ctx, "test_faults_harness")
     node = spinner.node
-    q = T.qos_profile(T.JOINT_STATES, T.LOCKSTEP)
+    q = qos_profile(T.JOINT_STATES, T.LOCKSTEP)
     rec = {"cmd": [], "truth": [], "diag": [], "js": []}
     lock = threading.Lock()
 
@@ -75,10 +75,10 @@ def _record(ctx, tmp: Path) -> dict:
     cmd_sub = node.create_subscription(JointState, "torque_command_stamped", keep("cmd"), q)
     node.create_subscription(Float64MultiArray, "sim/truth", keep("truth"), q)
     for topic in ("motor_states", "wrench"):  # the sim starts once these exist too (min_subscribers 2)
-        node.create_subscription(JointState if topic == "motor_states" else T.msg_class(T.WRENCH), topic,
+        node.create_subscription(JointState if topic == "motor_states" else msg_class(T.WRENCH), topic,
                                  lambda m: None, q)
     node.create_subscription(JointState, "joint_states", keep("js"), q)
-    node.create_subscription(DiagnosticArray, "/diagnostics", keep("diag"), T.qos_profile(T.DIAGNOSTICS, T.LOCKSTEP))
+    node.create_subscription(DiagnosticArray, "/diagnostics", keep("diag"), qos_profile(T.DIAGNOSTICS, T.LOCKSTEP))
     spinner.start()
     ctl_file = tmp / "controller.yaml"
     ctl_file.write_text(yaml.safe_dump({"umvic_controller": {"ros__parameters": CONTROLLER}}))
@@ -187,11 +187,11 @@ def test_sim_node_refuses_an_invalid_fault_file(tmp_path, ros_domain):
 def test_lockstep_publishes_an_unanswered_state_again(tmp_path, ros_context):
     """A controller that never saw the first state (its reader matched a moment too late: the
     state topics are volatile) gets it again after ``resend_after``; the run then goes on."""
-    from umvic_ros.nodes.conversions import fill_joint_state, set_stamp_ns
+    from umvic_ros.nodes.msgs import fill_joint_state, set_stamp_ns
 
     spinner = NodeSpinner(ros_context, "test_resend_controller")
     node = spinner.node
-    q = T.qos_profile(T.JOINT_STATES, T.LOCKSTEP)
+    q = qos_profile(T.JOINT_STATES, T.LOCKSTEP)
     pub = node.create_publisher(JointState, "torque_command_stamped", q)
     seen: list[int] = []
 
@@ -205,7 +205,7 @@ def test_lockstep_publishes_an_unanswered_state_again(tmp_path, ros_context):
         pub.publish(out)
 
     node.create_subscription(JointState, "joint_states", on_js, q)
-    for topic, typ in (("motor_states", JointState), ("wrench", T.msg_class(T.WRENCH))):
+    for topic, typ in (("motor_states", JointState), ("wrench", msg_class(T.WRENCH))):
         node.create_subscription(typ, topic, lambda m: None, q)
     spinner.start()
     log = open(tmp_path / "sim.log", "w")

@@ -9,10 +9,11 @@ import pytest
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
-from nodes_support import HOME, JOINTS, feed, short_params, state_msgs
+from nodes_support import HOME, JOINTS, as_sample, feed, short_params, state_msgs
 from plant import SpongPlant
 from umvic_ros.model import ArmModel
-from umvic_ros.nodes.controller_node import ControlLoop, default_params
+from umvic_ros.nodes.controller_node import default_params
+from umvic_ros.runtime.loop import ControlLoop
 
 MODEL = ArmModel()
 PARAMS = short_params(default_params())
@@ -69,7 +70,7 @@ def mutate(k, js, ms, ws, fs):
 @settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(fs=faults)
 def test_every_command_is_finite_limited_and_rate_limited(fs):
-    lp = ControlLoop(MODEL, PARAMS)
+    lp = ControlLoop.from_params(MODEL, PARAMS)
     pl = SpongPlant(MODEL, dt=DT, substeps=1)
     x = pl.at_rest(HOME)
     prev = None
@@ -80,7 +81,7 @@ def test_every_command_is_finite_limited_and_rate_limited(fs):
         outs = []
         for name, cb, m in (("ms", lp.on_motor_state, ms), ("wr", lp.on_wrench, ws), ("js", lp.on_joint_state, js)):
             if name not in drop:
-                o = cb(m, k * 500_000)
+                o = cb(as_sample(m), k * 500_000)
                 if o is not None:
                     outs.append(o)
         assert len(outs) <= 1
@@ -104,10 +105,11 @@ def test_every_command_is_finite_limited_and_rate_limited(fs):
 # recovery after safety.recovery_samples valid samples (the core restarted from the measured
 # pose); malformed references and parameter updates never produce a bad command; stale state
 # reaches the safe behaviour within two stale periods.
-from umvic_ros.control.config import flatten, load_config  # noqa: E402
-from umvic_ros.control.interface import MeasuredState, make_controller  # noqa: E402
+from umvic_ros.params import flatten, load_config  # noqa: E402
+from umvic_ros.control.interface import MeasuredState
+from umvic_ros.params import build_controller  # noqa: E402
 from umvic_ros.control.trajectory import make_trajectory  # noqa: E402
-from umvic_ros.nodes.controller_node import HOLD, RUN, TERMINAL  # noqa: E402
+from umvic_ros.runtime.safety import HOLD, RUN, TERMINAL  # noqa: E402
 
 RECOVERY = 5
 STEPS = 160
@@ -129,7 +131,9 @@ def adversarial(js, ms, ws, evs, rng_perm):
     kinds = set()
     q, dq, eff = list(js.position), list(js.velocity), list(js.effort)
     th, dth = list(ms.position), list(ms.velocity)
-    for kind, j, frac, bad in evs:
+    # the invalidating events last: a valid edge value written after them on the same entry would
+    # make the step valid while the test expects it invalid (Hypothesis found js_nonfinite + dq_edge)
+    for kind, j, frac, bad in sorted(evs, key=lambda e: e[0] in INVALID_KINDS):
         kinds.add(kind)
         if kind == "q_edge":    # q at the guard (limit + margin), th moved with it (same deflection)
             edge = (QMAX[j] + 0.049) if frac >= 0 else (QMIN[j] - 0.049)
@@ -195,8 +199,8 @@ def test_valid_input_gives_the_core_output_and_invalid_input_the_safe_behaviour(
     or recovery_samples valid samples since the last invalid one); then its command equals the
     core (a separate instance, restarted where the loop restarts: from the measured pose) through
     the limiter; otherwise the command is g(q_last) or zero through the rate limit."""
-    lp = ControlLoop(MODEL, PARAMS_EQ)
-    core = make_controller("umvic", MODEL, PARAMS_EQ)
+    lp = ControlLoop.from_params(MODEL, PARAMS_EQ)
+    core = build_controller("umvic", MODEL, PARAMS_EQ)
     cfg = load_config(PARAMS_EQ, MODEL)
     pl = SpongPlant(MODEL, dt=DT, substeps=1)
     rng = np.random.default_rng(seed)
@@ -213,7 +217,7 @@ def test_valid_input_gives_the_core_output_and_invalid_input_the_safe_behaviour(
         js, ms, ws, kinds, (q, dq, th, dth, eff) = adversarial(js, ms, ws, mine, rng)
         if "stamp_back" in kinds:
             js.header.stamp.sec, js.header.stamp.nanosec = 0, 0
-        outs = [cb(m, stamp) for name, cb, m in (("ms", lp.on_motor_state, ms), ("wr", lp.on_wrench, ws),
+        outs = [cb(as_sample(m), stamp) for name, cb, m in (("ms", lp.on_motor_state, ms), ("wr", lp.on_wrench, ws),
                                                  ("js", lp.on_joint_state, js)) if f"drop_{name}" not in kinds]
         outs = [o for o in outs if o is not None]
         stepped = not (kinds & set(NO_STEP_KINDS))  # a dropped topic or a stale stamp: no exact sync, no step
@@ -230,7 +234,7 @@ def test_valid_input_gives_the_core_output_and_invalid_input_the_safe_behaviour(
         if expect_run and not running:  # (re)start from the measured pose, unless its trajectory is refused
             attempted = True
             try:
-                traj = make_trajectory(cfg, q.copy(), t)
+                traj = make_trajectory(cfg.trajectory, cfg.model, q.copy(), t, check="homing")
                 core.reset(t, s)
             except (ValueError, KeyError):  # e.g. q inside the guard's margin but outside the limits
                 expect_run, valid_run = False, 0
@@ -263,7 +267,7 @@ def test_valid_input_gives_the_core_output_and_invalid_input_the_safe_behaviour(
 from builtin_interfaces.msg import Duration  # noqa: E402
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint  # noqa: E402
 
-from umvic_ros.nodes.controller_node import WATCHDOG_PERIOD  # noqa: E402
+from umvic_ros.runtime.loop import WATCHDOG_PERIOD  # noqa: E402
 
 ref_value = st.one_of(st.floats(-4.0, 4.0), st.sampled_from([math.nan, math.inf, -math.inf, 1e300]))
 ref_point = st.fixed_dictionaries({
@@ -340,7 +344,7 @@ def test_malformed_and_adversarial_references_never_give_a_bad_command(refs, see
     """JointTrajectory messages (bad names, lengths, values, times, stamps) through on_reference
     during a run: each is refused (counted by reason) or accepted; the reference in use stays
     finite, the loop keeps running, every command is finite, inside the limits and the rate limit."""
-    lp = ControlLoop(MODEL, PARAMS)
+    lp = ControlLoop.from_params(MODEL, PARAMS)
     pl = SpongPlant(MODEL, dt=DT, substeps=1)
     rng = np.random.default_rng(seed)
     x = pl.at_rest(HOME)
@@ -349,7 +353,7 @@ def test_malformed_and_adversarial_references_never_give_a_bad_command(refs, see
     for k in range(300):
         for step, r in refs:
             if step == k and k > 0:
-                lp.on_reference(trajectory_msg(r, (k - 1) * DT, rng), k * 500_000)
+                lp.on_reference(as_sample(trajectory_msg(r, (k - 1) * DT, rng)), k * 500_000)
                 sent += 1
         o = feed(lp, *state_msgs(k * 500_000, x, K))
         tau = np.asarray(o.tau)
@@ -410,7 +414,7 @@ def test_runtime_parameter_updates_are_refused_with_the_key_or_applied_and_comma
     valid ones) through try_update, the path of the parameter service: a refusal names the key
     and changes nothing; every command stays finite, inside the CURRENT torque limit and rate
     limit (a lowered torque limit applies at once: it may step faster than the rate limit)."""
-    lp = ControlLoop(MODEL, PARAMS)
+    lp = ControlLoop.from_params(MODEL, PARAMS)
     pl = SpongPlant(MODEL, dt=DT, substeps=1)
     x = pl.at_rest(HOME)
     prev = None
@@ -420,26 +424,26 @@ def test_runtime_parameter_updates_are_refused_with_the_key_or_applied_and_comma
             if step != k:
                 continue
             ch = dict(changes)
-            before = flatten(lp.params)
+            before = dict(lp.cfg.flat)
             reason = lp.try_update(ch)
             if reason is None:
                 accepted += 1
                 for key, v in ch.items():
-                    assert flatten(lp.params)[key] == (list(v) if isinstance(v, tuple) else v)
+                    assert dict(lp.cfg.flat)[key] == (list(v) if isinstance(v, tuple) else v)
             else:
                 refused += 1
                 assert isinstance(reason, str) and any(key in reason or key.split(".")[-1] in reason for key in ch), \
                     (ch, reason)
-                after = flatten(lp.params)
+                after = dict(lp.cfg.flat)
                 assert after.keys() == before.keys() and all(
                     np.array_equal(np.asarray(after[n], dtype=object), np.asarray(before[n], dtype=object))
                     for n in before), ch
         o = feed(lp, *state_msgs(k * 500_000, x, K))
         tau = np.asarray(o.tau)
-        lim = lp.cfg.torque_limit
+        lim = lp.limiter.lim
         assert np.all(np.isfinite(tau)) and np.all(np.abs(tau) <= np.minimum(lim, LIM) + 1e-12), k
         if prev is not None and o.publish:
-            allowed = np.maximum(lp.cfg["safety.torque_rate_max"] * DT, np.abs(prev) - lim)
+            allowed = np.maximum(lp.cfg.safety.torque_rate_max * DT, np.abs(prev) - lim)
             assert np.all(np.abs(tau - prev) <= allowed + 1e-9), k
         prev = tau
         x = pl.step(x, np.where(np.isfinite(tau), tau, 0.0))
@@ -462,7 +466,7 @@ def test_stale_state_reaches_the_safe_behaviour_within_two_stale_periods_and_rec
     params = short_params(default_params(), **{"loop.stale_timeout": timeout, "loop.stale_periods": periods,
                                                "safety.hold_time": hold, "safety.terminal_action": action,
                                                "safety.recovery_samples": 5})
-    lp = ControlLoop(MODEL, params)
+    lp = ControlLoop.from_params(MODEL, params)
     pl = SpongPlant(MODEL, dt=DT, substeps=1)
     rng = np.random.default_rng(seed)
     x = pl.at_rest(HOME)
@@ -528,13 +532,13 @@ def test_stale_state_reaches_the_safe_behaviour_within_two_stale_periods_and_rec
     ({"pos": [0.0, 0.0, 0.0, 0.05, 0.0, 0.0, 0.0], "vel": [], "acc": [], "t": 0.5}, "zero", "reference.accepted"),
 ])
 def test_infeasible_references_are_refused(point, stamp, kind):
-    lp = ControlLoop(MODEL, PARAMS)
+    lp = ControlLoop.from_params(MODEL, PARAMS)
     pl = SpongPlant(MODEL, dt=DT, substeps=1)
     x = pl.at_rest(HOME)
     for k in range(2400):  # 1.2 s: homing (1 s) done, the past stamp is then after the epoch
         if k == 2300:
-            lp.on_reference(trajectory_msg({"names": "model", "points": [dict(point)], "stamp": stamp},
-                                           (k - 1) * DT, np.random.default_rng(0)), 0)
+            lp.on_reference(as_sample(trajectory_msg({"names": "model", "points": [dict(point)], "stamp": stamp},
+                                                     (k - 1) * DT, np.random.default_rng(0))), 0)
             assert lp.counts.get(kind) == 1, lp.counts
         o = feed(lp, *state_msgs(k * 500_000, x, K))
         x = pl.step(x, np.asarray(o.tau))

@@ -7,13 +7,15 @@ import math
 import numpy as np
 import pytest
 
-from nodes_support import HOME, JOINTS, feed, short_params, state_msgs
+from nodes_support import HOME, JOINTS, as_sample, feed, short_params, state_msgs
 from plant import SpongPlant
-from umvic_ros.control.config import load_config
-from umvic_ros.control.interface import make_controller
+from umvic_ros.params import load_config
+from umvic_ros.params import build_controller
 from umvic_ros.control.trajectory import make_trajectory
 from umvic_ros.model import ArmModel
-from umvic_ros.nodes.controller_node import HOLD, RUN, TERMINAL, ControlLoop, default_params
+from umvic_ros.nodes.controller_node import default_params
+from umvic_ros.runtime.loop import ControlLoop
+from umvic_ros.runtime.safety import HOLD, RUN, TERMINAL
 
 DT_NS = 500_000
 OFFSET = np.array([0.05, -0.05, 0.05, 0.1, 0.05, 0.1, 0.05])
@@ -30,7 +32,7 @@ def base():
 
 
 def closed_loop(model, params, steps, order=None, extra=None, x0=None, hook=None):
-    lp = ControlLoop(model, params)
+    lp = ControlLoop.from_params(model, params)
     pl = SpongPlant(model, dt=5e-4, substeps=1)
     x = pl.at_rest(HOME + OFFSET) if x0 is None else x0
     K = np.asarray(model.sea.K)
@@ -43,7 +45,7 @@ def closed_loop(model, params, steps, order=None, extra=None, x0=None, hook=None
         states.append(x)
         outs.append(o)
         tau = np.empty(model.n)
-        tau[lp.cfg.cmd_from_model] = o.tau  # command (joints) order -> model order
+        tau[lp.cmd_from_model] = o.tau  # command (joints) order -> model order
         x = pl.step(x, tau)
     return lp, outs, states
 
@@ -53,10 +55,10 @@ def test_published_torque_equals_the_core_output(model, base):
     lp, outs, states = closed_loop(model, params, 1200)
     # the core, driven directly with the same states and times
     cfg = load_config(params, model)
-    core = make_controller("umvic", model, params)
+    core = build_controller("umvic", model, params)
     x0 = states[0].measured()
     core.reset(0.0, x0)
-    traj = make_trajectory(cfg, x0.q, 0.0)
+    traj = make_trajectory(cfg.trajectory, cfg.model, x0.q, 0.0, check="homing")
     lim = np.asarray(model.sea.tau_max)
     worst = 0.0
     for k, (o, x) in enumerate(zip(outs, states)):
@@ -69,7 +71,7 @@ def test_published_torque_equals_the_core_output(model, base):
         # the command is the clamp of the law (no rate limiting happened, checked below)
         np.testing.assert_allclose(o.tau, np.clip(tau, -lim, lim), rtol=0, atol=1e-9)
     assert worst <= 1e-9
-    assert lp.rate_limited == 0 and lp.counts == {}
+    assert lp.limiter.rate_limited == 0 and lp.counts == {}
 
 
 def test_permuted_and_extra_joint_names_give_the_same_torques(model, base):
@@ -150,7 +152,7 @@ def test_range_guards(model, base, field, value, kind):
 
 
 def test_stamp_backwards_and_names_are_counted(model, base):
-    lp = ControlLoop(model, short_params(base))
+    lp = ControlLoop.from_params(model, short_params(base))
     pl = SpongPlant(model, dt=5e-4, substeps=1)
     x = pl.at_rest(HOME)
     K = np.asarray(model.sea.K)
@@ -197,7 +199,7 @@ def test_terminal_stop_publishes_nothing(model, base):
 def test_trigger_drops_and_restores_K_PJ(model, base):
     params = short_params(base, **{"trigger.hold_time": 0.1, "gains.ramp_time": 0.2})
     push = range(1500, 1700)  # 0.1 s of 20 N along x from t = 0.75 s (bring-up ramp done)
-    lp = ControlLoop(model, params)
+    lp = ControlLoop.from_params(model, params)
     pl = SpongPlant(model, dt=5e-4, substeps=1)
     x = pl.at_rest(HOME)
     K = np.asarray(model.sea.K)
@@ -236,9 +238,9 @@ def test_parameter_updates_refused_with_reason_and_valid_one_ramps(model, base):
     r = lp.try_update({"torque_scale": 1.5})
     assert r is not None and "torque_scale" in r
     assert lp.try_update({"gains.K_PJ": [250.0, 250.0, 250.0, 250.0, 70.0, 70.0, 70.0]}) is None
-    assert lp.cfg.gains["K_PJ"][0] == 250.0 and lp.trigger.K_PJ_nominal[0] == 250.0
+    assert lp.cfg.gains.K_PJ[0] == 250.0 and lp.trigger.K_PJ_nominal[0] == 250.0
     assert lp.try_update({"torque_scale": 0.5}) is None
-    assert lp.cfg["torque_scale"] == 0.5
+    assert lp.cfg.torque_scale == 0.5
 
 
 def test_spring_torque_source_tracks_like_motor_states(model, base):
@@ -257,7 +259,7 @@ def test_spring_torque_source_tracks_like_motor_states(model, base):
 
 def test_hold_service_freezes_the_reference_and_resume_restarts(model, base):
     params = short_params(base)
-    lp = ControlLoop(model, params)
+    lp = ControlLoop.from_params(model, params)
     pl = SpongPlant(model, dt=5e-4, substeps=1)
     x = pl.at_rest(HOME + OFFSET)
     K = np.asarray(model.sea.K)
@@ -293,7 +295,7 @@ def test_reference_topic_replaces_the_trajectory_and_bad_ones_are_refused(model,
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
     params = short_params(base)
-    lp = ControlLoop(model, params)
+    lp = ControlLoop.from_params(model, params)
     pl = SpongPlant(model, dt=5e-4, substeps=1)
     x = pl.at_rest(HOME + OFFSET)
     K = np.asarray(model.sea.K)
@@ -314,11 +316,11 @@ def test_reference_topic_replaces_the_trajectory_and_bad_ones_are_refused(model,
         if k == 1000:
             bad = target.copy()
             bad[2] = math.nan
-            lp.on_reference(traj_msg(bad), 0)
+            lp.on_reference(as_sample(traj_msg(bad)), 0)
             assert lp.counts["reference.reference_nonfinite"] == 1 and lp.ext_traj is None
-            lp.on_reference(traj_msg(target + np.r_[0, 5.0, 0, 0, 0, 0, 0]), 0)  # s1 beyond its limit
+            lp.on_reference(as_sample(traj_msg(target + np.r_[0, 5.0, 0, 0, 0, 0, 0])), 0)  # s1 beyond its limit
             assert lp.counts["reference.reference_out_of_limits"] == 1 and lp.ext_traj is None
-            lp.on_reference(traj_msg(target), 0)
+            lp.on_reference(as_sample(traj_msg(target)), 0)
             assert lp.counts["reference.accepted"] == 1
         o = feed(lp, *state_msgs(k * DT_NS, x, K))
         qd.append(o.signals["q_d"][0].copy())
@@ -332,7 +334,7 @@ def test_reference_topic_replaces_the_trajectory_and_bad_ones_are_refused(model,
 
 def test_timer_mode_steps_on_the_clock_and_goes_stale(model, base):
     params = short_params(base, **{"loop.mode": "timer", "loop.stale_timeout": 0.004, "safety.hold_time": 0.01})
-    lp = ControlLoop(model, params)
+    lp = ControlLoop.from_params(model, params)
     pl = SpongPlant(model, dt=5e-4, substeps=1)
     x = pl.at_rest(HOME + OFFSET)
     K = np.asarray(model.sea.K)
@@ -377,7 +379,7 @@ def test_prepare_ahead_gives_the_same_torques_and_is_used(model, base):
     skip = 700  # the state of this step never comes: the next one is 1 ms after the last
 
     def run(ahead):
-        lp = ControlLoop(model, params)
+        lp = ControlLoop.from_params(model, params)
         pl = SpongPlant(model, dt=5e-4, substeps=1)
         x = pl.at_rest(HOME + OFFSET)
         K = np.asarray(model.sea.K)
@@ -389,9 +391,9 @@ def test_prepare_ahead_gives_the_same_torques_and_is_used(model, base):
                 taus.append(o.tau.copy())
                 if ahead:
                     lp.prepare_next(k * DT_NS)
-                tau[lp.cfg.cmd_from_model] = o.tau
+                tau[lp.cmd_from_model] = o.tau
             else:
-                tau[lp.cfg.cmd_from_model] = taus[-1]
+                tau[lp.cmd_from_model] = taus[-1]
             x = pl.step(x, tau)
         return lp, np.array(taus)
 

@@ -54,7 +54,7 @@ def test_every_console_script_resolves_to_a_main():
 def test_colcon_build_installs_the_ros2_run_layout(tmp_path):
     """`colcon build` of the package alone: scripts in lib/umvic_ros (where `ros2 run` looks),
     config/ and urdf/ in share/umvic_ros, the ament index marker, and the installed package
-    finds its data through the ament index."""
+    finds its data (and its parameter schema) through the ament index."""
     colcon = Path(sys.prefix) / "bin" / "colcon"
     src = tmp_path / "ws" / "src" / "umvic_ros"
     src.mkdir(parents=True)
@@ -80,7 +80,8 @@ def test_colcon_build_installs_the_ros2_run_layout(tmp_path):
     code = (
         "import umvic_ros, umvic_ros.paths as p\n"
         "from umvic_ros.model import ArmModel\n"
-        "print(umvic_ros.__file__); print(p.share_dir()); ArmModel()\n"
+        "from umvic_ros.params import load_config_file\n"
+        "print(umvic_ros.__file__); print(p.share_dir()); load_config_file(p.config_path('umvic.yaml'), ArmModel())\n"
     )
     r = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env, capture_output=True, text=True)
     assert r.returncode == 0, r.stderr

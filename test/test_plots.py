@@ -10,7 +10,7 @@ import pytest
 from run_bag import write_run_bag
 from umvic_ros.bags import BagWriter
 from umvic_ros.bags import messages as bm
-from umvic_ros.nodes import topics as T
+from umvic_ros.runtime import topics as T
 from umvic_ros.plots import FIGURES, plot_run
 from umvic_ros.plots.cli import main as plot_main
 

@@ -193,8 +193,10 @@ def test_in_process_lockstep_with_faults_stays_bounded():
     sim node does it (a step whose state was dropped gets no command)."""
     from nodes_support import short_params
     from umvic_ros.model import ArmModel
-    from umvic_ros.nodes.controller_node import RUN, ControlLoop, default_params
-    from umvic_ros.nodes.conversions import fill_joint_state, set_stamp_ns, wrench_fill
+    from umvic_ros.nodes.controller_node import default_params
+    from umvic_ros.runtime.loop import ControlLoop
+    from umvic_ros.runtime.safety import RUN
+    from umvic_ros.nodes.msgs import fill_joint_state, joint_sample, set_stamp_ns, wrench_fill, wrench_sample
     from umvic_ros.sim import SeaArmSim
     from geometry_msgs.msg import WrenchStamped
     from sensor_msgs.msg import JointState
@@ -203,7 +205,7 @@ def test_in_process_lockstep_with_faults_stays_bounded():
     sim = SeaArmSim(world="free", seed=0, control_dt=DT)
     sim.reset()
     start = np.asarray(sim.world.start_pose, dtype=float)
-    lp = ControlLoop(model, short_params(default_params(), **{
+    lp = ControlLoop.from_params(model, short_params(default_params(), **{
         "safety.recovery_samples": 10, "trajectory.home": (start + [0.0, -0.05, 0.0, 0.08, 0.0, 0.05, 0.0]).tolist(),
         "trajectory.settle_time": 0.2, "trajectory.pattern": ["hold"] * 7, "gains.ramp_time": 0.3}))
     fi = FaultInjector(FAULTS_INPROCESS, sim.joint_names, DT, seed=0)
@@ -221,15 +223,15 @@ def test_in_process_lockstep_with_faults_stays_bounded():
         fill_joint_state(ms, sim.joint_names, s.theta, s.dtheta, np.zeros(7))
         wrench_fill(ws, s.wrench)
         out = None
-        for topic, cb, m in (("motor_states", lp.on_motor_state, ms), ("wrench", lp.on_wrench, ws),
-                             ("joint_states", lp.on_joint_state, js)):
+        for topic, cb, m in (("motor_states", lp.on_motor_state, joint_sample(ms)),
+                             ("wrench", lp.on_wrench, wrench_sample(ws)), ("joint_states", lp.on_joint_state, joint_sample(js))):
             if topic not in dropped:
                 out = cb(m, k * 500_000) or out
         tau = None
         if not dropped:
             assert out is not None and out.publish, k  # every complete state gets its command
             tau = np.empty(7)
-            tau[lp.cfg.cmd_from_model] = out.tau
+            tau[lp.cmd_from_model] = out.tau
             assert np.all(np.isfinite(tau)) and np.all(np.abs(tau) <= lim + 1e-12), (k, tau)
             if prev is not None:
                 gap = (k - prev_k) * DT

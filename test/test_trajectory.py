@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import yaml
 
-from umvic_ros.control.config import load_config, load_config_file
+from umvic_ros.params import load_config, load_config_file
 from umvic_ros.control.trajectory import (
     PatternTrajectory,
     TrajectoryError,
@@ -67,7 +67,7 @@ def test_smoothstep9_ends_and_values():
 
 
 def test_default_starts_at_q0_and_reaches_home(cfg, model):
-    traj = make_trajectory(cfg, START, 3.0)
+    traj = make_trajectory(cfg.trajectory, cfg.model, START, 3.0, check="homing")
     D0 = _D(traj, 3.0)
     assert np.array_equal(D0[0], START)
     assert np.all(D0[1:] == 0.0)
@@ -78,7 +78,7 @@ def test_default_starts_at_q0_and_reaches_home(cfg, model):
 
 
 def test_default_derivatives_by_finite_differences(cfg):
-    traj = make_trajectory(cfg, START, 0.0)
+    traj = make_trajectory(cfg.trajectory, cfg.model, START, 0.0, check="homing")
     tp = traj.t_pattern
     ts = [0.7, 2.5, 4.3,  # homing
           tp + 0.3, tp + 1.1, tp + 1.9,  # fade-in with the ramp
@@ -88,7 +88,7 @@ def test_default_derivatives_by_finite_differences(cfg):
 
 def test_default_continuity_at_joins(cfg):
     """q_d..q_d'''' continuous (C4) at homing end, pattern start, fade/ramp ends."""
-    traj = make_trajectory(cfg, START, 0.0)
+    traj = make_trajectory(cfg.trajectory, cfg.model, START, 0.0, check="homing")
     tp = traj.t_pattern
     eps = 1e-7
     for tj in (0.0, traj.home_time, tp, tp + traj.fade_in, tp + traj.ramp_duration.max()):
@@ -128,19 +128,19 @@ def test_waypoints_from_config(model, cfg):
     w = np.array([[0.0, 0.5, 0.0, 1.3, 0.0, 0.2, 0.0], [0.0, 0.3, 0.1, 1.7, 0.0, 0.5, 0.0]])
     m["trajectory"] = {"type": "waypoints", "waypoint_times": [4.0, 8.0], "waypoints": w.ravel().tolist()}
     c = load_config(m, model)
-    traj = make_trajectory(c, START, 0.0)
+    traj = make_trajectory(c.trajectory, c.model, START, 0.0, check="homing")
     assert np.allclose(traj.sample(100.0).q, w[1])
 
 
 def test_refused_references(cfg, model):
     tc = cfg.trajectory
     with pytest.raises(TrajectoryError, match="not finite"):
-        make_trajectory(cfg, START * np.nan, 0.0)
+        make_trajectory(cfg.trajectory, cfg.model, START * np.nan, 0.0, check="homing")
     base = yaml.safe_load(config_path("umvic.yaml").read_text())["umvic_controller"]["ros__parameters"]
 
     def build(**kw):
         m = {**base, "trajectory": {**base["trajectory"], **kw}}
-        return make_trajectory(load_config(m, model), START, 0.0)
+        return make_trajectory(load_config(m, model).trajectory, model, START, 0.0, check="homing")
 
     # e1 sinusoid beyond its upper limit 2.618 (1.7 + 1.0)
     with pytest.raises(Exception, match="left_e1.*joint limits"):
@@ -188,7 +188,7 @@ def test_every_shipped_trajectory_keeps_gravity_budget(name, params, model):
                         if isinstance(w, dict) and "start_pose" in w]
     assert len(starts) > 1
     for q0 in starts + ([c.trajectory.home] if c.trajectory.home is not None else []):
-        traj = make_trajectory(c, q0, 0.0, check=False)
+        traj = make_trajectory(c.trajectory, c.model, q0, 0.0, check="none")
         rep = check_gravity_budget(traj, model, 40.0, "left_s1")
         assert rep.max_abs_after_homing <= 40.0, (name, rep)
         assert rep.max_abs <= 40.0, (name, rep)
@@ -203,8 +203,8 @@ def test_homing_path_from_the_measured_pose_is_checked(cfg, model):
     through a stretched-out arm (48 Nm on s1): refused; from the stretched-out pose itself
     (53 Nm, where the arm already is) homing only lowers the torque: accepted."""
     with pytest.raises(TrajectoryError, match=r"homing path reaches \|g_left_s1\| = 48\.\d+ Nm"):
-        make_trajectory(cfg, [0.0, -1.6, 0.0, 0.0, 0.0, 0.0, 0.0], 0.0)
-    traj = make_trajectory(cfg, [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], 0.0)
+        make_trajectory(cfg.trajectory, cfg.model, [0.0, -1.6, 0.0, 0.0, 0.0, 0.0, 0.0], 0.0, check="homing")
+    traj = make_trajectory(cfg.trajectory, cfg.model, [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], 0.0, check="homing")
     rep = check_gravity_budget(traj, model)
     assert rep.g_q0 == pytest.approx(52.88, abs=0.01) and rep.max_abs == pytest.approx(rep.g_q0)
     assert rep.max_abs_after_homing <= 40.0

@@ -3,18 +3,21 @@
 import numpy as np
 import pytest
 
-from umvic_ros.control.trigger import ContactTrigger, TriggerConfig, TriggerConfigError
+from umvic_ros.control.trigger import ContactTrigger
+from umvic_ros.model import ArmModel
+from umvic_ros.params import ConfigError, load_config
 
 JOINTS = ("left_s0", "left_s1", "left_e0", "left_e1", "left_w0", "left_w1", "left_w2")
 K_NOM = np.array([100.0, 400.0, 300.0, 300.0, 60.0, 60.0, 30.0])
 DT = 1e-3
+MODEL = ArmModel()
 
 
 def make(**over):
     sec = {"joints": ["left_e1", "left_w1"], "force_threshold": 8.0, "window": 60, "hold_time": 0.5,
            "hysteresis": 0.8, "K_PJ_contact": [50.0, 10.0]}
     sec.update(over)
-    return ContactTrigger(TriggerConfig.from_mapping(sec, JOINTS), JOINTS, K_NOM)
+    return ContactTrigger(load_config({"trigger": sec}, MODEL, partial=True).trigger, JOINTS, K_NOM)
 
 
 def feed(trig, t0, n, force, dt=DT):
@@ -121,5 +124,5 @@ def test_nominal_change_keeps_contact_values_on_trigger_joints():
     ({"forse_threshold": 3.0}, "unknown"),
 ])
 def test_invalid_config_names_the_key(over, key):
-    with pytest.raises(TriggerConfigError, match=key):
+    with pytest.raises(ConfigError, match=key):
         make(**over)

@@ -13,7 +13,7 @@ import pytest
 from plant import SpongPlant
 from test_umvic_law import K_DJ, K_DM, K_PJ, K_PM, Q0
 
-from umvic_ros.control.interface import make_controller
+from umvic_ros.params import build_controller
 from umvic_ros.control.trajectory import PatternTrajectory
 from umvic_ros.model import ArmModel
 
@@ -48,7 +48,7 @@ def run(model, name, period, T_end, **kw):
     """Closed loop; returns per-step arrays: error q_d - q, record scalars, clamp count."""
     plant = SpongPlant(model, dt=DT, substeps=1)
     traj = reference(model, period)
-    law = make_controller(name, model, params(**kw))
+    law = build_controller(name, model, params(**kw))
     x = plant.at_rest(Q0)
     law.reset(0.0, x.measured())
     tau_max = model.sea.tau_max
@@ -100,7 +100,7 @@ def test_store_ledger_non_increasing(model, E_psi0, distribution):
         assert np.diff(rec["V"] + rec["E_psi"]).max() < 1e-9
     else:
         assert rec["E_deficit"][-1] > 0.0  # the empty store is reported, not hidden
-    assert last["n_store_empty"] == (0 if E_psi0 else last["n_store_empty"])
+    assert last["store_empty_steps"] == (0 if E_psi0 else last["store_empty_steps"])
 
 
 @pytest.mark.parametrize("name", ["motor_pd", "umvic_full_model"])
@@ -121,7 +121,7 @@ def test_contact_gain_drop_and_restore_keep_the_ledger(model):
     rises by more than 1e-9 J per step."""
     plant = SpongPlant(model, dt=DT, substeps=1)
     traj = reference(model, 8.0)
-    law = make_controller("umvic", model, params())
+    law = build_controller("umvic", model, params())
     x = plant.at_rest(Q0)
     law.reset(0.0, x.measured())
     tau_max = model.sea.tau_max

@@ -17,9 +17,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from umvic_ros.control import gains as G
-from umvic_ros.control.gains import GainSchedule
-from umvic_ros.control.interface import MeasuredState, Reference, make_controller
+from umvic_ros.control.gains import schedule as G
+from umvic_ros.control.gains.schedule import GainSchedule
+from umvic_ros.control.interface import MeasuredState, Reference
+from umvic_ros.params import build_controller
 from umvic_ros.model import ArmModel
 
 K_PM = np.array([200.0, 200.0, 200.0, 200.0, 40.0, 40.0, 40.0])
@@ -59,7 +60,7 @@ def _random_samples(model, rng, n):
 def test_record_matches_plain_formulas(model, name, initial_scale):
     """V (13) with M(q), p_ss (17), p_sse (38), the held power and psi, recomputed term by term."""
     rng = np.random.default_rng(7)
-    ctrl = make_controller(name, model, _params(initial_scale))
+    ctrl = build_controller(name, model, _params(initial_scale))
     J, D, K = (np.asarray(a, float) for a in (model.sea.J, model.sea.D, model.sea.K))
     samples = _random_samples(model, rng, N_STATES)
     ctrl.reset(0.0, samples[0][0])
@@ -191,7 +192,7 @@ def _expectation_run(model) -> dict:
     for name in ("umvic", "motor_pd", "umvic_full_model"):
         p = _params(0.25)
         p["gains"]["ramp_time"] = 0.03
-        ctrl = make_controller(name, model, p)
+        ctrl = build_controller(name, model, p)
         ctrl.reset(0.0, samples[0][0])
         rows = {k: [] for k in ("tau",) + _EXP_KEYS}
         for k, (s, ref) in enumerate(samples):

@@ -17,10 +17,13 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from umvic_ros.control.gains import GainSet
-from umvic_ros.control.interface import MeasuredState, Reference, make_controller
-from umvic_ros.control.pss import PssDistribution
-from umvic_ros.control.umvic import CubicSpring, UmvicController
+from umvic_ros.control.gains.schedule import GainSet
+from umvic_ros.control.interface import MeasuredState, Reference
+from umvic_ros.params import build_controller, load_config
+from umvic_ros.params.sections import with_p_d
+from umvic_ros.control.umvic.pss import PssDistribution
+from umvic_ros.control.umvic.law import UmvicController
+from umvic_ros.model.springs import CubicSpring
 from umvic_ros.model import ArmModel
 
 N_STATES = 100
@@ -43,9 +46,19 @@ Q0 = np.array([0.0, -0.9, 0.0, 1.8, 0.0, 0.6, 0.0])
 def params(**umvic):
     return {
         "gains": {"K_PM": K_PM.tolist(), "K_DM": K_DM.tolist(), "K_PJ": K_PJ.tolist(), "K_DJ": K_DJ.tolist(),
-                  "ramp_time": 1.0},
+                  "ramp_time": 1.0, "initial_scale": 1.0},
         "umvic": umvic,
     }
+
+
+def make_law(model, umvic=None, gains=None, **kw):
+    """UmvicController with params(**umvic) (a ``p_d`` of inf allowed: the unbounded PSS) and the
+    gains section's schedule unless ``gains`` is given."""
+    umvic = dict(umvic or {})
+    p_d = umvic.pop("p_d", None)
+    cfg = load_config(params(**umvic), model, partial=True)
+    opt = cfg.umvic if p_d is None else with_p_d(cfg.umvic, p_d)
+    return UmvicController(model, opt, cfg.gains.make_schedule(model.joint_names) if gains is None else gains, **kw)
 
 
 class SineRef:
@@ -130,10 +143,10 @@ class RampingSchedule:
         self.rng = rng
 
     def new(self, law, t):
-        from umvic_ros.control.gains import GainSchedule
+        from umvic_ros.control.gains.schedule import GainSchedule
 
         sched = GainSchedule({"K_PM": K_PM, "K_DM": K_DM, "K_PJ": K_PJ, "K_DJ": K_DJ}, ramp_time=2.0,
-                             initial_scale=0.3, n=7)
+                             initial_scale=0.3, rest_velocity=0.01, rest_error=2e-3, n=7)
         sched.reset(0.0)
         sched.update(0.0, self.rng.normal(0, 0.1, 7), self.rng.normal(0, 0.5, 7), self.rng.normal(0, 0.1, 7))
         law.gains = sched
@@ -169,8 +182,7 @@ def check_identity(model, vary_gains, spring=None, distribution="sign_l1", seed=
     umvic = {"p_d": [math.inf] * 7, "pss_distribution": distribution, "log_energy": False}
     if spring is not None:
         umvic["spring"] = {"type": "cubic", "K3": spring.K3.tolist()}
-    law = UmvicController(model, params(**umvic), gains=None if vary_gains == "schedule" else gains,
-                          conversion=conversion)
+    law = make_law(model, umvic, gains=None if vary_gains == "schedule" else gains, conversion=conversion)
     ref = SineRef(A=[0.2, 0.15, 0.2, 0.25, 0.3, 0.3, 0.3], w=[1.1, 0.9, 1.7, 1.3, 2.0, 1.5, 2.2],
                   ph=rng.uniform(0, 6.28, 7))
     n = model.n
@@ -250,7 +262,7 @@ def test_identity_fails_without_eq38(model):
 
     with pytest.raises(AssertionError):
         rng_law = Blind(True)
-        law = UmvicController(model, params(p_d=[math.inf] * 7, log_energy=False), gains=rng_law)
+        law = make_law(model, {"p_d": [math.inf] * 7, "log_energy": False}, gains=rng_law)
         ref = SineRef(A=[0.2] * 7, w=[1.0] * 7)
         rng = np.random.default_rng(5)
         for _ in range(5):
@@ -312,7 +324,7 @@ def test_constant_reference_under_gravity_reached(model):
     plant = SpongPlant(model, dt=5e-4, substeps=1)
     q_d = Q0 + np.array([0.1, 0.05, -0.1, 0.1, 0.2, -0.1, 0.1])
     ref = Reference(q_d, np.zeros(7), np.zeros(7), np.zeros(7), np.zeros(7))
-    law = make_controller("umvic", model, params())
+    law = build_controller("umvic", model, params())
     x = plant.at_rest(Q0)
     law.reset(0.0, x.measured())
     tau_max = model.sea.tau_max
@@ -331,8 +343,8 @@ def test_constant_reference_under_gravity_reached(model):
 @pytest.mark.parametrize("name", ["umvic", "umvic_full_model", "motor_pd"])
 def test_prepare_matches_unprepared(model, name):
     ref = SineRef(A=[0.1, 0.2, 0.1, 0.3, 0.2, 0.3, 0.1], w=[2.0] * 7)
-    a = make_controller(name, model, params())
-    b = make_controller(name, model, params())
+    a = build_controller(name, model, params())
+    b = build_controller(name, model, params())
     rng = np.random.default_rng(3)
     x0 = ref.sample(0.0)
     s0 = MeasuredState(x0.q.copy(), np.zeros(7), x0.q + model.gravity(x0.q) / model.sea.K, np.zeros(7))
@@ -355,7 +367,7 @@ def test_prepare_matches_unprepared(model, name):
 
 
 def test_bad_input_is_refused_with_names(model):
-    law = make_controller("umvic", model, params())
+    law = build_controller("umvic", model, params())
     r = SineRef(A=[0.0] * 7, w=[1.0] * 7).sample(0.0)
     s = MeasuredState(r.q.copy(), np.zeros(7), r.q.copy(), np.zeros(7))
     law.reset(0.0, s)
@@ -365,9 +377,9 @@ def test_bad_input_is_refused_with_names(model):
     with pytest.raises(ValueError, match="shape"):
         law.step(0.0, MeasuredState(np.zeros(6), np.zeros(7), np.zeros(7), np.zeros(7)), r)
     with pytest.raises(ValueError, match="umvic.pss_distribution"):
-        make_controller("umvic", model, params(pss_distribution="fancy"))
+        build_controller("umvic", model, params(pss_distribution="fancy"))
     with pytest.raises(ValueError, match="umvic.p_d of left_w0"):
-        make_controller("umvic", model, params(p_d=[1, 1, 1, 1, -1, 1, 1]))
+        build_controller("umvic", model, params(p_d=[1, 1, 1, 1, -1, 1, 1]))
 
 
 def test_pss_min_norm_reg_partial_and_lipschitz():
@@ -398,13 +410,13 @@ def test_full_config_goes_through_the_loader(model):
                    "K_DJ": K_DJ[::-1].tolist()},
          "umvic": {"p_d": [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0], "pss_distribution": "min_norm"},
          "trigger": {"enabled": False, "K_PJ_contact": [1.0, 1.0]}}
-    c = make_controller("umvic", model, p)
+    c = build_controller("umvic", model, p)
     np.testing.assert_array_equal(c.pss.p_d, [7.0, 6.0, 5.0, 4.0, 3.0, 2.0, 1.0])
     np.testing.assert_array_equal(c.gains.targets.K_PM, K_PM)
     assert c.pss.kind == "min_norm"
     p["umvic"]["conversion"] = "nonsense"
     with pytest.raises(ValueError, match="umvic.conversion"):
-        make_controller("umvic", model, p)
+        build_controller("umvic", model, p)
 
 
 def _track_from_reference_state(model, conversion, dt, T=1.0):
@@ -413,7 +425,7 @@ def _track_from_reference_state(model, conversion, dt, T=1.0):
     from plant import PlantState, SpongPlant
 
     ref = SineRef(A=[0.1, 0.15, 0.1, 0.3, 0.2, 0.3, 0.2], w=[1.5, 2.0, 1.3, 2.5, 3.0, 2.0, 2.5])
-    law = UmvicController(model, params(), conversion=conversion, link_terms=False)
+    law = make_law(model, conversion=conversion, link_terms=False)
     r0 = ref.sample(0.0)
     law.conversion.evaluate(0.0, r0)
     c = law.conversion

@@ -9,8 +9,9 @@ import pytest
 from plant import SpongPlant
 from test_umvic_law import Q0, params
 
-import umvic_ros.control.umvic as U
-from umvic_ros.control.interface import MeasuredState, Reference, make_controller
+import umvic_ros.control.umvic.law as U
+from umvic_ros.control.interface import MeasuredState, Reference
+from umvic_ros.params import build_controller
 from umvic_ros.model import ArmModel
 
 DT = 5e-4
@@ -64,7 +65,7 @@ def rest_with_noise(model, T=2.0, sq=1e-4, sv=1e-3, seed=0, plant=None, quant=0.
     positions quantised to ``quant`` rad. Returns (max |q - Q0|, max |tau_law|, steps clamped at
     tau_max, last record)."""
     plant = plant or SpongPlant(model, dt=DT, substeps=1)
-    law = make_controller("umvic", model, params(**umvic))
+    law = build_controller("umvic", model, params(**umvic))
     ref = Reference(Q0.copy(), np.zeros(7), np.zeros(7), np.zeros(7), np.zeros(7))
     r = run_loop(model, law, plant, plant.at_rest(Q0), lambda t: ref, T, sq, sv, seed, quant)
     return float(np.abs(r["err"]).max()), float(np.abs(r["tau"]).max()), int(r["sat"].sum()), r["last"]
@@ -86,7 +87,7 @@ def test_switching_safe_at_rest_with_noise(model, conversion, eps):
 
 def test_appendix_b_a_vs_is_refused_with_the_measured_reason(model, monkeypatch):
     with pytest.raises(ValueError, match="appendix_b' is refused"):
-        make_controller("umvic", model, params(conversion="switching", a_vs="appendix_b"))
+        build_controller("umvic", model, params(conversion="switching", a_vs="appendix_b"))
     # the measurement behind the refusal: a_vs drops on noise, the law asks for ~290 Nm
     monkeypatch.setattr(U, "ALLOW_A_VS_DROP", True)
     dev, tau_law, n_sat, rec = rest_with_noise(model, conversion="switching", a_vs="appendix_b", eps_switch=1e-3)
@@ -96,7 +97,7 @@ def test_appendix_b_a_vs_is_refused_with_the_measured_reason(model, monkeypatch)
 
 def test_nonlinear_spring_with_switching_records_a_vc(model):
     """Cubic spring + switching: (39) with a_vc of (51) (test/test_switching_nonlinear.py)."""
-    law = make_controller("umvic", model, params(conversion="switching", spring={"type": "cubic", "K3": [1.0] * 7}))
+    law = build_controller("umvic", model, params(conversion="switching", spring={"type": "cubic", "K3": [1.0] * 7}))
     assert law.record["a_vc"] == 1.0 and law.record["n_a_vc0"] == 0
 
 

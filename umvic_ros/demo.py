@@ -20,7 +20,9 @@ DEMO_DURATION_S = 11.5
 
 
 def summary(metrics: dict) -> list[str]:
-    """A few lines of the run's numbers (what the figures show)."""
+    """A few lines of the run's numbers from its metrics.json content: RMS tracking error
+    (mrad) and peak law torque / limit (Nm) per joint, trigger events, store-empty steps,
+    delivered PSS power, messages recorded and lost."""
     lines = []
     joints = metrics.get("joints") or {}
     rms = ", ".join(f"{j.split('_', 1)[-1]} {1e3 * v['rms_error_rad']:.2f}" for j, v in joints.items()
@@ -29,8 +31,8 @@ def summary(metrics: dict) -> list[str]:
     peak = ", ".join(f"{j.split('_', 1)[-1]} {v['max_abs_torque_cmd_Nm']:.1f}/{v['tau_max_Nm']:.0f}"
                      for j, v in joints.items() if v.get("max_abs_torque_cmd_Nm") is not None)
     lines.append(f"peak law torque / limit [Nm]: {peak}")
-    lines.append(f"contact trigger events: {metrics.get('trigger_events')}, energy-store clamps: "
-                 f"{metrics.get('energy_store_clamps')}, PSS power delivered: "
+    lines.append(f"contact trigger events: {metrics.get('trigger_events')}, store empty steps: "
+                 f"{metrics.get('store_empty_steps')}, PSS power delivered: "
                  f"{metrics.get('pss_power_delivered_frac')}")
     lost = {k: v for k, v in (metrics.get("messages_lost") or {}).items() if v}
     rec = metrics.get("messages_recorded") or {}
@@ -40,6 +42,11 @@ def summary(metrics: dict) -> list[str]:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run the demo (module docstring); prints progress, the summary and the outputs.
+
+    Returns:
+        0 on success, 1 when the run failed, 2 for an invalid experiment.
+    """
     ap = argparse.ArgumentParser(prog="umvic_ros.demo", description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", default="out/demo")
     ap.add_argument("--experiment", default="phri_slow")

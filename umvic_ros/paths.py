@@ -23,7 +23,12 @@ def _is_share(p: Path) -> bool:
 
 @lru_cache(maxsize=None)
 def share_dir() -> Path:
-    """The directory that holds ``config/`` and ``urdf/``."""
+    """The directory that holds ``config/`` and ``urdf/``, found in the order of the module
+    docstring (cached for the process).
+
+    Raises:
+        FileNotFoundError: ``UMVIC_ROS_SHARE`` is set but lacks them, or no location has them.
+    """
     env = os.environ.get("UMVIC_ROS_SHARE")
     if env:
         p = Path(env)
@@ -50,10 +55,12 @@ def share_dir() -> Path:
 
 
 def config_path(*parts: str) -> Path:
-    """A file under ``config/``, e.g. ``config_path('sea_arm.yaml')``."""
+    """The path of a file under ``config/``, e.g. ``config_path('sea_arm.yaml')`` (not checked
+    for existence). Raises ``FileNotFoundError`` as ``share_dir``."""
     return share_dir().joinpath("config", *parts)
 
 
 def urdf_path(name: str = "baxter_left_arm.urdf") -> Path:
-    """A file under ``urdf/``."""
+    """The path of a file under ``urdf/`` (default: the Baxter left arm; not checked for
+    existence). Raises ``FileNotFoundError`` as ``share_dir``."""
     return share_dir() / "urdf" / name

@@ -3,7 +3,7 @@
 # paper's [20], frozen gains of config/controllers/esp.yaml) slow / fast. The four differ only in
 # controller and period. Every controller gets the same trigger (config/umvic.yaml: 8 N,
 # 60 samples, K_PJ of e1/w1 to 50/10; for esp the same factors on its K_P, control/esp.py) and
-# the same safety layer (nodes/controller_node.py ControlLoop).
+# the same safety layer (umvic_ros/runtime/loop.py ControlLoop).
 #
 # Trajectory (predetermined pattern, "the same sinusoidal trajectory as the tracking
 # experiments", here along world bar's nominal path s1 0.9 -> 0.6, e1 0.8 -> 0.5): homing 3 s

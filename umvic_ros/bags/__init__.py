@@ -3,7 +3,7 @@
 * :class:`BagWriter`: MCAP storage, rosbag2 version 9, offered QoS per topic, custom_data;
   serializes with the ROS 2 Jazzy typestore so every bag reads back with rosbags.
 * :class:`BagReader`: topics as numpy time series (:class:`JointStateSeries`, ...).
-* :func:`qos_from_fields`: plain QoS values (``umvic_ros.nodes.topics.qos_fields``) ->
+* :func:`qos_from_fields`: plain QoS values (``umvic_ros.runtime.topics.qos_fields``) ->
   rosbags QoS.
 * :func:`from_ros_message`, :func:`cdr_readable`: convert messages of other libraries and
   detect CDR that rosbags cannot read (Fast-CDR's padding of empty float64 arrays).

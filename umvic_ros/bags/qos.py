@@ -1,6 +1,6 @@
 """QoS profiles as rosbag2 stores them (``offered_qos_profiles``).
 
-The nodes describe QoS as plain values (``umvic_ros.nodes.topics.qos_fields``: history, depth,
+The nodes describe QoS as plain values (``umvic_ros.runtime.topics.qos_fields``: history, depth,
 reliability, durability, spelled as rosbag2 version 9 spells them); this module turns them
 into rosbags' :class:`~rosbags.interfaces.Qos` and back, without rclpy.
 

@@ -22,12 +22,10 @@ from rosbags.rosbag2 import Reader
 
 from .qos import qos_to_fields
 from .typestore import typestore
-from .writer import BagError
+from .writer import BagError, BagFile
 
 if TYPE_CHECKING:
     from collections.abc import Iterable, Iterator, Sequence
-    from types import TracebackType
-    from typing import Literal, Self
 
 
 @dataclass(frozen=True)
@@ -127,7 +125,7 @@ def _rows(arrays: list[np.ndarray], width: int, topic: str, field: str) -> np.nd
     return out
 
 
-class BagReader:
+class BagReader(BagFile):
     """Read a rosbag2 bag into numpy time series.
 
     It should be used as a context manager.
@@ -158,21 +156,6 @@ class BagReader:
     def close(self) -> None:
         """Close the bag."""
         self._reader.close()
-
-    def __enter__(self) -> Self:
-        """Open the bag when entering the context."""
-        self.open()
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc_val: BaseException | None,
-        exc_tb: TracebackType | None,
-    ) -> Literal[False]:
-        """Close the bag."""
-        self.close()
-        return False
 
     @property
     def topics(self) -> dict[str, TopicInfo]:

@@ -1,7 +1,7 @@
 """A recorded umvic_ros run: the standard topics of a bag, by their topic specs.
 
 The recorder (``umvic_ros.nodes.recorder``) records the topics of
-:mod:`umvic_ros.nodes.topics` under their resolved names and stores what the run was in the
+:mod:`umvic_ros.runtime.topics` under their resolved names and stores what the run was in the
 bag's ``custom_data`` (experiment, world, world_hash, controller, mode, joints, tau_max,
 controller_node, ...; JSON values). :class:`Run` reads them back in one pass so that metrics
 and plots address signals by spec (``topics.SIG_Q_D``) instead of by name.
@@ -16,14 +16,14 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from umvic_ros.nodes import topics as T
+from umvic_ros.runtime import topics as T
 
 from .reader import BagReader
 
 if TYPE_CHECKING:
     from collections.abc import Sequence
 
-    from umvic_ros.nodes.topics import TopicSpec
+    from umvic_ros.runtime.topics import TopicSpec
 
     from .reader import ArraySeries, JointStateSeries, WrenchSeries
 
@@ -105,3 +105,47 @@ class Run:
         from umvic_ros.model.sea import SeaParameters
 
         return SeaParameters.from_yaml(joint_names=self.joints).tau_max.copy()
+
+
+#: stamps closer than this (s) are the same control step
+STAMP_TOL = 1e-7
+
+
+def match_stamps(a: np.ndarray, b: np.ndarray, tol: float = STAMP_TOL) -> tuple[np.ndarray, np.ndarray]:
+    """Return index arrays (ia, ib) of the samples of ``a`` and ``b`` with equal stamps.
+
+    Args:
+        a, b: Stamps (s), any order; repeated stamps in ``b`` match their first occurrence.
+        tol: Matching tolerance (s).
+
+    """
+    if len(a) == 0 or len(b) == 0:
+        return np.zeros(0, dtype=int), np.zeros(0, dtype=int)
+    order = np.argsort(b, kind='stable')
+    sb = b[order]
+    pos = np.clip(np.searchsorted(sb, a - tol), 0, len(sb) - 1)
+    ok = np.abs(sb[pos] - a) <= tol
+    return np.nonzero(ok)[0], order[pos[ok]]
+
+
+def law_torque(run: "Run") -> tuple[np.ndarray | None, np.ndarray | None, np.ndarray | None, str]:
+    """Return the law's torque before any clamp, the clamp flags and their stamps.
+
+    From ``~/tau`` (effort = the law's output, velocity = 1 where the clamp acted), arrays
+    (steps x joints) in ``run.joints`` order. Without that topic: the ``torque_command_stamped``
+    efforts (after the clamp; flags None) and a source naming the substitute.
+
+    Returns:
+        (tau, clamped, stamps, source)
+
+    """
+    spec = getattr(T, 'SIG_TAU', None)
+    series = run.joint_states(spec) if spec is not None else None
+    if series is not None:
+        cols = series.columns(run.joints)
+        return series.effort[:, cols], series.velocity[:, cols] > 0.5, series.stamp, run.topic(spec)
+    stamped = run.joint_states(T.TORQUE_COMMAND_STAMPED)
+    if stamped is not None:
+        src = run.topic(T.TORQUE_COMMAND_STAMPED) + ' (after clamp)'
+        return stamped.effort[:, stamped.columns(run.joints)], None, stamped.stamp, src
+    return None, None, None, 'none'

@@ -41,7 +41,35 @@ class BagError(ValueError):
     """A bag cannot be written or read as asked; the message names the topic or key."""
 
 
-class BagWriter:
+class BagFile:
+    """A bag as a context manager: ``open()`` on entering, ``close()`` on leaving (also on error,
+    so that what a writer wrote stays readable)."""
+
+    def open(self) -> None:
+        """Open the bag."""
+        raise NotImplementedError
+
+    def close(self) -> None:
+        """Close the bag."""
+        raise NotImplementedError
+
+    def __enter__(self) -> Self:
+        """Open the bag when entering the context."""
+        self.open()
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc_val: BaseException | None,
+        exc_tb: TracebackType | None,
+    ) -> Literal[False]:
+        """Close the bag."""
+        self.close()
+        return False
+
+
+class BagWriter(BagFile):
     """Rosbag2 (MCAP) writer serializing with the ROS 2 Jazzy typestore.
 
     Attributes:
@@ -194,17 +222,3 @@ class BagWriter:
         """Write the MCAP summary and ``metadata.yaml``."""
         self._writer.close()
 
-    def __enter__(self) -> Self:
-        """Open the bag when entering the context."""
-        self.open()
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc_val: BaseException | None,
-        exc_tb: TracebackType | None,
-    ) -> Literal[False]:
-        """Close the bag (also on error, so that what was written stays readable)."""
-        self.close()
-        return False

@@ -44,13 +44,15 @@ def _add_sim_parser(sub) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The ``umvic_bench`` parser: ``sim`` and the ``SUBCOMMANDS`` (a listed module that is
+    missing is left out; an import error inside one is raised)."""
     parser = argparse.ArgumentParser(prog="umvic_bench", description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
     _add_sim_parser(sub)
     for name in SUBCOMMANDS:
         try:
             mod = importlib.import_module(name)
-        except ModuleNotFoundError as e:  # not written yet
+        except ModuleNotFoundError as e:  # a subcommand module that is not there is skipped
             if e.name != name:
                 raise
             continue
@@ -59,6 +61,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """The ``umvic_bench`` console script: run the subcommand; returns its exit code."""
     args = build_parser().parse_args(argv)
     return int(args.func(args) or 0)
 

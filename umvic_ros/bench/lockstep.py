@@ -1,4 +1,4 @@
-"""``umvic_bench lockstep``: lockstep steps per second, through DDS and in process (issue 8 item 1).
+"""``umvic_bench lockstep``: lockstep steps per second, through DDS and in process.
 
     umvic_bench lockstep [--duration S] --json FILE [--experiment smoke] [--domain 60]
 
@@ -10,7 +10,8 @@
 * ``--lean``: the DDS run without what only a recorder needs at every step: ``/clock`` every
   20th step, no ``sim/truth``, the controller's ``~/`` signals every 10th step. ``--cpu N``:
   both processes pinned to CPU N (a lockstep step is a ping-pong between them: on one CPU
-  the hand-over needs no cross-CPU wake-up, 7 against 162 us per pipe round trip here).
+  the hand-over needs no cross-CPU wake-up; figures: docs/decisions/lockstep.md).
+  ``--keep-warm`` (with ``--cpu``): a SCHED_IDLE busy loop on that CPU (``loop.keep_warm``).
 * ``in_process``: the ROS-free harness (``experiments.harness.run_harness``: the same
   ``ControlLoop`` and ``SeaArmSim``, same world and parameters, messages as plain objects),
   ``steps_per_s`` = steps / wall time of its stepping loop (set-up and metrics excluded).
@@ -28,8 +29,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from umvic_ros.bench.loop import _RtProc, cpu_ticks, keep_warm, loadavg, print_json
-from umvic_ros.nodes import topics as T
+from umvic_ros.bench.loop import RtProc, cpu_ticks, keep_warm, loadavg, print_json
+from umvic_ros.runtime import topics as T
 
 RATE_HZ = 2000.0
 #: --lean: /clock every 20th step (the controller's ROS time then lags the state stamps by up to
@@ -39,14 +40,26 @@ LEAN_SIGNAL_DECIMATION = 10
 
 
 def run_dds(exp, domain: int, out: Path, timeout: float, cpu: int = -1, lean: bool = False) -> dict:
+    """The ``dds`` figures: sim and controller as two processes in ROS domain ``domain``
+    (parameter files and logs in ``out``), ``cpu`` >= 0 pins both to that CPU, ``lean`` as
+    ``--lean``.
+
+    Returns:
+        {steps, sim_time_s, steps_per_s (the simulator's own figure), realtime_multiple,
+        cpu_pct {sim, controller}, process_wall_s}.
+
+    Raises:
+        RunError: a process exited early or ``timeout`` (wall s) passed; RuntimeError: the
+        simulator failed or printed no final line.
+    """
     from umvic_ros.experiments.config import CONTROLLER_NODE, controller_parameters
     from umvic_ros.experiments.runner import (
-        _SIM_DONE,
+        SIM_DONE,
         SIM_NODE,
         Proc,
-        _ros_env,
+        ros_env,
         _sim_parameters,
-        _wait_for,
+        wait_for,
         _write_params,
         node_command,
     )
@@ -59,9 +72,9 @@ def run_dds(exp, domain: int, out: Path, timeout: float, cpu: int = -1, lean: bo
         ctl_params.setdefault("loop", {})["signal_decimation"] = LEAN_SIGNAL_DECIMATION
     ctl_file = _write_params(out / f"{CONTROLLER_NODE}.yaml", CONTROLLER_NODE, ctl_params)
     sim_file = _write_params(out / f"{SIM_NODE}.yaml", SIM_NODE, sim_params)
-    env = _ros_env(domain)
+    env = ros_env(domain)
     procs = []
-    mk = (lambda *a: _RtProc(*a, 0, cpu)) if cpu >= 0 else Proc  # noqa: E731
+    mk = (lambda *a: RtProc(*a, 0, cpu)) if cpu >= 0 else Proc  # noqa: E731
     try:
         ctl = mk(CONTROLLER_NODE, node_command("umvic_controller", "umvic_ros.nodes.controller_node")
                  + ["--ros-args", "--params-file", str(ctl_file), "-p", "use_sim_time:=true"],
@@ -81,11 +94,11 @@ def run_dds(exp, domain: int, out: Path, timeout: float, cpu: int = -1, lean: bo
                     ticks[p.name] = c
             return sim.poll() is not None
 
-        _wait_for(done, timeout, [ctl], f"{exp.duration:g} s of lockstep sim time")
+        wait_for(done, timeout, [ctl], f"{exp.duration:g} s of lockstep sim time")
         wall = time.monotonic() - w0
         if sim.poll() != 0:
             raise RuntimeError(f"{SIM_NODE} exited with {sim.poll()}:\n{sim.tail()}")
-        m = _SIM_DONE.search(sim.log.read_text(errors="replace"))
+        m = SIM_DONE.search(sim.log.read_text(errors="replace"))
         if m is None:
             raise RuntimeError(f"{SIM_NODE} printed no final line:\n{sim.tail()}")
     finally:
@@ -101,6 +114,8 @@ def run_dds(exp, domain: int, out: Path, timeout: float, cpu: int = -1, lean: bo
 
 
 def run_in_process(exp) -> dict:
+    """The ``in_process`` figures (``run_harness`` of ``exp``): {steps, steps_per_s,
+    realtime_multiple, loop_wall_s, us_per_step}, over the stepping loop alone."""
     from umvic_ros.experiments.harness import run_harness
     from umvic_ros.model import ArmModel
 
@@ -113,6 +128,8 @@ def run_in_process(exp) -> dict:
 
 
 def run(args) -> dict:
+    """``umvic_bench lockstep``: both runs of ``args.experiment`` in lockstep for
+    ``args.duration`` s of sim time; returns {dds, in_process, setup}."""
     from umvic_ros.experiments.config import load_experiment
 
     exp = load_experiment(args.experiment).with_options(duration=args.duration, mode=T.LOCKSTEP)
@@ -133,6 +150,7 @@ def run(args) -> dict:
 
 
 def add_parser(sub) -> None:
+    """Add the ``lockstep`` subcommand to the ``umvic_bench`` subparsers ``sub``."""
     p = sub.add_parser("lockstep", help="lockstep steps per second through DDS and in process (bench/lockstep.py)")
     p.add_argument("--duration", type=float, default=2.0, help="sim seconds (steps = duration x 2000)")
     p.add_argument("--experiment", default="smoke", help="experiment whose world and parameters are used")

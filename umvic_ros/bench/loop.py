@@ -1,4 +1,4 @@
-"""``umvic_bench loop``: the 2 kHz loop of two processes, measured end to end (issue 8 item 1).
+"""``umvic_bench loop``: the 2 kHz loop of two processes, measured end to end.
 
     umvic_bench loop --duration 10 --json loop.json [--domain 60] [--rt thread|process|none]
                      [--sim-cpu 0] [--controller-cpu 1] [--fifo 50] [--controller umvic]
@@ -9,18 +9,17 @@ state_triggered``: one step per received state, ``loop.qos: realtime``: best-eff
 ``use_sim_time`` false) as two processes, as ``ros2 run`` would, in ROS domain ``--domain``
 with LOCALHOST discovery. The controller starts first; the measurement window opens
 ``--warmup`` s after the simulator received its first command and lasts ``--duration`` s; then
-the simulator is stopped (SIGINT: it writes its per-step records, ``sim_node.StepTelemetry``)
-and the controller.
+the simulator is stopped (SIGINT: it writes its per-step records,
+``umvic_ros.sim.telemetry.StepTelemetry``) and the controller.
 
-Real-time set-up (``--rt``): ``thread`` = the nodes' own parameters: the sim's loop
-thread SCHED_FIFO ``--fifo`` on ``--sim-cpu`` (its executor thread, which receives the commands,
-at ``--fifo`` - 1 on the same CPU), the controller's executor thread (where state-triggered steps
-run) SCHED_FIFO ``--fifo`` on ``--controller-cpu``; ``process`` = additionally the whole
-process (so every DDS thread too) is started with that policy and CPU, as
-``chrt -f P taskset -c C ros2 run ...`` would (default); ``none`` = neither. The controller's
-priority is ``--controller-fifo`` (default ``--fifo`` - 10). ``--keep-warm`` (default on): a
-SCHED_IDLE busy loop on each loop CPU during the run (``keep_warm``: on this virtual machine an
-idle vCPU runs the next step 3-5x slower); ``--no-keep-warm`` to compare.
+Real-time set-up (``--rt``): ``thread`` = the nodes' own parameters: the sim's loop, which
+runs in its executor thread (the one that also receives the commands), SCHED_FIFO ``--fifo`` on
+``--sim-cpu``, the controller's executor thread (where state-triggered steps run) SCHED_FIFO
+``--controller-fifo`` on ``--controller-cpu``; ``process`` = additionally the whole process (so
+every DDS thread too) is started with that policy and CPU, as ``chrt -f P taskset -c C ros2
+run ...`` would (default); ``none`` = neither. ``--controller-fifo`` defaults to ``--fifo`` -
+10 (at least 1). ``--keep-warm`` (default on): a SCHED_IDLE busy loop on each loop CPU during
+the run (``keep_warm``; why: docs/decisions/keep-warm.md); ``--no-keep-warm`` to compare.
 
 The simulator is the clock. Its loop has 2 kHz slots on absolute deadlines ``d_k`` (CLOCK_MONOTONIC);
 step k starts at ``start_k`` >= ``d_k``, applies the latest command received, steps the physics
@@ -83,7 +82,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from umvic_ros.nodes import topics as T
+from umvic_ros.runtime import topics as T
 
 SIM = "sea_arm_sim"
 CONTROLLER = "umvic_controller"
@@ -175,6 +174,7 @@ def thread_ticks(pid: int) -> dict[str, int]:
 
 
 def loadavg() -> list[float]:
+    """The 1, 5 and 15 min load averages (/proc/loadavg)."""
     return [float(x) for x in Path("/proc/loadavg").read_text().split()[:3]]
 
 
@@ -192,7 +192,7 @@ def _rt_preexec(policy_prio: int, cpu: int):
     return f
 
 
-class _RtProc:
+class RtProc:
     """``experiments.runner.Proc`` with an optional whole-process SCHED_FIFO / affinity."""
 
     def __new__(cls, name, cmd, log, env, prio: int, cpu: int):
@@ -211,7 +211,15 @@ class _RtProc:
 
 
 def run(args) -> dict:
-    from umvic_ros.experiments.runner import Proc, _ros_env, _wait_for, node_command
+    """``umvic_bench loop`` (module docstring): start the two nodes, measure the window, stop
+    them; returns the figures in the order of the module docstring.
+
+    Raises:
+        RunError: a node exited or sent no first command within ``--start-timeout``;
+        RuntimeError: a node exited during the window, no telemetry file, or fewer than two
+        steps in the window.
+    """
+    from umvic_ros.experiments.runner import Proc, node_command, ros_env, wait_for
 
     out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="umvic_bench_loop_"))
     out.mkdir(parents=True, exist_ok=True)
@@ -242,7 +250,7 @@ def run(args) -> dict:
     for node, params in ((CONTROLLER, ctl_params), (SIM, sim_params)):
         files[node] = out / f"{node}.yaml"
         files[node].write_text(yaml.safe_dump({node: {"ros__parameters": params}}, sort_keys=False))
-    env = _ros_env(args.domain)
+    env = ros_env(args.domain)
     if args.profile:
         Path(args.profile).mkdir(parents=True, exist_ok=True)
     procs: dict[str, Proc] = {}
@@ -258,12 +266,12 @@ def run(args) -> dict:
             e = dict(env)
             if args.profile:
                 e["UMVIC_PROFILE"] = str(Path(args.profile) / "prof")
-            procs[node] = _RtProc(node, node_command(script, module) + ["--ros-args", "--params-file", str(files[node])],
+            procs[node] = RtProc(node, node_command(script, module) + ["--ros-args", "--params-file", str(files[node])],
                                   out / f"{node}.log", e, prio if whole else 0, cpu if whole else -1)
             if node == CONTROLLER:
                 time.sleep(1.0)  # the controller's subscriptions exist before the sim publishes
         sim = procs[SIM]
-        _wait_for(lambda: _FIRST.search(sim.log.read_text(errors="replace")) is not None, args.start_timeout,
+        wait_for(lambda: _FIRST.search(sim.log.read_text(errors="replace")) is not None, args.start_timeout,
                   list(procs.values()), "the simulator's first command")
         time.sleep(args.warmup)
         c0 = {k: cpu_ticks(p.pid) for k, p in procs.items()}
@@ -314,55 +322,6 @@ def run(args) -> dict:
 PROBE_N = 6000  # messages per probe run (3 s at 2 kHz)
 
 
-def _probe_child(role: str, raw: bool, cpu: int, n: int) -> None:
-    """One side of ``--probe``: ``pub`` sends ``n`` JointStates (7 joints) at 2 kHz on absolute
-    deadlines (busy-waiting, so only the publish call is measured); ``sub`` receives them with
-    an EventsExecutor and an empty callback. Prints one JSON line."""
-    if cpu >= 0:
-        os.sched_setaffinity(0, {cpu})
-    import rclpy
-    from rclpy.node import Node
-
-    from umvic_ros.nodes.controller_node import _executor
-    from umvic_ros.nodes.conversions import fill_joint_state
-
-    rclpy.init()
-    node = Node(f"umvic_probe_{role}")
-    qos = T.qos_profile(T.JOINT_STATES, T.REALTIME, control=True)
-    JS = T.msg_class(T.JOINT_STATE)
-    if role == "sub":
-        got = [0]
-        node.create_subscription(JS, "umvic_probe", lambda m: got.__setitem__(0, got[0] + 1), qos, raw=raw)
-        ex = _executor()
-        ex.add_node(node)
-        t_end = time.monotonic() + 60.0
-        while got[0] == 0 and time.monotonic() < t_end:
-            ex.spin_once(timeout_sec=0.1)
-        k0, c0, tc0, w0 = got[0], time.process_time(), time.thread_time(), time.monotonic()
-        while time.monotonic() - w0 < n / RATE_HZ * 0.8:
-            ex.spin_once(timeout_sec=0.1)
-        k = max(got[0] - k0, 1)
-        print(json.dumps({"received": k, "executor_thread_cpu_us_per_msg": round((time.thread_time() - tc0) / k * 1e6, 1),
-                          "process_cpu_us_per_msg": round((time.process_time() - c0) / k * 1e6, 1)}), flush=True)
-    else:
-        pub = node.create_publisher(JS, "umvic_probe", qos)
-        while pub.get_subscription_count() == 0:
-            time.sleep(0.05)
-        time.sleep(1.0)
-        m = fill_joint_state(JS(), [f"j{i}" for i in range(7)], np.arange(7.0), np.arange(7.0), np.arange(7.0))
-        spent, period, deadline = 0, int(1e9 / RATE_HZ), time.monotonic_ns()
-        for _ in range(n):
-            t = time.monotonic_ns()
-            pub.publish(m)
-            spent += time.monotonic_ns() - t
-            deadline += period
-            while time.monotonic_ns() < deadline:
-                pass
-        print(json.dumps({"publish_us": round(spent / n * 1e-3, 1)}), flush=True)
-    node.destroy_node()
-    rclpy.try_shutdown()
-
-
 def _pingpong(same_cpu: bool, n: int = 5000) -> dict:
     """Round trip of one byte between two processes through pipes (a wake-up each way)."""
     r1, w1 = os.pipe()
@@ -395,13 +354,12 @@ def probe(args) -> dict:
     """``--probe``: what one message and one wake-up cost on this machine (module docstring)."""
     import subprocess
 
-    from umvic_ros.experiments.runner import _ros_env
+    from umvic_ros.experiments.runner import ros_env
 
-    env = _ros_env(args.domain)
+    env = ros_env(args.domain)
     out: dict = {"pipe_wakeup": {"two_cpus": _pingpong(False), "one_cpu": _pingpong(True)}}
     for raw in (False, True):
-        cmd = [sys.executable, "-c", "import sys; from umvic_ros.bench.loop import _probe_child; "
-               "_probe_child(sys.argv[1], sys.argv[2] == '1', int(sys.argv[3]), int(sys.argv[4]))"]
+        cmd = [sys.executable, "-m", "umvic_ros.nodes.probe"]
         sub = subprocess.Popen(cmd + ["sub", str(int(raw)), "1", str(PROBE_N)], env=env, stdout=subprocess.PIPE, text=True)
         time.sleep(0.5)
         pub = subprocess.run(cmd + ["pub", "0", "0", str(PROBE_N)], env=env, stdout=subprocess.PIPE, text=True,
@@ -417,11 +375,10 @@ def probe(args) -> dict:
 
 def keep_warm(cpu: int):
     """A busy loop on ``cpu`` at SCHED_IDLE (it runs only when nothing else wants that CPU, so it
-    takes no time from any other process), so that the CPU never idles between two steps. On
-    this virtual machine an idle vCPU comes back slowly and cold: physics + sensors of one step
-    took 132 us after a 300 us sleep against 27 us back to back, and 36 us with this loop
-    running beside (measured, FIFO on CPU 0). A robot PC gets the same from ``idle=poll`` or
-    the ``haltpoll`` cpuidle governor on its control cores."""
+    takes no time from any other process), so that the CPU never idles between two steps (why:
+    docs/decisions/keep-warm.md). Returns the Popen of the loop (kill it when done); where
+    SCHED_IDLE or the affinity is not permitted the child exits at once. A robot PC gets the
+    same from ``idle=poll`` or the ``haltpoll`` cpuidle governor on its control cores."""
     import subprocess
 
     def pre():
@@ -464,6 +421,7 @@ def _node_reports(procs) -> dict:
 
 
 def add_parser(sub) -> None:
+    """Add the ``loop`` subcommand to the ``umvic_bench`` subparsers ``sub``."""
     p = sub.add_parser("loop", help="the 2 kHz two-process loop measured end to end (bench/loop.py)")
     p.add_argument("--duration", type=float, default=10.0, help="measured wall seconds")
     p.add_argument("--warmup", type=float, default=1.0, help="s after the first command before the window")

@@ -1,12 +1,12 @@
 """``umvic_bench step``: time one control step of every registered controller.
 
-What is timed is the code path the controller node calls per state (nodes/controller_node.py
-``_step``): ``out = controller.step(t, state, ref)``, whose record (every intermediate signal)
-is part of the step. Controllers that offer ``prepare(t, ref)`` (the reference-only part,
-computable ahead of the state) are timed twice: ``step_us`` with ``prepare`` already done
+What is timed is the law's call the control loop makes per state (runtime/loop.py
+``ControlLoop._step``): ``out = controller.step(t, state, ref)``, whose record (every
+intermediate signal) is part of the step. Controllers that offer ``prepare(t, ref)`` (the
+reference-only part, computable ahead of the state) are timed twice: ``step_us`` with ``prepare`` already done
 outside the timed region (the state-to-torque latency) and ``step_incl_prepare_us`` with
 ``prepare`` + ``step`` timed together (the compute per cycle). ``trajectory_sample_us`` times
-``Trajectory.sample``, which the node calls before ``step``.
+``Trajectory.sample``, which the loop calls before ``step``.
 
 States: replayed from a closed-loop run of the ``umvic`` controller (default parameters
 config/umvic.yaml) on the MuJoCo simulator (``umvic_ros.sim.SeaArmSim``, world ``free``, its
@@ -27,7 +27,7 @@ What the figures cover (read before comparing them with a target):
   with the gains at their targets from the start (``gains.reset(t0, initial=targets)`` after
   ``reset``): tracking after bring-up.
 * The controller node calls ``prepare`` for the next expected state right after publishing a
-  command (``ControlLoop.prepare_next``, nodes/controller_node.py), so ``step_us`` is its
+  command (``ControlLoop.prepare_next``, from nodes/controller_node.py), so ``step_us`` is its
   state-to-torque cost when states come on schedule; a state off schedule (late, early, after
   a dropout) costs ``step_without_prepare_us`` (th_d computed inside ``step``).
 * ``machine_noise_us`` is what this timer reports for a FIXED amount of busy work
@@ -51,7 +51,9 @@ from typing import Mapping, Sequence
 import numpy as np
 import yaml
 
-from umvic_ros.control.interface import MeasuredState, Reference, controller_names, make_controller
+from umvic_ros.control.factory import controller_names
+from umvic_ros.control.interface import MeasuredState, Reference
+from umvic_ros.params import build_controller, load_config
 from umvic_ros.paths import config_path
 
 DT = 5e-4
@@ -69,20 +71,25 @@ class Replay:
     source: str
 
     def __len__(self) -> int:
+        """The number of samples N."""
         return len(self.t)
 
     def states(self) -> list[MeasuredState]:
+        """One ``MeasuredState`` (q, q', th, th', wrench) per sample."""
         return [MeasuredState(s[0], s[1], s[2], s[3], w) for s, w in zip(self.state, self.wrench)]
 
     def refs(self) -> list[Reference]:
+        """One ``Reference`` (q_d and its four derivatives) per sample."""
         return [Reference(*r) for r in self.ref]
 
     def save(self, path: str | Path) -> None:
+        """Write the replay to ``path`` (.npz, compressed), for ``--states``."""
         np.savez_compressed(path, t=self.t, state=self.state, wrench=self.wrench, ref=self.ref,
                             source=np.array(self.source))
 
     @classmethod
     def load(cls, path: str | Path) -> "Replay":
+        """Read a replay written by :meth:`save`."""
         d = np.load(path)
         return cls(d["t"], d["state"], d["wrench"], d["ref"], str(d["source"]))
 
@@ -96,8 +103,8 @@ def default_params(path: str | Path | None = None) -> dict:
 def record_closed_loop(model, params: Mapping, n_steps: int, record_from: float | None = None,
                        controller: str = "umvic", world: str = "free", seed: int = 0) -> Replay:
     """Run ``controller`` on the simulator from its start pose with the configured trajectory and
-    record ``n_steps`` samples from ``record_from`` (s; default the pattern start)."""
-    from umvic_ros.control.config import load_config
+    record ``n_steps`` samples from ``record_from`` (s; default the pattern start); the plant
+    gets the torque clamped to +-tau_max. Raises ImportError without MuJoCo."""
     from umvic_ros.control.trajectory import make_trajectory
     from umvic_ros.sim import SeaArmSim  # MuJoCo: bench/dev machines only
 
@@ -105,10 +112,10 @@ def record_closed_loop(model, params: Mapping, n_steps: int, record_from: float 
     sim = SeaArmSim(world=world, seed=seed, control_dt=DT)
     sim.reset()
     s = sim.sensors()
-    traj = make_trajectory(cfg, s.q.copy(), s.time)
+    traj = make_trajectory(cfg.trajectory, model, s.q.copy(), s.time, check="homing")
     if record_from is None:
         record_from = float(getattr(traj, "t_pattern", 0.0))
-    ctrl = make_controller(controller, model, params)
+    ctrl = build_controller(controller, model, params)
     state = s.measured_state()
     ctrl.reset(s.time, state)
     tau_max = np.asarray(model.sea.tau_max, float)
@@ -204,7 +211,7 @@ def _timed_pass(ctrl, ts, states, refs, prepare: str, settled: bool = False) -> 
 
 def time_controller(name: str, model, params: Mapping, replay: Replay, warmup: int = 200) -> dict:
     """Per-step timings of one controller on the replay (see the module docstring)."""
-    ctrl = make_controller(name, model, params)
+    ctrl = build_controller(name, model, params)
     ts, states, refs = replay.t, replay.states(), replay.refs()
     has_prepare = callable(getattr(ctrl, "prepare", None))
     w = min(warmup, len(ts))
@@ -228,10 +235,11 @@ def time_controller(name: str, model, params: Mapping, replay: Replay, warmup: i
 
 
 def time_trajectory(model, params: Mapping, replay: Replay) -> dict:
-    from umvic_ros.control.config import load_config
+    """``trajectory_sample_us``: {p50, p99, max, mean} (us) of ``Trajectory.sample`` of the
+    configured trajectory at the replay's times (shifted to the pattern start), gc disabled."""
     from umvic_ros.control.trajectory import make_trajectory
 
-    traj = make_trajectory(load_config(params, model), replay.state[0, 0], 0.0, check=False)
+    traj = make_trajectory(load_config(params, model).trajectory, model, replay.state[0, 0], 0.0, check="none")
     ts = replay.t - replay.t[0] + getattr(traj, "t_pattern", 0.0)
     out = np.empty(len(ts), dtype=np.int64)
     clock = time.perf_counter_ns
@@ -272,6 +280,7 @@ def run_step_bench(model, params: Mapping, n_steps: int = 4000, controllers: Seq
 
 
 def format_table(result: dict) -> str:
+    """The result of :func:`run_step_bench` as a text table (p50, p99, max in us)."""
     lines = [f"umvic_bench step: n = {result['n_joints']} joints, {result['n_steps']} steps; states: {result['states']}",
              f"{'controller':<18} {'what':<22} {'p50 us':>8} {'p99 us':>8} {'max us':>8}"]
     for name, r in result["controllers"].items():
@@ -292,6 +301,9 @@ def format_table(result: dict) -> str:
 
 
 def main(args) -> int:
+    """``umvic_bench step``: record (or load) the states, time every controller, print the
+    table and the JSON. Returns 0; 1 when a controller failed; 2 when states cannot be
+    recorded (no MuJoCo) and none were given."""
     from umvic_ros.model import ArmModel
 
     model = ArmModel()
@@ -324,6 +336,7 @@ def main(args) -> int:
 
 
 def add_parser(sub) -> None:
+    """Add the ``step`` subcommand to the ``umvic_bench`` subparsers ``sub``."""
     p = sub.add_parser("step", help="time one control step of every registered controller on replayed states")
     p.add_argument("--json", metavar="FILE", help="also write the result here")
     p.add_argument("--n-steps", type=int, default=4000, help="replayed steps (2 kHz samples; default 4000)")

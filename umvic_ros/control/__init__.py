@@ -1,15 +1,7 @@
-"""Control: the UMVIC law, comparison controllers, trajectories, contact trigger, gains.
+"""Control: the UMVIC law, the comparison controllers, trajectories, the contact trigger, gains.
 
-Pure numpy (plus the model module); no rclpy, no mujoco.
+numpy and pinocchio only (no rclpy, no mujoco). ``interface`` holds the types every controller
+takes and returns, ``factory`` the table of controllers by name; ``umvic/`` the law, ``gains/``
+the gain schedule and its validation, ``esp`` the ESP baseline, ``trajectory`` and ``task`` the
+references, ``trigger`` the contact trigger of section VI.C.
 """
-
-from umvic_ros.control.interface import (
-    ControlOutput,
-    Controller,
-    MeasuredState,
-    Reference,
-    controller_names,
-    make_controller,
-)
-
-__all__ = ["ControlOutput", "Controller", "MeasuredState", "Reference", "controller_names", "make_controller"]

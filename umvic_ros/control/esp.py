@@ -1,5 +1,5 @@
 """ESP tracking control (Elastic Structure Preserving; Keppler, Lakatos, Ott, Albu-Schaeffer,
-IEEE T-RO 34(2), 2018), linear springs, D = 0 design model: registered as ``"esp"``.
+IEEE T-RO 34(2), 2018), linear springs, D = 0 design model: ``"esp"`` in ``factory.CONTROLLERS``.
 
 This is the STAND-IN for the paper's comparator [20] (Spyrakos-Papastavridis et al., RA-L 2022,
 "link-jerk feedback", whose equations could not be retrieved): a full-model, energy-based
@@ -42,14 +42,14 @@ entering n_E', n_E'' exactly. Started at a static equilibrium with a reference t
 at rest (the trajectory module's contract), eta = q~ = 0 and the law's first command is g(q):
 bumpless. ``ramp_time: 0`` applies nominal gains at once.
 
-Parameters: the ``esp`` section of the controller mapping (keys below; per-joint arrays in the
-mapping's ``joints`` order, model order if absent), each key defaulting to the frozen, tuned
-values of ``config/controllers/esp.yaml``. ``ramp_time`` and ``ramp_from`` fall back to
-``gains.ramp_time`` and ``gains.initial_scale`` when the mapping has them.
-Unknown keys, wrong lengths, non-finite or out-of-range values raise ``ValueError`` naming
-``esp.<key>`` (and the joint).
+Parameters: the ``esp`` section (``EspConfig``, validated and reordered to the model's joints by
+``umvic_ros.params``; defaults: the frozen free-motion tuning of
+``config/controllers/esp.yaml``, how it was tuned: docs/decisions/esp-tuning.md). ``ramp_time``
+and ``ramp_from`` fall back to ``gains.ramp_time`` and ``gains.initial_scale`` when those are
+given and the ``esp`` ones are not. Unknown keys, wrong lengths, non-finite or out-of-range
+values raise ``ConfigError`` (a ValueError) naming ``esp.<key>`` (and the joint).
 
-Contact trigger (issue 6: every controller gets the same trigger and safety layer). ESP has no
+Contact trigger (every controller gets the same trigger and safety layer). ESP has no
 K_PJ; its link-side stiffness analogue is K_P (the eta loop's stiffness, which with the spring
 sets the link error mode's stiffness K K_P / (K + K_P)). ``set_gain_targets({"K_PJ": k}, t)``
 scales K_P of each joint by the factor the request asks of the nominal ``gains.K_PJ``:
@@ -59,47 +59,19 @@ K_P. Decreases apply at once, increases ramp over ``ramp_time`` along the same q
 K_P' enters the recorded ``P_ramp`` term of V'); K_D and D_q are not changed. Other gain names
 raise ``KeyError``; a request without a nominal ``gains.K_PJ`` in the parameters raises
 ``ValueError``.
-
-Measured (test/esp_tuning.py; reference plant with D > 0, Baxter limits clamped, sensors of
-config/worlds/free.yaml): RMS tracking error s1 / e1 2.7e-5 / 3.6e-5 rad on the slow and
-2.2e-5 / 3.7e-5 rad on the fast (periods x 0.4) reference, no saturation; 3.6e-6 / 2.6e-6 rad
-with ideal sensors (the residual is the D term the D = 0 design omits).
 """
 
 from __future__ import annotations
 
 import math
-from functools import lru_cache
+from dataclasses import dataclass
 from typing import Mapping
 
 import numpy as np
 import pinocchio as pin
-import yaml
 
-from umvic_ros.control.interface import ControlOutput, Controller, MeasuredState, Reference, register
+from umvic_ros.control.interface import ControlOutput, Controller, MeasuredState, Reference
 from umvic_ros.model.derivatives import FastRigidBodyRates, TustinDifferentiator
-from umvic_ros.paths import config_path
-
-#: per-joint gains (> 0), scalar options and their checks
-_PER_JOINT = ("K_P", "K_D", "D_q")
-_OPTIONS = {
-    "ramp_time": "a number >= 0 (s)",
-    "ramp_from": "a number in [0, 1]",
-    "accel_source": "'model' or 'filtered'",
-    "accel_damping": "true or false",
-    "jerk_damping": "true or false",
-    "filter_cutoff_hz": "a number > 0 (Hz)",
-}
-DEFAULTS_FILE = ("controllers", "esp.yaml")
-
-
-@lru_cache(maxsize=1)
-def _defaults() -> dict:
-    """The frozen, tuned ``esp`` section of config/controllers/esp.yaml (and its joint order)."""
-    with open(config_path(*DEFAULTS_FILE)) as f:
-        data = yaml.safe_load(f)
-    return {"joints": list(data["joints"]), "esp": dict(data["esp"])}
-
 
 def _smoothstep(x: float) -> tuple[float, float, float]:
     """Quintic smoothstep and its first two derivatives w.r.t. x (clamped to [0, 1])."""
@@ -111,71 +83,23 @@ def _smoothstep(x: float) -> tuple[float, float, float]:
     return x2 * x * (10.0 - 15.0 * x + 6.0 * x2), 30.0 * x2 * (1.0 - x) ** 2, 60.0 * x - 180.0 * x2 + 120.0 * x2 * x
 
 
+@dataclass(frozen=True)
 class EspConfig:
-    """Validated ESP parameters in model joint order."""
+    """The validated ``esp`` section (per-joint arrays in model order, built by ``umvic_ros.params``).
 
-    def __init__(self, model, params: Mapping | None) -> None:
-        params = dict(params or {})
-        names = list(model.joint_names)
-        d = _defaults()
-        section = params.get("esp", {}) or {}
-        if not isinstance(section, Mapping):
-            raise ValueError(f"esp: must be a mapping of {sorted(_PER_JOINT + tuple(_OPTIONS))}, got {section!r}")
-        unknown = set(section) - set(_PER_JOINT) - set(_OPTIONS)
-        if unknown:
-            raise ValueError(f"esp: unknown keys {sorted(unknown)}; known: {sorted(_PER_JOINT + tuple(_OPTIONS))}")
-        order = params.get("joints")
-        order = list(order) if order is not None else names
-        if sorted(order) != sorted(names) or len(order) != len(names):
-            raise ValueError(f"joints: {order} is not a permutation of the model's joints {names}")
-        for key in _PER_JOINT:
-            src, src_order = (section[key], order) if key in section else (d["esp"][key], d["joints"])
-            arr = _per_joint(key, src, src_order, names)
-            setattr(self, key, arr)
-        opt = {k: d["esp"].get(k) for k in _OPTIONS}
-        gains = params.get("gains")
-        if isinstance(gains, Mapping):  # bring-up defaults shared with the other controllers
-            for key, gkey in (("ramp_time", "ramp_time"), ("ramp_from", "initial_scale")):
-                if key not in section and gkey in gains:
-                    opt[key] = gains[gkey]
-        opt.update({k: v for k, v in section.items() if k in _OPTIONS})
-        self.ramp_time = _number("ramp_time", opt["ramp_time"], lo=0.0)
-        self.ramp_from = _number("ramp_from", opt["ramp_from"], lo=0.0, hi=1.0)
-        self.filter_cutoff_hz = _number("filter_cutoff_hz", opt["filter_cutoff_hz"], lo=0.0, strict=True)
-        if opt["accel_source"] not in ("model", "filtered"):
-            raise ValueError(f"esp.accel_source is {opt['accel_source']!r}; must be {_OPTIONS['accel_source']}")
-        self.accel_source = opt["accel_source"]
-        for key in ("accel_damping", "jerk_damping"):
-            if not isinstance(opt[key], bool):
-                raise ValueError(f"esp.{key} is {opt[key]!r}; must be {_OPTIONS[key]}")
-            setattr(self, key, opt[key])
+    K_P, K_D, D_q: (n,) > 0 (Nm/rad, Nms/rad, Nms/rad); ramp_time: s (>= 0); ramp_from: [0, 1];
+    accel_source: "model" | "filtered"; accel_damping, jerk_damping: bool; filter_cutoff_hz: Hz (> 0).
+    """
 
-
-def _number(key, v, lo=None, hi=None, strict=False) -> float:
-    try:
-        x = float(v)
-    except (TypeError, ValueError):
-        raise ValueError(f"esp.{key} is {v!r}; must be {_OPTIONS[key]}") from None
-    if isinstance(v, bool) or not math.isfinite(x) or (lo is not None and (x <= lo if strict else x < lo)) or (
-        hi is not None and x > hi
-    ):
-        raise ValueError(f"esp.{key} is {v!r}; must be {_OPTIONS[key]}")
-    return x
-
-
-def _per_joint(key, values, order, names) -> np.ndarray:
-    try:
-        arr = np.array(values, dtype=float).reshape(-1)
-    except (TypeError, ValueError):
-        raise ValueError(f"esp.{key}: not a list of numbers: {values!r}") from None
-    if arr.shape != (len(order),):
-        raise ValueError(f"esp.{key}: {arr.size} values for {len(order)} joints {order}")
-    for j, v in zip(order, arr):
-        if not math.isfinite(v) or v <= 0.0:
-            raise ValueError(f"esp.{key} of {j} is {v}; must be finite and > 0")
-    out = arr[[order.index(j) for j in names]]
-    out.setflags(write=False)
-    return out
+    K_P: np.ndarray
+    K_D: np.ndarray
+    D_q: np.ndarray
+    ramp_time: float
+    ramp_from: float
+    accel_source: str
+    accel_damping: bool
+    jerk_damping: bool
+    filter_cutoff_hz: float
 
 
 def _check(what: str, arrays, keys, n: int, names) -> list:
@@ -193,37 +117,26 @@ def _check(what: str, arrays, keys, n: int, names) -> list:
     return out
 
 
-def _nominal_K_PJ(model, params: Mapping | None) -> np.ndarray | None:
-    """The nominal ``gains.K_PJ`` (model order, > 0) of the parameter mapping, None if absent."""
-    gains = (params or {}).get("gains")
-    if not isinstance(gains, Mapping) or gains.get("K_PJ") is None:
-        return None
-    names = list(model.joint_names)
-    order = list((params or {}).get("joints") or names)
-    arr = np.array(gains["K_PJ"], dtype=float).reshape(-1)
-    if arr.shape != (len(order),) or sorted(order) != sorted(names):
-        raise ValueError(f"gains.K_PJ: {arr.size} values for the joints {order}")
-    out = arr[[order.index(j) for j in names]]
-    if not np.all(np.isfinite(out)) or np.any(out <= 0):
-        raise ValueError(f"gains.K_PJ: {out.tolist()} must be finite and > 0 for the trigger's factor on K_P")
-    return out
-
-
 _STATE_KEYS = ("q", "dq", "theta", "dtheta")
 _REF_KEYS = ("q", "dq", "ddq", "d3q", "d4q")
 
 
-@register("esp")
 class EspController(Controller):
     """ESP tracking (module docstring). ``step`` returns the unclamped tau_m and a record of
     n_E, n_E', n_E'', eta, eta', the q'' and q''' estimates, V and its balance terms, gains."""
 
     name = "esp"
 
-    def __init__(self, model, params: Mapping | None = None) -> None:
+    def __init__(self, model, cfg: EspConfig, K_PJ_nominal: np.ndarray | None = None) -> None:
+        """Args:
+            model: ``ArmModel`` (M, C, g and the SEA parameters).
+            cfg: the ``esp`` section.
+            K_PJ_nominal: (n,) the nominal ``gains.K_PJ`` (> 0), against which the trigger's K_PJ
+                requests are turned into factors on K_P; None: such requests raise ValueError.
+        """
         self.model = model
         self.n = model.n
-        self.cfg = EspConfig(model, params)
+        self.cfg = cfg
         self.rb = FastRigidBodyRates(model)  # = RigidBodyRates, preallocated
         self.K = np.asarray(model.sea.K, dtype=float)
         self.J = np.asarray(model.sea.J, dtype=float)
@@ -236,8 +149,15 @@ class EspController(Controller):
         self._tau_prev = None
         self._pm, self._pd = model.model, model.model.createData()
         self._nominal = None  # (1, K_P, K_D, D_q, 0, 0, 0) after the ramp (read-only arrays)
-        self._K_PJ_nominal = _nominal_K_PJ(model, params)
+        self._K_PJ_nominal = None if K_PJ_nominal is None else np.asarray(K_PJ_nominal, dtype=float)
         self._contact_reset()
+
+    @classmethod
+    def from_config(cls, model, cfg) -> "EspController":
+        """Build from a loaded parameter set (``cfg.esp``: ``EspConfig``; ``cfg.gains.K_PJ`` as
+        the trigger's nominal when the gains section is present)."""
+        gains = getattr(cfg, "gains", None)
+        return cls(model, cfg.esp, None if gains is None else gains.K_PJ)
 
     # ------------------------------------------------------- contact trigger
     def _contact_reset(self) -> None:
@@ -246,7 +166,8 @@ class EspController(Controller):
         self._contact_idle = True
 
     def contact_scale(self, t: float) -> tuple[np.ndarray, np.ndarray]:
-        """(c, c') per joint at time t: the factor on K_P asked by the trigger (module docstring)."""
+        """(c, c') (n,) at time t (s): the factor on K_P asked by the trigger and its rate (1/s)
+        along the ramp of an increase (module docstring). Fresh arrays."""
         T = self.cfg.ramp_time
         c, dc = self._c_to.copy(), np.zeros(self.n)
         for i in np.flatnonzero(self._c_from != self._c_to):
@@ -260,7 +181,13 @@ class EspController(Controller):
         return c, dc
 
     def set_gain_targets(self, targets: Mapping[str, np.ndarray], t: float | None = None) -> None:
-        """The trigger's ``{"K_PJ": array (model order)}`` as a K_P factor (module docstring)."""
+        """The trigger's ``{"K_PJ": (n,) Nm/rad, model order}`` at time t (s; default the last
+        step's) as a factor on K_P (module docstring): decreases at once, increases ramp.
+
+        Raises:
+            KeyError: a gain other than K_PJ.
+            ValueError: no nominal ``gains.K_PJ``, or a request that is not n finite values >= 0.
+        """
         unknown = sorted(set(targets) - {"K_PJ"})
         if unknown:
             raise KeyError(f"esp has no adjustable gains {unknown} (only the trigger's K_PJ, mapped to K_P)")
@@ -283,7 +210,9 @@ class EspController(Controller):
 
     # ------------------------------------------------------------------ gains
     def gains_at(self, t: float):
-        """(s, K_P, K_D, D_q, K_P', D_q', D_q'') at time t on the bring-up ramp."""
+        """(s, K_P, K_D, D_q, K_P', D_q', D_q'') at time t (s): s in [0, 1] the bring-up ramp's
+        progress, the (n,) gains in use (the trigger's factor on K_P included) and their first
+        (K_P', D_q') and second (D_q'') time derivatives. Arrays may be shared read-only ones."""
         c = self.cfg
         if self._t0 is None or c.ramp_time <= 0.0 or t >= self._t0 + c.ramp_time:
             if self._nominal is None:
@@ -313,6 +242,9 @@ class EspController(Controller):
         return ddq, d3q
 
     def reset(self, t: float, state: MeasuredState) -> None:
+        """Start at time t (s) from the measured state: the bring-up ramp starts, the trigger's
+        factor is cleared, the filters start from the model-based q'', q'''. Raises ValueError
+        for a state of the wrong shape or with non-finite values."""
         st = self._checked(state)
         self._t0 = float(t)
         self._t_prev = float(t)
@@ -328,6 +260,13 @@ class EspController(Controller):
 
     # ------------------------------------------------------------------- step
     def step(self, t: float, state: MeasuredState, ref: Reference) -> ControlOutput:
+        """One step at time t (s): tau_m = n_E + J (q_d'' + K^-1 n_E'') - K_P eta - K_D eta' (Nm,
+        unclamped) and its record (class docstring).
+
+        Raises:
+            RuntimeError: before ``reset``.
+            ValueError: state or reference of the wrong shape or with non-finite values.
+        """
         if self._t0 is None:
             raise RuntimeError("esp: step() before reset()")
         st = self._checked(state)
@@ -389,41 +328,3 @@ class EspController(Controller):
             "P_ramp": P_ramp,
         }
         return ControlOutput(tau, record)
-
-
-# ------------------------------------------------------------ config section
-def _register_section() -> None:
-    """The ``esp`` section of config/umvic.yaml: validated by ``EspConfig`` (one parser), declared
-    here so that the node gets ROS parameter descriptors (defaults = the frozen tuned values)."""
-    from umvic_ros.control.config import Param, register_section
-
-    d = _defaults()["esp"]
-    params = [
-        Param("K_P", "per_joint", list(d["K_P"]), "ESP motor-coordinate stiffness (eta loop)", "Nm/rad",
-              lo=0.0, lo_open=True, read_only=True),
-        Param("K_D", "per_joint", list(d["K_D"]), "ESP motor-coordinate damping (eta' loop)", "Nms/rad",
-              lo=0.0, lo_open=True, read_only=True),
-        Param("D_q", "per_joint", list(d["D_q"]), "ESP link-side damping injected on q~'", "Nms/rad",
-              lo=0.0, lo_open=True, read_only=True),
-        Param("ramp_time", "float", float(d["ramp_time"]), "bring-up ramp of K_P, K_D, D_q", "s", lo=0.0,
-              read_only=True),
-        Param("ramp_from", "float", float(d["ramp_from"]), "fraction of the nominal gains at reset", lo=0.0, hi=1.0,
-              read_only=True),
-        Param("accel_source", "str", d["accel_source"], "link q'', q''' from the model or by filtered "
-              "differentiation of q'", choices=("model", "filtered"), read_only=True),
-        Param("accel_damping", "bool", bool(d["accel_damping"]), "q'' includes the flexure damping D (th' - q')",
-              read_only=True),
-        Param("jerk_damping", "bool", bool(d["jerk_damping"]), "q''' adds D (th'' - q'') with th'' from the "
-              "previous command", read_only=True),
-        Param("filter_cutoff_hz", "float", float(d["filter_cutoff_hz"]), "cutoff of the Tustin dirty derivatives "
-              "(accel_source: filtered)", "Hz", lo=0.0, lo_open=True, read_only=True),
-    ]
-
-    def parse(section: Mapping, ctx) -> EspConfig:
-        return EspConfig(ctx.model, {"esp": dict(section), "joints": list(ctx.param_joints)})
-
-    register_section("esp", params, parse=parse, owner="control/esp.py",
-                     description="ESP baseline gains/options (defaults: config/controllers/esp.yaml)")
-
-
-_register_section()

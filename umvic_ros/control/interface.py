@@ -2,7 +2,7 @@
 
 A controller is a plain object, callable in a unit test with numpy arrays:
 
-    ctrl = make_controller("umvic", model, params)      # params: the YAML mapping
+    ctrl = factory.make_controller("umvic", model, cfg) # cfg: a loaded parameter set (umvic_ros.params)
     ctrl.reset(t0, state)                               # start from the measured pose
     out = ctrl.step(t, state, ref)                      # ref = trajectory.sample(t)
     out.tau                                             # motor torque, as computed (no clamp)
@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import abc
 from dataclasses import dataclass, field
-from typing import Callable, Mapping
+from typing import Mapping
 
 import numpy as np
 
@@ -77,10 +77,16 @@ class ControlOutput:
 
 
 class Controller(abc.ABC):
-    """Base class of all controllers. Construct from (model, params mapping)."""
+    """Base class of all controllers (``factory.CONTROLLERS`` names them)."""
 
-    #: registry name, e.g. "umvic", "motor_pd", "umvic_full_model", "esp"
+    #: the controller's name in ``factory.CONTROLLERS``, e.g. "umvic", "motor_pd", "umvic_full_model", "esp"
     name: str = ""
+
+    @classmethod
+    @abc.abstractmethod
+    def from_config(cls, model, cfg) -> "Controller":
+        """Build from the model and a loaded parameter set (``umvic_ros.params.Config``: its
+        sections ``umvic``, ``gains``, ``esp``, as the controller needs them)."""
 
     @abc.abstractmethod
     def reset(self, t: float, state: MeasuredState) -> None:
@@ -89,42 +95,12 @@ class Controller(abc.ABC):
 
     @abc.abstractmethod
     def step(self, t: float, state: MeasuredState, ref: Reference) -> ControlOutput:
-        """One control step at time t (s). Returns the unclamped motor torque and the record."""
+        """One control step at time t (s) on the measured state and the reference (model order).
+        Returns the unclamped motor torque tau_m (n,) Nm and the record. Implementations raise
+        ValueError for inputs of the wrong shape or non-finite inputs or torque."""
 
     def set_gain_targets(self, targets: Mapping[str, np.ndarray], t: float | None = None) -> None:
         """Ask for new gains (e.g. ``{"K_PJ": array}`` from the contact trigger). Decreases may
         apply at once; increases ramp, per the controller's gain rules. Controllers without
         such gains raise ``KeyError`` naming the gain."""
         raise KeyError(f"{self.name} has no adjustable gains {sorted(targets)}")
-
-
-ControllerFactory = Callable[..., Controller]
-_REGISTRY: dict[str, ControllerFactory] = {}
-
-
-def register(name: str) -> Callable[[ControllerFactory], ControllerFactory]:
-    """Class decorator: make a controller constructible by name."""
-
-    def deco(cls: ControllerFactory) -> ControllerFactory:
-        _REGISTRY[name] = cls
-        return cls
-
-    return deco
-
-
-def make_controller(name: str, model, params: Mapping | None = None) -> Controller:
-    """Construct a registered controller from the model and its parameter mapping."""
-    # import the implementations so that they register themselves
-    from umvic_ros.control import _implementations  # noqa: F401
-
-    try:
-        factory = _REGISTRY[name]
-    except KeyError:
-        raise ValueError(f"unknown controller {name!r}; known: {sorted(_REGISTRY)}") from None
-    return factory(model, params or {})
-
-
-def controller_names() -> list[str]:
-    from umvic_ros.control import _implementations  # noqa: F401
-
-    return sorted(_REGISTRY)

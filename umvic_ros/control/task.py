@@ -46,13 +46,20 @@ from dataclasses import dataclass
 import numpy as np
 
 from umvic_ros.control.interface import Reference
-from umvic_ros.control.trajectory import Trajectory, WaypointTrajectory, _h9, check_limits
+from umvic_ros.control.trajectory import Trajectory, WaypointTrajectory, h9, check_limits
 
 _BINOM = ((1,), (1, 1), (1, 2, 1), (1, 3, 3, 1), (1, 4, 6, 4, 1))
 
 
 @dataclass(frozen=True)
 class TaskConfig:
+    """The validated ``task`` section (built by ``umvic_ros.params``).
+
+    enabled: switch rule on/off; frame: model frame whose origin is tested; bar_center: (3,) m,
+    base frame; bar_normal: (3,) unit vector; bar_radius: m; waypoints: (m, n) rad, model order;
+    waypoint_times: (m,) s after the switch, increasing; blend_time: s (> 0).
+    """
+
     enabled: bool
     frame: str
     bar_center: np.ndarray
@@ -85,11 +92,16 @@ class SwitchedTrajectory:
 
     @property
     def switched(self) -> bool:
+        """Whether trajectory 2 has started (``t_switch`` is then its start time, s)."""
         return self.second is not None
 
     def observe(self, t: float, q: np.ndarray) -> bool:
-        """Test the rule on the measured q at time t; start trajectory 2 the first time it holds.
-        Returns True at the switching step."""
+        """Test the rule on the measured q (n,) rad, model order, at time t (s); start trajectory
+        2 the first time it holds. Returns True at the switching step only.
+
+        Raises:
+            TrajectoryError: trajectory 2 from q_d1(t) leaves the joint or velocity limits.
+        """
         if self.second is not None:
             return False
         p, _ = self.model.frame_pose(q, self.task.frame)
@@ -103,6 +115,8 @@ class SwitchedTrajectory:
         return True
 
     def sample(self, t: float) -> Reference:
+        """q_d and its derivatives 1..4 at time t (s), model order: trajectory 1, the blend, then
+        trajectory 2 (module docstring). Returns the same object every call."""
         r1 = self.first.sample(t)
         D = self._D
         if self.second is None:
@@ -117,78 +131,15 @@ class SwitchedTrajectory:
         if s >= 1.0:
             D[:] = A + X
             return self.ref
-        h = _h9(s)
+        h = h9(s)
         b = [h[j] / T**j for j in range(5)]
         for k in range(5):
             D[k] = A[k] + sum(_BINOM[k][j] * b[j] * X[k - j] for j in range(k + 1))
         return self.ref
 
 
-def with_task(cfg, model, traj):
-    """``traj`` wrapped in a :class:`SwitchedTrajectory` when ``cfg``'s task is enabled."""
-    try:
-        task = cfg.section("task")
-    except KeyError:
-        return traj
-    if not task.enabled:
+def with_task(task: "TaskConfig | None", model, traj):
+    """``traj`` wrapped in a :class:`SwitchedTrajectory` when ``task`` is given and enabled."""
+    if task is None or not task.enabled:
         return traj
     return SwitchedTrajectory(traj, task, model)
-
-
-# ------------------------------------------------------------ config section
-def _register_section() -> None:
-    from umvic_ros.control.config import ConfigError, Param, register_section
-
-    def build(v, ctx) -> TaskConfig:
-        def get(k):
-            return v[k] if not hasattr(v, "get") else v.get(k)
-
-        enabled = bool(get("enabled"))
-        c = np.asarray(get("bar_center"), dtype=float)
-        nrm = np.asarray(get("bar_normal"), dtype=float)
-        W = np.asarray(get("then.waypoints"), dtype=float).reshape(-1, ctx.n)
-        T = np.asarray(get("then.waypoint_times"), dtype=float)
-        if enabled:
-            if c.shape != (3,) or nrm.shape != (3,):
-                raise ConfigError(f"task.bar_center / task.bar_normal: need 3 values each, got {c.size}, {nrm.size}")
-            nn = float(np.linalg.norm(nrm))
-            if not nn > 1e-9:
-                raise ConfigError(f"task.bar_normal: {nrm.tolist()} has no direction")
-            nrm = nrm / nn
-            if W.shape[0] == 0 or W.shape[0] != T.size:
-                raise ConfigError(f"task.then: {W.shape[0]} waypoints for {T.size} waypoint_times (need >= 1, equal)")
-            if np.any(np.diff(T) <= 0):
-                raise ConfigError(f"task.then.waypoint_times: {T.tolist()} must increase")
-            lo, hi = ctx.model.q_min, ctx.model.q_max
-            bad = np.argwhere((W < lo) | (W > hi))
-            if bad.size:
-                k, i = bad[0]
-                raise ConfigError(f"task.then.waypoints[{k}] of {ctx.joint_names[i]}: {W[k, i]:.4f} outside "
-                                  f"its limits [{lo[i]:.4f}, {hi[i]:.4f}]")
-        return TaskConfig(enabled, str(get("frame")), c, nrm, float(get("bar_radius")), W, T,
-                          float(get("then.blend_time")))
-
-    register_section(
-        "task",
-        [
-            Param("enabled", "bool", False, "run the bar-then-button task (second trajectory after the bar)"),
-            Param("frame", "str", "left_wrist", "model frame whose origin the bar rule tests", read_only=True),
-            Param("bar_center", "floats", [], "a point on the bar axis, base frame", "m", allow_empty=True,
-                  read_only=True),
-            Param("bar_normal", "floats", [], "direction 'beyond the bar' (the hand's motion at the bar)",
-                  allow_empty=True, read_only=True),
-            Param("bar_radius", "float", 0.02, "bar radius", "m", lo=0.0, hi=1.0, read_only=True),
-            Param("then.waypoints", "per_joint_rows", [], "second trajectory: waypoints (rows, joints order)",
-                  "rad", allow_empty=True, read_only=True),
-            Param("then.waypoint_times", "floats", [], "second trajectory: arrival times after the switch", "s",
-                  lo=0.0, lo_open=True, allow_empty=True, read_only=True),
-            Param("then.blend_time", "float", 0.5, "C4 blend from trajectory 1 into trajectory 2", "s",
-                  lo=0.0, lo_open=True, hi=60.0, read_only=True),
-        ],
-        build=build,
-        owner="control/task.py",
-        description="bar-then-button task (section VI.D): switch rule and second trajectory",
-    )
-
-
-_register_section()

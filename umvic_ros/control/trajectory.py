@@ -1,6 +1,6 @@
 """Link references q_d(t) with derivatives up to order 4, starting from the measured pose.
 
-    traj = make_trajectory(cfg, q0, t0)        # cfg: Config (load_config) or its trajectory section + model=
+    traj = make_trajectory(tc, model, q0, t0)   # tc: the trajectory section (Config.trajectory)
     ref = traj.sample(t)                        # Reference(q, dq, ddq, d3q, d4q), model order
     check_gravity_budget(traj, model)           # max |g_s1(q_d)| (Nm) <= budget, else TrajectoryError
 
@@ -11,7 +11,7 @@ Types (the ``trajectory`` section of config/umvic.yaml):
 
 * ``pattern`` (per joint ``hold`` | ``sinusoid`` | ``ramp``), in phases from the start time t0:
   1. homing (if ``home`` is given): q0 -> home along ``q0 + (home - q0) h(tau / home_time)``;
-  2. hold at home for ``settle_time`` (gains ramp in: see control/gains.py);
+  2. hold at home for ``settle_time`` (gains ramp in: see control/gains/schedule.py);
   3. from t_p = t0 + home_time + settle_time: ``sinusoid`` joints follow
      ``home + A e(u) sin(2 pi u / period + phase)``, u = t - t_p, with the envelope
      ``e(u) = h(u / fade_in)``; ``ramp`` joints follow ``home + (ramp_to - home) h(u / ramp_duration)``
@@ -50,7 +50,7 @@ class TrajectoryError(ValueError):
 
 
 # --------------------------------------------------------- 9th-order smoothstep
-def _h9(x: float) -> tuple[float, float, float, float, float]:
+def h9(x: float) -> tuple[float, float, float, float, float]:
     """(h, h', h'', h^(3), h^(4)) of the 9th-order smoothstep at x (clamped to [0, 1]), in the
     factored forms (u = x (1 - x), u' = 1 - 2x): h' = 630 u^4, h'' = 2520 u^3 u',
     h^(3) = 2520 u^2 (3 u'^2 - 2 u), h^(4) = 15120 u u' (u'^2 - 3 u). Plain floats (hot path)."""
@@ -70,7 +70,7 @@ def _h9(x: float) -> tuple[float, float, float, float, float]:
 def smoothstep9(x: float) -> np.ndarray:
     """[h, h', h'', h^(3), h^(4)] at x, clamped to [0, 1] (derivatives zero outside), where
     h(x) = 126 x^5 - 420 x^6 + 540 x^7 - 315 x^8 + 70 x^9."""
-    return np.array(_h9(float(x)))
+    return np.array(h9(float(x)))
 
 
 # ------------------------------------------------------------------- base class
@@ -81,6 +81,8 @@ class Trajectory:
     kind = "trajectory"
 
     def __init__(self, q0: np.ndarray, t0: float):
+        """Args: q0: (n,) start pose (rad, model order); t0: start time (s). Raises
+        ``TrajectoryError`` for a non-finite q0."""
         q0 = np.array(q0, dtype=float).reshape(-1)
         if not np.all(np.isfinite(q0)):
             raise TrajectoryError(f"start pose q0 = {q0.tolist()} is not finite")
@@ -108,8 +110,8 @@ class Trajectory:
     homing_end: float = 0.0
 
     def sample_grid(self, dt: float | None = None, horizon: float | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """(times, (5, N, n) derivatives) on a uniform grid over [t0, t0 + horizon] (default
-        ``check_horizon``)."""
+        """(times (N,) s, derivatives (5, N, n)) on a uniform grid of step ``dt`` (default
+        ``time_scale / 100``) over [t0, t0 + horizon] (default ``check_horizon``)."""
         dt = dt or self.time_scale / 100.0
         horizon = self.check_horizon if horizon is None else horizon
         ts = self.t0 + np.arange(0.0, horizon + dt, dt)
@@ -132,6 +134,11 @@ class PatternTrajectory(Trajectory):
     def __init__(self, q0, t0, *, pattern: Sequence[str], home=None, home_time: float = 5.0,
                  settle_time: float = 2.0, amplitude=None, period=None, phase=None, fade_in: float = 2.0,
                  ramp_to=None, ramp_duration=None, joint_names: Sequence[str] | None = None):
+        """Args (per-joint arrays (n,), model order; the ``trajectory`` section's keys): pattern:
+        hold | sinusoid | ramp per joint; home: rad (None: q0, no homing); home_time,
+        settle_time, fade_in: s; amplitude: rad; period: s; phase: rad; ramp_to: rad;
+        ramp_duration: s; joint_names: for the messages. Raises ``TrajectoryError`` naming the
+        key and the joint for a wrong length, a non-finite or out-of-range value."""
         super().__init__(q0, t0)
         n = self.n
         names = list(joint_names) if joint_names is not None else [f"joint {i}" for i in range(n)]
@@ -211,7 +218,7 @@ class PatternTrajectory(Trajectory):
                 D[0] = self.q0
                 return
             hb = self._hbuf
-            hb[:, 0] = _h9(tau / self.home_time)
+            hb[:, 0] = h9(tau / self.home_time)
             hb *= self._home_scale
             np.multiply(hb, self._delta_home, out=D)
             D[0] += self.q0
@@ -224,7 +231,7 @@ class PatternTrajectory(Trajectory):
         D[:] = self._rest_home if ramping else self._rest_steady
         if ramping:  # per ramp joint, plain floats (few joints: cheaper than small-array numpy)
             for i, dq, T in self._ramps:
-                h0, h1, h2, h3, h4 = _h9(u / T)
+                h0, h1, h2, h3, h4 = h9(u / T)
                 iT = 1.0 / T
                 D[0, i] += dq * h0
                 D[1, i] = dq * h1 * iT
@@ -235,7 +242,7 @@ class PatternTrajectory(Trajectory):
             fading = u < self.fade_in
             if fading:
                 f = 1.0 / self.fade_in
-                e0, e1, e2, e3, e4 = _h9(u * f)
+                e0, e1, e2, e3, e4 = h9(u * f)
                 e1 *= f
                 e2 *= f * f
                 e3 *= f * f * f
@@ -287,6 +294,9 @@ class WaypointTrajectory(Trajectory):
     kind = "waypoints"
 
     def __init__(self, q0, t0, *, times: Sequence[float], waypoints, joint_names: Sequence[str] | None = None):
+        """Args: q0, t0: start pose (rad) and time (s); times: (m,) s after t0, > 0 and
+        increasing; waypoints: (m, n) rad (or flattened rows), model order. Raises
+        ``TrajectoryError`` for a wrong shape, non-finite values or times that do not increase."""
         super().__init__(q0, t0)
         n = self.n
         names = list(joint_names) if joint_names is not None else [f"joint {i}" for i in range(n)]
@@ -326,18 +336,24 @@ class WaypointTrajectory(Trajectory):
             return
         k = int(np.searchsorted(self.times, tau, side="right")) - 1
         hb = self._hbuf
-        hb[:, 0] = _h9((tau - self.times[k]) / self._dur[k])
+        hb[:, 0] = h9((tau - self.times[k]) / self._dur[k])
         hb *= self._scale[k][:, None]
         np.multiply(hb, self._delta[k], out=D)
         D[0] += self.points[k]
 
     def position_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """Per-joint [lo, hi] of every position the reference takes (exact: each segment is
+        monotone between its end points)."""
         return self.points.min(axis=0), self.points.max(axis=0)
 
 
 # ----------------------------------------------------------------- checks
 @dataclass
 class BudgetReport:
+    """Outcome of ``check_gravity_budget``: the joint and its budget (Nm); max_abs: max |g_j(q_d)|
+    (Nm) over the whole reference (sampled + extra poses), at t_max (s after t0; NaN at an extra
+    pose) and pose q_max (rad); max_abs_after_homing (Nm); g_q0 = |g_j(q0)| (Nm)."""
+
     joint: str
     budget: float
     max_abs: float  # Nm, over the whole reference (sampled + extra poses)
@@ -348,7 +364,10 @@ class BudgetReport:
 
 
 def check_limits(traj: Trajectory, model, margin: float = 0.0, grid=None) -> None:
-    """Positions within [q_min + margin, q_max - margin] and |q'| <= dq_max."""
+    """Check positions within [q_min + margin, q_max - margin] (rad; ``position_bounds`` if the
+    trajectory has it, and the sampled grid) and |q_d'| <= dq_max (sampled). ``grid``: a
+    precomputed ``sample_grid()``. Raises ``TrajectoryError`` naming the joint and the numbers
+    (also for a non-finite reference)."""
     names = getattr(traj, "joint_names", list(model.joint_names))
     lo, hi = model.q_min + margin, model.q_max - margin
     if hasattr(traj, "position_bounds"):
@@ -376,9 +395,10 @@ def check_limits(traj: Trajectory, model, margin: float = 0.0, grid=None) -> Non
 
 def check_gravity_budget(traj: Trajectory, model, budget: float = 40.0, joint: str = "left_s1",
                          grid=None, raise_error: bool = True) -> BudgetReport:
-    """max |g_joint(q_d(t))| over the reference (sampled over ``traj.check_horizon``, plus the
-    poses of ``traj.extra_poses()``); raises ``TrajectoryError`` if it exceeds ``budget``
-    (after homing) or max(budget, |g_joint(q0)|) (during homing)."""
+    """max |g_joint(q_d(t))| (Nm) over the reference (sampled over ``traj.check_horizon``, plus
+    the poses of ``traj.extra_poses()``), as a ``BudgetReport``. With ``raise_error`` raises
+    ``TrajectoryError`` if it exceeds ``budget`` (after homing) or max(budget, |g_joint(q0)|)
+    (during homing)."""
     j = list(model.joint_names).index(joint)
     ts, D = grid if grid is not None else traj.sample_grid()
     g = np.array([model.gravity(q)[j] for q in D[0]])
@@ -405,24 +425,20 @@ def check_gravity_budget(traj: Trajectory, model, budget: float = 40.0, joint: s
 
 
 # ------------------------------------------------------------------ factory
-def make_trajectory(cfg, q0, t0: float, model=None, *, check: bool | str = "auto") -> Trajectory:
+def make_trajectory(tc, model, q0, t0: float, *, check: str = "full") -> Trajectory:
     """Build the configured trajectory starting at the measured pose q0 at time t0.
 
-    cfg: a ``Config`` (load_config) or its ``trajectory`` section (then pass ``model``).
-    check: "full" runs ``check_limits`` and ``check_gravity_budget`` over the whole reference
-    (~10 ms); "auto" (default) does the same except for a ``Config`` with a homed pattern, whose
-    q0-independent part ``load_config`` already checked: then only the homing segment from q0
-    is sampled (~1 ms, so a node can restart from the measured pose inside its loop);
-    False skips the checks.
+    Args:
+        tc: the validated ``trajectory`` section (attributes as in umvic_ros/params/schema.yaml).
+        model: ``ArmModel`` (joint names, limits, gravity).
+        q0: (n,) start pose, rad, model order; t0: start time, s.
+        check: "full" runs ``check_limits`` and ``check_gravity_budget`` over the whole reference
+            (~10 ms); "homing" checks only the homing segment of a homed pattern (whose
+            q0-independent rest the loader checked; ~1 ms, so a node can restart from the
+            measured pose inside its loop) and is "full" otherwise; "none" skips the checks.
+    Raises:
+        TrajectoryError: the reference leaves the limits or the gravity budget.
     """
-    loaded = hasattr(cfg, "section") and hasattr(cfg, "model")
-    if loaded:
-        model = cfg.model if model is None else model
-        tc = cfg.section("trajectory")
-    else:
-        tc = cfg
-    if model is None:
-        raise TypeError("make_trajectory: model required with a bare trajectory section")
     names = list(model.joint_names)
     q0 = np.array(q0, dtype=float).reshape(-1)
     if q0.shape != (model.n,):
@@ -436,70 +452,9 @@ def make_trajectory(cfg, q0, t0: float, model=None, *, check: bool | str = "auto
         traj = WaypointTrajectory(q0, t0, times=tc.waypoint_times, waypoints=tc.waypoints, joint_names=names)
     else:
         raise TrajectoryError(f"trajectory.type: {tc.type!r} is not pattern | waypoints")
-    if check:
-        homing_only = check == "auto" and loaded and isinstance(traj, PatternTrajectory) and traj.has_home
+    if check != "none":
+        homing_only = check == "homing" and isinstance(traj, PatternTrajectory) and traj.has_home
         grid = traj.sample_grid(traj.home_time / 100.0, traj.home_time) if homing_only else traj.sample_grid()
         check_limits(traj, model, tc.limit_margin, grid=grid)
         check_gravity_budget(traj, model, tc.gravity_budget, tc.gravity_budget_joint, grid=grid)
     return traj
-
-
-# ------------------------------------------------------------ config section
-def _register_section() -> None:
-    from umvic_ros.control.config import Param, register_section
-
-    def check(cfg) -> list[str]:
-        """Validate the shipped reference at load time where it does not depend on q0."""
-        tc = cfg.section("trajectory")
-        if tc.type == "pattern" and tc.home is not None:
-            q0 = tc.home
-        elif tc.type == "waypoints" and len(tc.waypoints):
-            q0 = tc.waypoints[0]
-        else:
-            return []
-        try:
-            make_trajectory(cfg, q0, 0.0, check="full")
-        except TrajectoryError as e:
-            from umvic_ros.control.config import ConfigError
-
-            raise ConfigError(str(e)) from None
-        return []
-
-    per: dict = {}
-    register_section(
-        "trajectory",
-        [
-            Param("type", "str", "pattern", "pattern (per-joint hold/sinusoid/ramp) | waypoints",
-                  choices=("pattern", "waypoints")),
-            Param("home", "per_joint", [], "homing pose reached from the measured pose (empty: the pattern is "
-                  "centred on the measured pose)", "rad", allow_empty=True),
-            Param("home_time", "float", 5.0, "duration of the C4 homing move", "s", lo=0.0, lo_open=True, hi=600.0),
-            Param("settle_time", "float", 2.0, "hold at home before the pattern starts (gains ramp in)", "s",
-                  lo=0.0, hi=600.0),
-            Param("pattern", "per_joint_str", "hold", "per joint: hold | sinusoid | ramp",
-                  choices=("hold", "sinusoid", "ramp")),
-            Param("amplitude", "per_joint", 0.0, "sinusoid amplitude", "rad", lo=0.0, hi=3.2, **per),
-            Param("period", "per_joint", 10.0, "sinusoid period", "s", lo=0.05, hi=3600.0, **per),
-            Param("phase", "per_joint", 0.0, "sinusoid phase at the pattern start", "rad", lo=-6.3, hi=6.3, **per),
-            Param("fade_in", "float", 2.0, "C4 amplitude envelope duration of the sinusoids", "s",
-                  lo=0.0, lo_open=True, hi=600.0),
-            Param("ramp_to", "per_joint", [], "target of the ramp joints (others ignored)", "rad", allow_empty=True,
-                  lo=-3.2, hi=3.2),
-            Param("ramp_duration", "per_joint", 4.0, "duration of each ramp", "s", lo=0.0, lo_open=True, hi=600.0),
-            Param("waypoint_times", "floats", [], "arrival time of each waypoint after the start", "s", lo=0.0,
-                  lo_open=True),
-            Param("waypoints", "per_joint_rows", [], "waypoints, one row of n values (joints order) each, "
-                  "flattened", "rad", allow_empty=True),
-            Param("limit_margin", "float", 0.02, "the reference stays this far inside the joint limits", "rad",
-                  lo=0.0, hi=0.5),
-            Param("gravity_budget", "float", 40.0, "max |g(q_d)| on gravity_budget_joint", "Nm", lo=0.0,
-                  lo_open=True, hi=1000.0),
-            Param("gravity_budget_joint", "joint", "left_s1", "joint whose gravity torque is budgeted"),
-        ],
-        check=check,
-        owner="control/trajectory.py",
-        description="the link reference q_d(t)",
-    )
-
-
-_register_section()

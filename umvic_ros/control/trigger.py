@@ -18,17 +18,8 @@ is full (a partly filled average is noisier than the threshold was tuned for).
 ``window_s`` states the window in seconds at the measured wrench rate (mean sample interval
 over the window), for the diagnostics.
 
-Configuration (the ``trigger`` section of config/umvic.yaml, owned by this module)::
-
-    trigger:
-      enabled: true
-      joints: [left_e1, left_w1]
-      force_threshold: 8.0      # N, > 0
-      window: 60                # samples, >= 1
-      hold_time: 0.5            # s, >= 0
-      hysteresis: 0.8           # restore below hysteresis * force_threshold, in (0, 1]
-      K_PJ_contact: [50.0, 20.0]  # Nm/rad per trigger joint, >= 0 (gain conditions are the
-                                  # controller's: the node validates them with its loader)
+The ``trigger`` section of the parameters (``umvic_ros/params/schema.yaml``) gives the
+configuration; ``umvic_ros.params`` validates it and builds ``TriggerConfig``.
 
 Pure numpy, no rclpy.
 """
@@ -37,94 +28,36 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Mapping, Sequence
+from typing import Sequence
 
 import numpy as np
-
-DEFAULTS = {
-    "enabled": True,
-    "joints": ["left_e1", "left_w1"],
-    "force_threshold": 8.0,
-    "window": 60,
-    "hold_time": 0.5,
-    "hysteresis": 0.8,
-    "K_PJ_contact": None,  # required when enabled
-}
-
-
-class TriggerConfigError(ValueError):
-    """The trigger section is invalid; the message names the key and the reason."""
 
 
 @dataclass(frozen=True)
 class TriggerConfig:
+    """The validated ``trigger`` section.
+
+    enabled: trigger on/off; joints: the trigger joints (model names); force_threshold: N (> 0);
+    window: samples (>= 1); hold_time: s (>= 0); hysteresis: restore below hysteresis *
+    force_threshold, in (0, 1]; K_PJ_contact: (len(joints),) Nm/rad (>= 0), in ``joints`` order.
+    """
+
     enabled: bool
     joints: tuple[str, ...]
     force_threshold: float
     window: int
     hold_time: float
     hysteresis: float
-    K_PJ_contact: np.ndarray  # per trigger joint, in ``joints`` order
-
-    @classmethod
-    def from_mapping(cls, section: Mapping | None, model_joints: Sequence[str]) -> "TriggerConfig":
-        """Validate the ``trigger`` mapping against the model's joint names."""
-        section = dict(section or {})
-        unknown = sorted(set(section) - set(DEFAULTS))
-        if unknown:
-            raise TriggerConfigError(f"trigger: unknown key(s) {unknown}; known: {sorted(DEFAULTS)}")
-        c = {**DEFAULTS, **section}
-        if not isinstance(c["enabled"], bool):
-            raise TriggerConfigError(f"trigger.enabled: {c['enabled']!r} is not a bool")
-        joints = c["joints"]
-        if isinstance(joints, str) or not isinstance(joints, Sequence) or not all(isinstance(j, str) for j in joints):
-            raise TriggerConfigError(f"trigger.joints: {joints!r} is not a list of joint names")
-        joints = tuple(joints)
-        bad = [j for j in joints if j not in model_joints]
-        if bad:
-            raise TriggerConfigError(f"trigger.joints: {bad} not in the model's joints {list(model_joints)}")
-        if len(set(joints)) != len(joints):
-            raise TriggerConfigError(f"trigger.joints: duplicated names in {list(joints)}")
-
-        def num(key, lo, hi, lo_open=False, integer=False):
-            v = c[key]
-            if isinstance(v, bool) or not isinstance(v, (int, float)):
-                raise TriggerConfigError(f"trigger.{key}: {v!r} is not a number")
-            if integer and (not float(v).is_integer()):
-                raise TriggerConfigError(f"trigger.{key}: {v!r} is not an integer")
-            v = float(v)
-            if not math.isfinite(v) or v < lo or (lo_open and v == lo) or v > hi:
-                rng = f"{'(' if lo_open else '['}{lo}, {hi}]"
-                raise TriggerConfigError(f"trigger.{key}: {v} outside {rng}")
-            return int(v) if integer else v
-
-        thr = num("force_threshold", 0.0, 1e4, lo_open=True)
-        window = num("window", 1, 100000, integer=True)
-        hold = num("hold_time", 0.0, 3600.0)
-        hyst = num("hysteresis", 0.0, 1.0, lo_open=True)
-        kc = c["K_PJ_contact"]
-        if kc is None:
-            if c["enabled"] and joints:
-                raise TriggerConfigError("trigger.K_PJ_contact: required (one value per trigger joint)")
-            kc = []
-        try:
-            kc = np.array(kc, dtype=float).reshape(-1)
-        except (TypeError, ValueError):
-            raise TriggerConfigError(f"trigger.K_PJ_contact: {c['K_PJ_contact']!r} is not a list of numbers") from None
-        if kc.shape != (len(joints),):
-            raise TriggerConfigError(
-                f"trigger.K_PJ_contact: {kc.size} values for {len(joints)} trigger joints {list(joints)}")
-        for j, v in zip(joints, kc):
-            if not math.isfinite(v) or v < 0.0:
-                raise TriggerConfigError(f"trigger.K_PJ_contact of {j}: {v}; must be finite and >= 0")
-        kc.setflags(write=False)
-        return cls(c["enabled"], joints, thr, window, hold, hyst, kc)
+    K_PJ_contact: np.ndarray
 
 
 class ContactTrigger:
     """Windowed force-norm trigger. Arrays (K_PJ) in model joint order."""
 
     def __init__(self, cfg: TriggerConfig, model_joints: Sequence[str], K_PJ_nominal: np.ndarray):
+        """Args: cfg: the ``trigger`` section; model_joints: the model's joint names (order of
+        the K_PJ arrays); K_PJ_nominal: (n,) Nm/rad, the targets outside contact. Raises
+        ValueError for a trigger joint not in ``model_joints`` or a wrong K_PJ length."""
         self.cfg = cfg
         self.model_joints = tuple(model_joints)
         self.idx = np.array([self.model_joints.index(j) for j in cfg.joints], dtype=int)
@@ -148,13 +81,16 @@ class ContactTrigger:
         self._t_last: float | None = None
 
     def set_nominal(self, K_PJ_nominal: np.ndarray) -> None:
+        """New nominal K_PJ (n,) Nm/rad, model order (a runtime update of ``gains.K_PJ``).
+        Raises ValueError for a wrong length."""
         k = np.array(K_PJ_nominal, dtype=float).reshape(-1)
         if k.shape != (len(self.model_joints),):
             raise ValueError(f"K_PJ nominal: {k.size} values for {len(self.model_joints)} joints")
         self.K_PJ_nominal = k
 
     def tare(self) -> np.ndarray:
-        """Take the current window mean (raw) as the force offset; returns it."""
+        """Take the current window mean of the raw force (N) as the offset subtracted from then
+        on; returns it (3,). Without samples the offset is unchanged."""
         n = min(self._count, self.cfg.window)
         if n:
             self.offset = self._sum / n
@@ -162,14 +98,18 @@ class ContactTrigger:
 
     @property
     def restore_threshold(self) -> float:
+        """hysteresis * force_threshold (N): the contact ends below it (after hold_time)."""
         return self.cfg.hysteresis * self.cfg.force_threshold
 
     @property
     def window_full(self) -> bool:
+        """Whether ``window`` samples were taken since ``reset`` (the trigger fires only then)."""
         return self._count >= self.cfg.window
 
     @property
     def mean_force(self) -> np.ndarray:
+        """f_bar (3,) N: the component-wise mean force over the window minus the tare offset
+        (zeros before the first sample)."""
         n = min(self._count, self.cfg.window)
         return (self._sum / n - self.offset) if n else np.zeros(3)
 
@@ -184,7 +124,8 @@ class ContactTrigger:
         return float(dt * self.cfg.window)
 
     def targets(self) -> np.ndarray:
-        """The K_PJ the trigger wants now (model order)."""
+        """The K_PJ (n,) Nm/rad, model order, the trigger wants now: nominal, with the contact
+        values on the trigger joints while in contact. A fresh array."""
         k = self.K_PJ_nominal.copy()
         if self.active:
             k[self.idx] = self.cfg.K_PJ_contact
@@ -192,9 +133,10 @@ class ContactTrigger:
 
     # ------------------------------------------------------------------ update
     def update(self, t: float, wrench: np.ndarray) -> bool:
-        """Add one wrench sample at time t (s). Returns True when the contact state changed
-        (then hand ``targets()`` to the controller). Non-finite samples or time going back
-        are counted in ``rejected`` and ignored."""
+        """Add one wrench sample (>= 3 values: force N in base axes, then torque) at time t (s).
+        Returns True when the contact state changed (then hand ``targets()`` to the
+        controller). Non-finite samples or time going back are counted in ``rejected`` and
+        ignored; ``events`` counts contact onsets."""
         w = np.asarray(wrench, dtype=float).reshape(-1)
         if w.size < 3 or not np.all(np.isfinite(w[:3])) or not math.isfinite(t) or (
                 self._t_last is not None and t < self._t_last):

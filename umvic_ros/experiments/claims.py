@@ -1,10 +1,10 @@
-"""The paper's section VI claims, evaluated from metrics (issue 6 items 2-4).
+"""The paper's section VI claims, evaluated from metrics.
 
 Two parts, both computed from what a run recorded (a bag, or the harness's in-memory twin),
 never from a controller's internals:
 
 1. The metric set ``task`` (``metrics: [task]`` in an experiment file; registered with
-   ``experiments.metrics.register_metrics``, so ``umvic_experiment`` and the in-process harness
+   ``experiments.metric_sets.EXTRA_METRICS``, so ``umvic_experiment`` and the in-process harness
    compute it with this one function). Keys:
 
    * ``passed_bar``, ``button_pressed``: the world's latched events (MuJoCo state, ``sim/events``);
@@ -39,8 +39,8 @@ never from a controller's internals:
    robustness results (robustness.py): ``{id, claim, figure, measured, holds, verdict}`` with
    verdict ``holds`` / ``fragile`` / ``does not hold`` / ``not run``.
 
-Criteria are fixed here, before any run, from the paper's words; they are not adjusted to the
-outcome.
+The criteria are the constants below, taken from the paper's words (how they were set:
+docs/decisions/claims-criteria.md).
 """
 
 from __future__ import annotations
@@ -51,15 +51,17 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
-from umvic_ros.experiments.metrics import compute_metrics, match_stamps, register_metrics
-from umvic_ros.nodes import topics as T
+from umvic_ros.bags.run import match_stamps
+from umvic_ros.experiments.metrics import compute_metrics
+from umvic_ros.runtime import topics as T
 
 #: contact intervals closer than this (s) are one episode
 MERGE_GAP_S = 0.25
-#: the impact window after the first true contact (s), issue 6 item 3
+#: the impact window after the first true contact (s)
 IMPACT_WINDOW_S = 0.05
 #: recovery: the error must stay within tolerance this long (s)
 RECOVERY_HOLD_S = 0.5
+#: recovery tolerance per joint: max(factor x its RMS error before the first contact, minimum (rad))
 RECOVERY_TOL_FACTOR = 3.0
 RECOVERY_TOL_MIN_RAD = 2e-3
 #: an episode followed by less than this (s) of run that has not recovered is not judged:
@@ -69,9 +71,11 @@ CENSOR_S = 3.0
 SETTLE_S = 2.0
 #: the paper's wrist torque limit (Baxter w1, Nm), Fig. 33
 WRIST_LIMIT_NM = 15.0
+#: the joint of the impact claims
 WRIST = "left_w1"
 #: "close" (Fig. 7: "perform almost identically"): RMS error ratio UMVIC / full model per tracked joint
 CLOSE_RATIO = 1.5
+#: the joints the tracking comparisons are made on
 TRACKED = ("left_s1", "left_e1", "left_w1")
 
 
@@ -84,7 +88,8 @@ def _f(x) -> float | None:
 
 
 def events_of(run) -> list[dict]:
-    """The ``sim/events`` JSON messages in order (each has ``time``)."""
+    """The ``sim/events`` JSON messages of a run (bag or in-memory), sorted by their ``time``
+    (s); messages that are not JSON are skipped."""
     rows = run.get(T.SIM_EVENTS) or run.messages(T.SIM_EVENTS)
     out = []
     for row in rows or []:
@@ -100,7 +105,8 @@ def events_of(run) -> list[dict]:
 
 
 def contact_intervals(events: list[dict], t_end: float) -> list[list[float]]:
-    """[start, end] of true contact from the event stream, short gaps merged."""
+    """[start, end] (s) of true contact from the events' ``contact`` flag (a contact still on
+    at the end closes at ``t_end``), gaps shorter than ``MERGE_GAP_S`` merged."""
     spans, start = [], None
     for e in events:
         c = bool(e.get("contact"))
@@ -121,7 +127,8 @@ def contact_intervals(events: list[dict], t_end: float) -> list[list[float]]:
 
 
 def tracking_errors(run) -> tuple[np.ndarray, np.ndarray]:
-    """(times, q - q_d (N, joints in run.joints order)), matched by stamp like rms_error_rad."""
+    """(stamps (s), q - q_d (N, joints) in rad, in ``run.joints`` order), ``joint_states`` and
+    ``~/q_d`` matched by stamp as for ``rms_error_rad``; empty without either topic."""
     js, q_d = run.joint_states(T.JOINT_STATES), run.joint_states(T.SIG_Q_D)
     if js is None or q_d is None:
         return np.zeros(0), np.zeros((0, len(run.joints)))
@@ -168,7 +175,8 @@ def recovery(times: np.ndarray, err: np.ndarray, episodes: list[list[float]], to
 
 
 def impact_window(stamps: np.ndarray, values: np.ndarray, t_c: float | None, window: float = IMPACT_WINDOW_S):
-    """Peak |values| per column over stamps in [t_c, t_c + window] (None without t_c/samples)."""
+    """Peak |values| per column over the samples with stamps (s) in [t_c, t_c + window];
+    None without t_c or samples in the window."""
     if t_c is None or values is None or len(stamps) == 0:
         return None
     m = (stamps >= t_c - 1e-9) & (stamps <= t_c + window + 1e-9)
@@ -203,10 +211,11 @@ def _task_switch_time(run, exp) -> float | None:
     return None
 
 
-@register_metrics("task")
 def task_metrics(run, exp) -> dict:
-    """The ``task`` metric set (module docstring)."""
-    from umvic_ros.nodes.sim_node import truth_offsets
+    """The ``task`` metric set of a run (module docstring): a dict of those keys, ``claims``
+    included. ``exp``: the Experiment (its ``controller_params.task`` and ``name``), or None
+    (name from the run's metadata)."""
+    from umvic_ros.sim.truth import truth_offsets
 
     joints = list(run.joints)
     js = run.joint_states(T.JOINT_STATES)
@@ -373,7 +382,9 @@ def _run_claim(metrics: Mapping[str, dict], name: str) -> dict | None:
 
 
 def full_model_ratios(metrics: Mapping[str, dict]) -> dict | None:
-    """RMS error ratio umvic / umvic_full_model per tracked joint and speed."""
+    """``"<speed>/<joint>"`` -> {umvic_rad, full_model_rad, ratio} (RMS tracking error of
+    umvic / umvic_full_model, joints ``TRACKED``, speeds track_slow, track_fast); None when a
+    run is missing."""
     out = {}
     for speed in ("track_slow", "track_fast"):
         a, b = metrics.get(speed), metrics.get(f"{speed}@umvic_full_model")

@@ -9,7 +9,7 @@ import os
 import sys
 
 from umvic_ros.experiments.config import ExperimentError, experiment_names, load_experiment
-from umvic_ros.nodes.topics import MODES
+from umvic_ros.runtime.topics import MODES
 
 
 def default_domain_id() -> int:
@@ -21,6 +21,7 @@ def default_domain_id() -> int:
 
 
 def parser() -> argparse.ArgumentParser:
+    """The command line of ``umvic_experiment``."""
     ap = argparse.ArgumentParser(prog="umvic_experiment", description=__doc__)
     ap.add_argument("experiment", help="name in config/experiments (or a path to a .yaml)")
     ap.add_argument("--out", required=True, help="output directory")
@@ -35,6 +36,12 @@ def parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """The ``umvic_experiment`` console script: load the experiment, apply the options, run it
+    (``runner.run_experiment``), print the outputs.
+
+    Returns:
+        0 on success, 1 when the run failed, 2 for an invalid experiment or domain id (0-232).
+    """
     args = parser().parse_args(argv)
     from umvic_ros.experiments.runner import RunError, run_experiment
 

@@ -3,7 +3,7 @@
 One file per experiment; every key is optional except ``world`` and ``duration``::
 
     description: what the run shows (free text)
-    world: phri                 # config/worlds/phri.yaml (the simulator's world, owned by sim)
+    world: phri                 # config/worlds/phri.yaml (the simulator's world)
     world_overrides: {}         # mapping merged over the world file (robustness sweeps)
     duration: 20.0              # s of sim time
     mode: lockstep              # lockstep | realtime (umvic_experiment --mode overrides)
@@ -12,7 +12,7 @@ One file per experiment; every key is optional except ``world`` and ``duration``
     sim: {truth_decimation: 1}  # further sea_arm_sim ROS parameters
     controller_params:          # merged over config/umvic.yaml's ros__parameters (mappings
       trigger: {force_threshold: 8.0}   # merge key by key, lists and scalars replace)
-    metrics: []                 # extra metric sets (umvic_ros.experiments.metrics.EXTRA_METRICS)
+    metrics: []                 # extra metric sets (umvic_ros.experiments.metric_sets.EXTRA_METRICS)
     wall_timeout: 600           # s, a run that takes longer is stopped and fails
 
 Unknown keys are refused, as are values of the wrong type, so that a typo never silently runs
@@ -23,6 +23,7 @@ node at start (its loader), and a refusal there fails the run with the node's me
 from __future__ import annotations
 
 import copy
+import hashlib
 import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -30,7 +31,7 @@ from typing import Any, Mapping
 
 import yaml
 
-from umvic_ros.nodes.topics import MODES
+from umvic_ros.runtime.topics import MODES
 from umvic_ros.paths import config_path
 
 CONTROLLER_NODE = "umvic_controller"
@@ -89,6 +90,12 @@ class Experiment:
         return out
 
     def validate(self) -> None:
+        """Check the values.
+
+        Raises:
+            ExperimentError: mode not in ``MODES``, duration not finite and > 0, wall_timeout
+                not > 0, no ``config/worlds/<world>.yaml``, or a negative seed.
+        """
         where = f"experiment {self.name}"
         if self.mode not in MODES:
             raise ExperimentError(f"{where}: mode {self.mode!r} is not one of {list(MODES)}")
@@ -188,3 +195,31 @@ def controller_parameters(exp: Experiment, base_file: Path | None = None) -> dic
     loop_mode = "state_triggered" if exp.mode == "lockstep" else "timer"
     params = merge(params, {"loop": {"mode": loop_mode}})
     return params
+
+
+def world_hash(world: str) -> str:
+    """sha256 of config/worlds/WORLD.yaml (the simulator's ``world_hash``)."""
+    return hashlib.sha256(config_path("worlds", f"{world}.yaml").read_bytes()).hexdigest()
+
+
+def run_meta(exp: Experiment, params: Mapping, tau_max, **extra) -> dict:
+    """What a run was, stored with its bag (custom_data) and read back by ``bags.run.Run``.
+
+    Args:
+        exp: the experiment; params: the controller's ``ros__parameters``;
+        tau_max: the actuator limits (Nm) in ``params["joints"]`` order; extra: more keys.
+    Returns:
+        experiment, world, world_hash, controller, mode, seed, duration, joints, the command limit
+        per joint (``tau_max``: the actuator limit or ``safety.torque_limit``), trigger joints, ...
+    """
+    lim = (params.get("safety") or {}).get("torque_limit")
+    tau = [float(a) if not lim else float(min(a, b)) for a, b in zip(tau_max, lim or tau_max)]
+    trigger = params.get("trigger") or {}
+    return {
+        "experiment": exp.name, "world": exp.world, "world_hash": world_hash(exp.world),
+        "world_overrides": exp.world_overrides, "controller": params.get("controller"),
+        "mode": exp.mode, "seed": exp.seed, "duration_s": exp.duration, "joints": list(params["joints"]),
+        "tau_max": tau, "controller_node": CONTROLLER_NODE,
+        "trigger_joints": list(trigger.get("joints") or []) if trigger.get("enabled", True) else [],
+        "description": exp.description, **extra,
+    }

@@ -1,14 +1,14 @@
-"""ROS-free, in-process lockstep harness: the SAME simulator (``SeaArmSim``), the SAME controller
-node logic (``nodes.controller_node.ControlLoop``: input guards, sync, hold/terminal/recovery,
-clamp and rate limit, contact trigger, the controller from ``make_controller``) and the SAME
-parameters (``experiments.config.controller_parameters``) as ``umvic_experiment``, stepped in
-one process, for speed (issue 6 item 5). No DDS: messages are handed over as plain objects.
+"""ROS-free, in-process lockstep harness: the SAME simulator cycle (``sim.lockstep.SimCycle``), the
+SAME control loop (``runtime.loop.ControlLoop``: input guards, sync, hold/terminal/recovery,
+clamp and rate limit, contact trigger, the controller) and the SAME parameters
+(``experiments.config.controller_parameters``) as ``umvic_experiment``, stepped in one process,
+for speed. No DDS: the state goes to the loop as samples.
 
-One lockstep cycle is what ``sea_arm_sim`` + ``umvic_controller`` do in lockstep mode
-(nodes/sim_node.py): the sim publishes its state at time S (events when they changed, truth
-every ``truth_decimation`` steps, motor_states, wrench, then joint_states), the controller
-steps on it (``loop.sync: exact``), the sim steps once with the command stamped S. The cycle
-runs ``round(duration / control_dt)`` times, as the sim node does.
+One lockstep cycle is what ``sea_arm_sim`` + ``umvic_controller`` do in lockstep mode: the sim
+publishes its state at time S (events when they changed, motor_states, wrench, then
+joint_states, truth every ``truth_decimation`` steps), the controller steps on it
+(``loop.sync: exact``), the sim steps once with the command stamped S. The cycle runs
+``round(duration / control_dt)`` times, as the sim node does.
 
 Everything the DDS run records is recorded here into the same series types the bag reader
 builds (``bags.reader.JointStateSeries`` ...), wrapped in :class:`MemoryRun`, the in-memory
@@ -28,16 +28,15 @@ import json
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from types import SimpleNamespace
 from typing import Mapping
 
 import numpy as np
 
 from umvic_ros.bags.reader import ArraySeries, JointStateSeries, WrenchSeries
 from umvic_ros.bags.run import Run
-from umvic_ros.experiments.config import CONTROLLER_NODE, Experiment, controller_parameters
-from umvic_ros.nodes import topics as T
-from umvic_ros.nodes.conversions import sec_to_ns
+from umvic_ros.experiments.config import CONTROLLER_NODE, Experiment, controller_parameters, run_meta
+from umvic_ros.runtime import topics as T
+from umvic_ros.runtime.inputs import JointSample, WrenchSample
 
 #: files written per run besides metrics.json: the law's torque per step (for windowed
 #: comparisons between finished runs, robustness.py) and the run's parameters
@@ -83,21 +82,12 @@ class _Rec:
         return JointStateSeries(st, st, self.names, self.p[:k], self.v[:k], self.e[:k])
 
 
-def _stamp(ns: int) -> SimpleNamespace:
-    return SimpleNamespace(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
-
-
-def _joint_msg(ns, names, p, v, e) -> SimpleNamespace:
-    return SimpleNamespace(header=SimpleNamespace(stamp=_stamp(ns)), name=names, position=p, velocity=v, effort=e)
-
-
-def _wrench_msg(ns, w) -> SimpleNamespace:
-    V = SimpleNamespace
-    return V(header=V(stamp=_stamp(ns)), wrench=V(force=V(x=w[0], y=w[1], z=w[2]), torque=V(x=w[3], y=w[4], z=w[5])))
-
-
 @dataclass
 class HarnessResult:
+    """What :func:`run_harness` returns: the experiment as run, its metrics (metrics.json
+    content), the in-memory run, the output directory (None: nothing written), the figures
+    (name -> PNG path), the wall time of the whole run and of the stepping loop alone (s)."""
+
     experiment: Experiment
     metrics: dict
     run: MemoryRun
@@ -119,15 +109,25 @@ def run_harness(exp: Experiment, out: Path | str | None = None, *, figures: bool
         world, world_overrides, controller_overrides: robustness variants (robustness.py):
             another world, world keys merged over the file (recorded in the metrics and in the
             effective world hash), controller parameters merged over the experiment's.
+        model: an ``ArmModel`` to reuse (default: a new one).
+
+    Returns:
+        :class:`HarnessResult`; with ``out``: metrics.json, ``TAU_FILE`` (stamp, tau_law in
+        the ``joints`` order, joints) and the figures written there.
+
+    Raises:
+        ExperimentError: an invalid variant.
+        ConfigError: controller parameters the loader refuses.
     """
     from dataclasses import replace
 
     from umvic_ros.experiments.config import merge
-    from umvic_ros.experiments.metrics import compute_metrics, extra_metrics
-    from umvic_ros.experiments.runner import world_hash
+    from umvic_ros.experiments.metric_sets import extra_metrics
+    from umvic_ros.experiments.metrics import compute_metrics
     from umvic_ros.model import ArmModel
-    from umvic_ros.nodes.controller_node import ControlLoop
+    from umvic_ros.runtime.loop import ControlLoop
     from umvic_ros.sim import SeaArmSim
+    from umvic_ros.sim.lockstep import SimCycle
 
     if world is not None or world_overrides or controller_overrides:
         exp = replace(exp, world=world or exp.world,
@@ -149,11 +149,12 @@ def run_harness(exp: Experiment, out: Path | str | None = None, *, figures: bool
     # nodes/sim_node.py), which advances the noise generator by one sample: mirrored here so that
     # the noise sequence, hence the run, is the DDS run's
     sim.sensors()
-    loop = ControlLoop(model, params, use_sim_time=True)
+    loop = ControlLoop.from_params(model, params, use_sim_time=True)
+    cycle = SimCycle(sim, truth_decimation=truth_dec)
     names = tuple(sim.joint_names)
-    cmd_names = tuple(loop.cfg.joints)
+    cmd_names = tuple(loop.joints)
     model_from_cmd = np.array([cmd_names.index(j) for j in names], dtype=np.intp)
-    idx = loop.cfg.cmd_from_model  # model -> command order
+    idx = loop.cmd_from_model  # model -> command order
     n_steps = int(round(exp.duration / dt))
 
     js = _Rec(n_steps, names)
@@ -165,35 +166,23 @@ def run_harness(exp: Experiment, out: Path | str | None = None, *, figures: bool
     sig["gains"] = _Rec(n_steps, gain_names)
     for key, labels in (("energy", T.ENERGY_NAMES), ("contact", T.CONTACT_NAMES), ("timing", T.TIMING_NAMES)):
         sig[key] = _Rec(n_steps, labels)
-    from umvic_ros.nodes.sim_node import truth_vector
-
     truth_rows, truth_t = [], []
     events: list[tuple[float, str]] = []
-    last_ev = None
-    last_ev_dict = None
-    bad_commands = 0
     t_loop = time.perf_counter()
     for k in range(n_steps):
-        s = sim.sensors(fresh=False)  # the same samples; everything below copies what it keeps
-        t = sim.time
-        ns = sec_to_ns(t)
-        ev = sim.events()
-        if ev != last_ev_dict:  # equal events serialise equally: no JSON for an unchanged step
-            last_ev_dict = ev
-            ej = json.dumps(ev, sort_keys=True, default=float)
-            if ej != last_ev:
-                last_ev = ej
-                events.append((t, json.dumps({"time": t, **ev}, sort_keys=True, default=float)))
-        if truth_dec > 0 and k % truth_dec == 0:
-            truth_t.append(t)
-            truth_rows.append(truth_vector(sim.truth()))
-        tau_applied = sim.tau_applied if hasattr(sim, "tau_applied") else np.zeros(len(names))
+        st = cycle.state()  # the same samples; everything below copies what it keeps
+        s, t, ns, tau_applied = st.sensors, st.time, st.stamp_ns, st.tau_applied
+        if st.events is not None:
+            events.append((t, st.events))
         ms.add(t, s.theta, s.dtheta, tau_applied)
         wr_t[k], wr[k] = t, s.wrench
         js.add(t, s.q, s.dq, s.tau_s)
-        loop.on_motor_state(_joint_msg(ns, names, s.theta, s.dtheta, tau_applied), 0)
-        loop.on_wrench(_wrench_msg(ns, s.wrench), 0)
-        o = loop.on_joint_state(_joint_msg(ns, names, s.q, s.dq, s.tau_s), 0)
+        loop.on_motor_state(JointSample(ns, names, s.theta, s.dtheta, tau_applied), 0)
+        loop.on_wrench(WrenchSample(ns, s.wrench), 0)
+        o = loop.on_joint_state(JointSample(ns, names, s.q, s.dq, s.tau_s), 0)
+        if cycle.truth_due():
+            truth_t.append(t)
+            truth_rows.append(cycle.truth())
         tau_model = None
         if o is not None and o.publish:
             tau_model = np.asarray(o.tau, dtype=float)[model_from_cmd]
@@ -210,25 +199,11 @@ def run_harness(exp: Experiment, out: Path | str | None = None, *, figures: bool
             for key in ("energy", "contact", "timing"):
                 if key in sg:
                     sig[key].add(t, sg[key])
-        if tau_model is None or not np.all(np.isfinite(tau_model)):
-            bad_commands += 1  # the sim node applies zero torque then
-            tau_model = np.zeros(len(names))
-        sim.step(tau_model)
+        cycle.apply(tau_model)
     loop_wall = time.perf_counter() - t_loop
 
     tau_max = np.asarray(model.sea.tau_max, dtype=float)[[list(names).index(j) for j in joints]]
-    lim = (params.get("safety") or {}).get("torque_limit")
-    if lim:
-        tau_max = np.minimum(tau_max, np.asarray(lim, dtype=float))
-    trigger = params.get("trigger") or {}
-    meta = {
-        "experiment": exp.name, "world": exp.world, "world_hash": world_hash(exp.world),
-        "world_overrides": exp.world_overrides, "controller": params.get("controller"),
-        "mode": exp.mode, "seed": exp.seed, "duration_s": exp.duration, "joints": joints,
-        "tau_max": [float(x) for x in tau_max], "controller_node": CONTROLLER_NODE,
-        "trigger_joints": list(trigger.get("joints") or []) if trigger.get("enabled", True) else [],
-        "description": exp.description, "controller_params": exp.controller_params,
-    }
+    meta = run_meta(exp, params, tau_max, controller_params=exp.controller_params)
     R = lambda spec: spec.resolved(CONTROLLER_NODE)  # noqa: E731
     series: dict[str, object] = {
         R(T.JOINT_STATES): js.series(), R(T.MOTOR_STATES): ms.series(),
@@ -257,7 +232,7 @@ def run_harness(exp: Experiment, out: Path | str | None = None, *, figures: bool
         "recorder_repaired": {},
         "world_hash_sim": sim.world_hash,
         "effective_world_hash": sim.effective_world_hash,
-        "diagnostics": {"harness": {"bad_commands": str(bad_commands), "counts": json.dumps(loop.counts)}},
+        "diagnostics": {"harness": {"bad_commands": str(cycle.bad_commands), "counts": json.dumps(loop.counts)}},
         "transport": "in_process",
     }
     metrics = compute_metrics(run, messages_published=published, extra=extra)

@@ -1,4 +1,4 @@
-"""metrics.json of a run, computed from its bag (issue 5, item 8).
+"""metrics.json of a run, computed from its bag (or the harness's in-memory run).
 
 Keys (per joint objects are keyed by joint name, in the controller's ``joints`` order):
 
@@ -14,10 +14,11 @@ Keys (per joint objects are keyed by joint name, in the controller's ``joints`` 
     ``torque_cmd_source``);
   - ``saturation_samples``: recorded ``~/tau`` samples where the clamp to the torque limit
     acted (``~/tau`` velocity flag; the signals may be decimated, ``signal_samples`` says how
-    many samples there are).
+    many samples there are);
+  - ``tau_max_Nm``: the torque limit (bag metadata ``tau_max``, else config/sea_arm.yaml).
 
-* ``energy_store_clamps``, ``pss_power_delivered_frac``: last values of ``~/energy``
-  (``store_clamps``; ``pss_delivered_frac`` = fraction of the requested shaping power p_sse that
+* ``store_empty_steps``, ``pss_power_delivered_frac``: last values of ``~/energy``
+  (``store_empty_steps``; ``pss_delivered_frac`` = fraction of the requested shaping power p_sse that
   tau_PSS delivered over the run).
 * ``trigger_events``: last ``events`` of ``~/contact``.
 * ``messages_published`` / ``messages_recorded`` / ``messages_lost`` per topic (resolved name):
@@ -30,65 +31,18 @@ Keys (per joint objects are keyed by joint name, in the controller's ``joints`` 
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from umvic_ros.nodes import topics as T
+from umvic_ros.bags.run import law_torque, match_stamps
+from umvic_ros.runtime import topics as T
 
 if TYPE_CHECKING:
     from collections.abc import Mapping
 
     from umvic_ros.bags.reader import JointStateSeries
     from umvic_ros.bags.run import Run
-
-#: extra metric sets by name (``metrics:`` in an experiment file): fn(run, experiment) -> keys
-EXTRA_METRICS: dict[str, Callable[..., dict]] = {}
-
-
-def register_metrics(name: str) -> Callable[[Callable[..., dict]], Callable[..., dict]]:
-    """Decorator: make ``fn(run, experiment) -> dict`` available as ``metrics: [name]``."""
-
-    def deco(fn: Callable[..., dict]) -> Callable[..., dict]:
-        EXTRA_METRICS[name] = fn
-        return fn
-
-    return deco
-
-
-def extra_metrics(name: str, run: Run, experiment: object) -> dict:
-    """Compute the extra metric set ``name``.
-
-    Raises:
-        ValueError: unknown name.
-    """
-    try:
-        fn = EXTRA_METRICS[name]
-    except KeyError:
-        raise ValueError(f"unknown metric set {name!r}; known: {sorted(EXTRA_METRICS)}") from None
-    return fn(run, experiment)
-
-
-#: stamps closer than this (s) are the same control step
-STAMP_TOL = 1e-7
-
-
-def match_stamps(a: np.ndarray, b: np.ndarray, tol: float = STAMP_TOL) -> tuple[np.ndarray, np.ndarray]:
-    """Return index arrays (ia, ib) of the samples of ``a`` and ``b`` with equal stamps.
-
-    Args:
-        a, b: Stamps (s), any order; repeated stamps in ``b`` match their first occurrence.
-        tol: Matching tolerance (s).
-
-    """
-    if len(a) == 0 or len(b) == 0:
-        return np.zeros(0, dtype=int), np.zeros(0, dtype=int)
-    order = np.argsort(b, kind='stable')
-    sb = b[order]
-    pos = np.clip(np.searchsorted(sb, a - tol), 0, len(sb) - 1)
-    ok = np.abs(sb[pos] - a) <= tol
-    return np.nonzero(ok)[0], order[pos[ok]]
-
 
 def _finite_or_none(x: float) -> float | None:
     return float(x) if math.isfinite(x) else None
@@ -100,29 +54,6 @@ def _last(series: JointStateSeries | None, name: str) -> float | None:
     col = series.value(name)
     col = col[np.isfinite(col)]
     return float(col[-1]) if len(col) else None
-
-
-def law_torque(run: Run) -> tuple[np.ndarray | None, np.ndarray | None, np.ndarray | None, str]:
-    """Return the law's torque before any clamp, the clamp flags and their stamps.
-
-    From ``~/tau`` (effort = the law's output, velocity = 1 where the clamp acted), arrays
-    (steps x joints) in ``run.joints`` order. Without that topic: the ``torque_command_stamped``
-    efforts (after the clamp; flags None) and a source naming the substitute.
-
-    Returns:
-        (tau, clamped, stamps, source)
-
-    """
-    spec = getattr(T, 'SIG_TAU', None)
-    series = run.joint_states(spec) if spec is not None else None
-    if series is not None:
-        cols = series.columns(run.joints)
-        return series.effort[:, cols], series.velocity[:, cols] > 0.5, series.stamp, run.topic(spec)
-    stamped = run.joint_states(T.TORQUE_COMMAND_STAMPED)
-    if stamped is not None:
-        src = run.topic(T.TORQUE_COMMAND_STAMPED) + ' (after clamp)'
-        return stamped.effort[:, stamped.columns(run.joints)], None, stamped.stamp, src
-    return None, None, None, 'none'
 
 
 def compute_metrics(
@@ -175,7 +106,7 @@ def compute_metrics(
 
     energy = run.joint_states(T.SIG_ENERGY)
     contact = run.joint_states(T.SIG_CONTACT)
-    clamps = _last(energy, 'store_clamps')
+    clamps = _last(energy, 'store_empty_steps')
     events = _last(contact, 'events')
 
     published = dict(messages_published or {})
@@ -203,7 +134,7 @@ def compute_metrics(
         },
         'torque_cmd_source': tau_source,
         'signal_samples': 0 if tau is None else len(tau),
-        'energy_store_clamps': int(clamps) if clamps is not None else None,
+        'store_empty_steps': int(clamps) if clamps is not None else None,
         'pss_power_delivered_frac': _last(energy, 'pss_delivered_frac'),
         'trigger_events': int(events) if events is not None else None,
         'messages_published': {k: published.get(k) for k in recorded},

@@ -1,4 +1,4 @@
-"""Robustness of the claims (issue 6 item 3) and the set of runs behind the claims table.
+"""Robustness of the claims and the set of runs behind the claims table.
 
 Jobs are named by a key: ``NAME`` (the experiment file as shipped), ``NAME@CONTROLLER``
 (``--controller`` override: the Fig. 7 comparison), ``NAME#VARIANT`` (a robustness variant):
@@ -11,10 +11,12 @@ Jobs are named by a key: ``NAME`` (the experiment file as shipped), ``NAME@CONTR
   world override recorded in ``world_overrides`` and the effective world hash;
 * ``NAME@motor_pd`` runs with ``gains.initial_scale`` 0.5 instead of 0.25 (the loader refuses
   motor PD's 0.25 x bring-up set: without K_PJ it cannot hold s1 against gravity); the nominal
-  gains are the shipped ones.
+  gains are the shipped ones;
 * ``world=free``: the same experiment (same controller, same trajectory, same speed) in the
   ``free`` world: the impact claim compares the peak commanded wrist torque in the 50 ms after
-  the first true contact with the same window of this run.
+  the first true contact with the same window of this run;
+* ``contact_K_PJ=A:B``, ``accel_source=S``: diagnostic runs only (report/build.py
+  ``DIAGNOSTICS``): the trigger's contact K_PJ of the trigger joints, esp's accel_source.
 
 A claim is **fragile** when its outcome (``holds``) differs in any of its variants from the
 shipped run. Variants are not tuning: the shipped files are what the table reports; the
@@ -74,7 +76,13 @@ def all_jobs() -> list[str]:
 
 
 def parse_key(key: str) -> tuple[str, dict]:
-    """``NAME[@CONTROLLER][#VAR=VALUE]`` -> (experiment name, run_harness / option kwargs)."""
+    """``NAME[@CONTROLLER][#VAR=VALUE]`` -> (experiment name, kwargs): ``controller`` and
+    ``seed`` for ``Experiment.with_options``, ``world``, ``world_overrides``,
+    ``controller_overrides`` for ``run_harness`` (module docstring).
+
+    Raises:
+        ValueError: an unknown variant name.
+    """
     name, _, var = key.partition("#")
     name, _, ctl = name.partition("@")
     kw: dict = {}
@@ -104,7 +112,9 @@ def parse_key(key: str) -> tuple[str, dict]:
 
 
 def run_job(key: str, out_root: Path | str, duration: float | None = None, figures: bool = False) -> dict:
-    """Run one job with the in-process harness into ``out_root/KEY/``; returns its metrics."""
+    """Run one job with the in-process harness into ``out_root/KEY/`` (``task`` metric set
+    always included, ``job`` = key added); ``duration`` (s) overrides the experiment's.
+    Returns its metrics; raises what ``load_experiment`` / ``run_harness`` raise."""
     from umvic_ros.experiments.config import load_experiment
     from umvic_ros.experiments.harness import run_harness
 
@@ -132,8 +142,10 @@ def _worker(args) -> tuple[str, float, str | None]:
 
 def run_jobs(keys: Iterable[str], out_root: Path | str, *, workers: int = 2, duration: float | None = None,
              figures_for: Iterable[str] = (), log=print) -> dict[str, dict]:
-    """Run jobs on a process pool (each a separate in-process harness); returns key -> result
-    {wall_s, error}."""
+    """Run jobs on a pool of ``workers`` processes (fork; each job a separate in-process
+    harness, one line logged per job); ``figures_for``: the keys whose figures are drawn.
+    Returns key -> {wall_s, error} (error: None, or the exception text: a failed job does not
+    stop the others)."""
     import multiprocessing as mp
 
     keys = list(keys)
@@ -155,7 +167,8 @@ def run_jobs(keys: Iterable[str], out_root: Path | str, *, workers: int = 2, dur
 
 
 def read_metrics(out_root: Path | str) -> dict[str, dict]:
-    """key -> metrics.json of every finished job under ``out_root``."""
+    """key -> metrics.json of every finished job under ``out_root`` (``out_root/KEY/``);
+    unreadable files are skipped."""
     out = {}
     for p in sorted(Path(out_root).glob("*/metrics.json")):
         try:
@@ -171,7 +184,8 @@ def _holds(m: Mapping | None) -> bool | None:
 
 
 def free_twin_peak(out_root: Path | str, twin_key: str, t_c: float | None) -> float | None:
-    """Peak |commanded w1 torque| of the free-world twin over the bar run's impact window."""
+    """Peak |law torque| (Nm) of w1 in the free-world twin's ``TAU_FILE`` over the bar run's
+    impact window [t_c, t_c + ``IMPACT_WINDOW_S``]; None without t_c, the file or samples."""
     from umvic_ros.experiments.harness import TAU_FILE
 
     p = Path(out_root) / twin_key / TAU_FILE
@@ -184,7 +198,11 @@ def free_twin_peak(out_root: Path | str, twin_key: str, t_c: float | None) -> fl
 
 
 def evaluate(metrics: Mapping[str, dict], out_root: Path | str) -> dict[str, dict]:
-    """claim id -> {variants: [{job, holds, measured}], flips: [jobs], ...} (module docstring)."""
+    """The robustness results (module docstring): claim id -> {base, base_holds, variants:
+    [{job, holds, measured}], flips: [jobs whose outcome differs], missing: [jobs not run],
+    free_world (impact claims): {job, window_s, peak_cmd_w1_bar_Nm, peak_cmd_w1_free_Nm,
+    impact_excess_Nm}}, plus ``threshold_sweep``: {rows: [{force_threshold_N, job, passed_bar,
+    button_pressed, peak_contact_force_N}]}."""
     from umvic_ros.experiments.claims import TABLE
 
     res: dict[str, dict] = {}

@@ -4,7 +4,7 @@ plus the recorder, then metrics and figures.
 
 Layout of the output directory::
 
-    DIR/bag/                 rosbag2 (MCAP) of every topic of umvic_ros.nodes.topics
+    DIR/bag/                 rosbag2 (MCAP) of every topic of umvic_ros.runtime.topics
     DIR/metrics.json         umvic_ros.experiments.metrics (+ the runner's keys below)
     DIR/figures/*.png        umvic_ros.plots
     DIR/params/*.yaml        the exact parameter files the two nodes were started with
@@ -15,9 +15,11 @@ controller; once the recorder has matched every controller publisher, the simula
 lockstep publishes its first state only once the controller listens and ends itself after
 ``duration`` s of sim time. The runner then waits until the recorder has caught up (lockstep:
 one message per step on the sim's streams and torque_command), stops the controller with
-SIGINT, and the recorder drains (until the per-step streams are quiet) and closes the bag. Every process runs in its own session and is killed (SIGINT, SIGTERM, SIGKILL) on any
-way out, so a failed or interrupted run leaves nothing behind. A process that exits early
-fails the run with the end of its log.
+SIGINT, and the recorder drains (until the per-step streams are quiet) and closes the bag.
+Every process runs in its own process group (``start_new_session``) and is stopped (SIGINT,
+SIGTERM, SIGKILL) on any way out, so a failed or interrupted run leaves nothing behind. A
+process that exits early fails the run with the end of its log. Why this order and the
+repeated lockstep attempts: docs/decisions/experiment-runner.md.
 
 ``messages_published`` per topic: the simulator's own count for its per-step topics (its
 ``counts`` line: one state message of each kind per step, less the states a fault injection
@@ -27,7 +29,6 @@ publication sequence number the recorder saw (``messages_published_source`` says
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import re
@@ -42,9 +43,8 @@ from typing import Callable, Mapping, Sequence
 
 import yaml
 
-from umvic_ros.experiments.config import CONTROLLER_NODE, Experiment, controller_parameters
-from umvic_ros.nodes import topics as T
-from umvic_ros.paths import config_path
+from umvic_ros.experiments.config import CONTROLLER_NODE, Experiment, controller_parameters, run_meta
+from umvic_ros.runtime import topics as T
 
 SIM_NODE = "sea_arm_sim"
 #: per-step topics of the simulator: one message per step in both modes
@@ -54,20 +54,20 @@ SIM_STEP_TOPICS = (T.JOINT_STATES, T.MOTOR_STATES, T.WRENCH, T.CLOCK)
 LOCKSTEP_NICE = 10
 RECORDER_NICE = -5
 #: lockstep runs whose recording started late (see _late_start) are repeated, up to this many
-#: runs in all: DDS discovery of a new participant by a running one took 1-3 s here, a race
-#: with the simulator's start that the runner cannot close from outside the nodes
+#: runs in all: DDS discovery races with the simulator's start, which the runner cannot close
+#: from outside the nodes (docs/decisions/experiment-runner.md)
 LOCKSTEP_ATTEMPTS = 3
 #: after the simulator ended, wait until the recorder got nothing new for this long (s)
 CATCH_UP_QUIET_S = 4.0
-_SIM_DONE = re.compile(r"sea_arm_sim: (\d+) steps, sim time ([0-9.]+) s, ([0-9.]+) steps per wall second")
-_SIM_COUNTS = re.compile(r"sea_arm_sim: counts (\{.*\})")
+SIM_DONE = re.compile(r"sea_arm_sim: (\d+) steps, sim time ([0-9.]+) s, ([0-9.]+) steps per wall second")
+SIM_COUNTS = re.compile(r"sea_arm_sim: counts (\{.*\})")
 
 
 def sim_published(log_text: str, steps: int) -> dict[str, int]:
     """Messages the sim published on each per-step topic (resolved name): its own counts line
     (``sea_arm_sim: counts {...}``, which leaves out the states a fault injection dropped and
     adds the lockstep resends of an overdue state), else one per step."""
-    m = _SIM_COUNTS.search(log_text)
+    m = SIM_COUNTS.search(log_text)
     counts = json.loads(m.group(1)) if m else {}
     pub, resent = counts.get("published", {}), int(counts.get("resends", 0))  # a resend: each state topic again
     return {spec.resolved(): int(pub.get(spec.name, steps)) + (resent if spec is not T.CLOCK else 0)
@@ -91,11 +91,6 @@ def node_command(script: str, module: str) -> list[str]:
     return [sys.executable, "-m", module]
 
 
-def world_hash(world: str) -> str:
-    """sha256 of config/worlds/WORLD.yaml (the simulator's ``world_hash``)."""
-    return hashlib.sha256(config_path("worlds", f"{world}.yaml").read_bytes()).hexdigest()
-
-
 def _nice(increment: int) -> None:
     """os.nice in the child; a raise of priority that is not permitted is skipped."""
     try:
@@ -105,7 +100,9 @@ def _nice(increment: int) -> None:
 
 
 class Proc:
-    """One child process in its own session, output to a log file."""
+    """One child process in its own process group (``start_new_session``), stdout and stderr
+    to the log file ``log``, environment ``env``, ``nice`` increment applied in the child
+    (skipped where not permitted)."""
 
     def __init__(self, name: str, cmd: Sequence[str], log: Path, env: dict, nice: int = 0):
         self.name = name
@@ -117,12 +114,15 @@ class Proc:
 
     @property
     def pid(self) -> int:
+        """The child's process id (also its process group id)."""
         return self.popen.pid
 
     def poll(self) -> int | None:
+        """The exit code, None while it runs."""
         return self.popen.poll()
 
     def tail(self, lines: int = 25) -> str:
+        """The last ``lines`` lines of its log ("" when the log cannot be read)."""
         try:
             text = self.log.read_text(errors="replace").splitlines()
         except OSError:
@@ -149,6 +149,10 @@ class Proc:
 
 @dataclass
 class RunResult:
+    """What :func:`run_experiment` returns: the output directory, the bag, metrics.json (path
+    and content), the figures (name -> PNG path, None: skipped) and the wall time (s) of the
+    processes' run."""
+
     out: Path
     bag: Path
     metrics_path: Path
@@ -157,7 +161,9 @@ class RunResult:
     wall_time_s: float = 0.0
 
 
-def _ros_env(domain_id: int) -> dict:
+def ros_env(domain_id: int) -> dict:
+    """This process's environment with ``ROS_DOMAIN_ID`` = ``domain_id``, LOCALHOST discovery
+    and unbuffered Python output, for the child processes."""
     env = dict(os.environ)
     env["ROS_DOMAIN_ID"] = str(domain_id)
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
@@ -210,27 +216,27 @@ def _run_processes(exp: Experiment, out: Path, bag: Path, meta: dict, env: dict,
                                 "--status-file", str(status)],
                    out / "logs" / "recorder.log", env, nice=RECORDER_NICE if nice else 0)
         procs.append(rec)
-        _wait_for(lambda: ready.exists(), 30.0, [rec], "the recorder's subscriptions")
+        wait_for(lambda: ready.exists(), 30.0, [rec], "the recorder's subscriptions")
         ctl = Proc(CONTROLLER_NODE, node_command("umvic_controller", "umvic_ros.nodes.controller_node")
                    + ["--ros-args", "--params-file", str(ctl_file), "-p", "use_sim_time:=true"],
                    out / "logs" / f"{CONTROLLER_NODE}.log", env, nice=nice)
         procs.append(ctl)
-        # DDS discovery between a running participant and a new one took 1-3 s on this machine:
         # the simulator starts only once the recorder has matched every controller publisher,
-        # so that both (old) participants discover the (new) simulator together; the sim's
-        # lockstep start then waits for the controller (and 0.2 s more)
+        # so that both running participants discover the new simulator together
+        # (docs/decisions/experiment-runner.md); the sim's lockstep start then waits for the
+        # controller (and 0.2 s more)
         wanted = [s.resolved(CONTROLLER_NODE) for s in T.CONTROLLER_OUTPUTS + T.CONTROLLER_SIGNALS]
-        _wait_for(lambda: _matched(status, wanted), 60.0, [rec, ctl], "the recorder to match the controller")
+        wait_for(lambda: matched(status, wanted), 60.0, [rec, ctl], "the recorder to match the controller")
         sim = Proc(SIM_NODE, node_command("sea_arm_sim", "umvic_ros.nodes.sim_node")
                    + ["--ros-args", "--params-file", str(sim_file)], out / "logs" / f"{SIM_NODE}.log", env, nice=nice)
         procs.append(sim)
         log(f"umvic_experiment: {exp.name}: world {exp.world}, controller {meta['controller']}, {exp.mode}, "
             f"{exp.duration:g} s sim time (ROS_DOMAIN_ID {domain_id}, logs in {out / 'logs'})")
-        _wait_for(lambda: sim.poll() is not None, wall_timeout, [rec, ctl], f"{exp.duration:g} s of sim time")
+        wait_for(lambda: sim.poll() is not None, wall_timeout, [rec, ctl], f"{exp.duration:g} s of sim time")
         if sim.poll() != 0:
             raise RunError(f"{SIM_NODE} exited with {sim.poll()}:\n{sim.tail()}")
         sim_log = sim.log.read_text(errors="replace")
-        m = _SIM_DONE.search(sim_log)
+        m = SIM_DONE.search(sim_log)
         sim_line = m.groups() if m else None
         if sim_line is not None:
             # let the recorder catch up: in lockstep until it has every message the sim published
@@ -271,7 +277,8 @@ def run_experiment(exp: Experiment, out: Path | str, *, domain_id: int, figures:
         RunError: a process failed or the run exceeded its wall timeout.
     """
     from umvic_ros.bags.run import Run
-    from umvic_ros.experiments.metrics import compute_metrics, extra_metrics
+    from umvic_ros.experiments.metric_sets import extra_metrics
+    from umvic_ros.experiments.metrics import compute_metrics
     from umvic_ros.model.sea import SeaParameters
 
     out = Path(out)
@@ -290,19 +297,8 @@ def run_experiment(exp: Experiment, out: Path | str, *, domain_id: int, figures:
     sim_params = _sim_parameters(exp, joints)
     ctl_file = _write_params(out / "params" / f"{CONTROLLER_NODE}.yaml", CONTROLLER_NODE, ctl_params)
     sim_file = _write_params(out / "params" / f"{SIM_NODE}.yaml", SIM_NODE, sim_params)
-    tau_max = SeaParameters.from_yaml(joint_names=joints).tau_max
-    if (ctl_params.get("safety") or {}).get("torque_limit"):
-        tau_max = [min(a, b) for a, b in zip(tau_max, ctl_params["safety"]["torque_limit"])]
-    trigger = ctl_params.get("trigger") or {}
-    meta = {
-        "experiment": exp.name, "world": exp.world, "world_hash": world_hash(exp.world),
-        "world_overrides": exp.world_overrides, "controller": ctl_params.get("controller"),
-        "mode": exp.mode, "seed": exp.seed, "duration_s": exp.duration, "joints": joints,
-        "tau_max": [float(x) for x in tau_max], "controller_node": CONTROLLER_NODE,
-        "trigger_joints": list(trigger.get("joints") or []) if trigger.get("enabled", True) else [],
-        "description": exp.description,
-    }
-    env = _ros_env(domain_id)
+    meta = run_meta(exp, ctl_params, SeaParameters.from_yaml(joint_names=joints).tau_max)
+    env = ros_env(domain_id)
     # lockstep is deterministic at any speed: the two nodes run at a lower CPU priority than
     # the recorder (and the recorder higher than other processes where permitted), so that on
     # a loaded machine the recorder keeps up (a simulator that exits takes its samples not yet
@@ -370,7 +366,9 @@ def _late_start(stats_file: Path, exp: Experiment) -> dict[str, int]:
     return {k: stats[k]["first_seq"] for k in names if k in stats and (stats[k].get("first_seq") or 1) > 1}
 
 
-def _received(status: Path) -> dict[str, int]:
+def received_counts(status: Path) -> dict[str, int]:
+    """Messages the recorder has received per topic, from its ``--status-file`` ({} while the
+    file is missing or unreadable)."""
     try:
         return json.loads(status.read_text())["received"]
     except (OSError, ValueError, KeyError):
@@ -382,7 +380,7 @@ def _wait_recorded(status: Path, expect: Mapping[str, int | None], quiet: float,
     none of them got a new message for ``quiet`` s."""
     last, t_change = None, time.monotonic()
     while True:
-        rx = _received(status)
+        rx = received_counts(status)
         got = [rx.get(k, 0) for k in expect]
         if all(n is not None and g >= n for g, n in zip(got, expect.values())):
             return
@@ -395,7 +393,9 @@ def _wait_recorded(status: Path, expect: Mapping[str, int | None], quiet: float,
         time.sleep(0.1)
 
 
-def _matched(status: Path, topics: Sequence[str]) -> bool:
+def matched(status: Path, topics: Sequence[str]) -> bool:
+    """Whether the recorder's ``--status-file`` shows at least one matched publisher on every
+    topic of ``topics`` (resolved names); False while the file is missing or unreadable."""
     try:
         pubs = json.loads(status.read_text())["publishers"]
     except (OSError, ValueError, KeyError):
@@ -403,7 +403,13 @@ def _matched(status: Path, topics: Sequence[str]) -> bool:
     return all(pubs.get(t, 0) > 0 for t in topics)
 
 
-def _wait_for(done: Callable[[], bool], timeout: float, watch: Sequence[Proc], what: str) -> None:
+def wait_for(done: Callable[[], bool], timeout: float, watch: Sequence[Proc], what: str) -> None:
+    """Poll ``done()`` every 50 ms until it is true.
+
+    Raises:
+        RunError: a process of ``watch`` exited first (with the end of its log), or
+            ``timeout`` s passed (``what`` names what was awaited).
+    """
     t0 = time.monotonic()
     while not done():
         for p in watch:

@@ -47,6 +47,16 @@ class ArmModel:
         urdf_string: str | None = None,
         tip_frame: str = "left_hand",
     ) -> None:
+        """Args:
+            urdf: URDF file (default ``urdf/baxter_left_arm.urdf``); ignored with ``urdf_string``.
+            sea: ``SeaParameters`` (reordered to the URDF's joints) or a SEA file (default
+                ``config/sea_arm.yaml``).
+            urdf_string: the URDF as text instead of a file.
+            tip_frame: the default frame of ``frame_pose`` / ``frame_jacobian`` ("" or None: none).
+        Raises:
+            DescriptionError: joints other than revolute/prismatic, SEA parameters missing for a
+                joint, URDF effort limits that differ from the SEA tau_max, or no such tip frame.
+        """
         if urdf_string is not None:
             self.model = pin.buildModelFromXML(urdf_string)
             self.urdf_path = None
@@ -77,7 +87,8 @@ class ArmModel:
 
     # ---------------------------------------------------------------- frames
     def frame_id(self, name: str) -> int:
-        """Id of a body frame (Baxter names a fixed joint and a link both ``left_hand``)."""
+        """Pinocchio id of the frame ``name``, the BODY frame when there is one (Baxter names a
+        fixed joint and a link both ``left_hand``). Raises ``DescriptionError`` if none."""
         if self.model.existFrame(name, pin.FrameType.BODY):
             return self.model.getFrameId(name, pin.FrameType.BODY)
         if self.model.existFrame(name):
@@ -85,24 +96,26 @@ class ArmModel:
         raise DescriptionError(f"no frame named {name!r} in the URDF")
 
     def frame_pose(self, q: np.ndarray, frame: str | int | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """Position (3,) and rotation (3, 3) of a frame in the URDF root (``base``)."""
+        """Position (3,) (m) and rotation (3, 3) of a frame (name, id, or None: the tip frame)
+        at pose q (rad), in the URDF root frame (``base``)."""
         fid = self.tip_frame_id if frame is None else (frame if isinstance(frame, int) else self.frame_id(frame))
         pin.forwardKinematics(self.model, self.data, q)
         oMf = pin.updateFramePlacement(self.model, self.data, fid)
         return oMf.translation.copy(), oMf.rotation.copy()
 
     def frame_jacobian(self, q: np.ndarray, frame: str | int | None = None) -> np.ndarray:
-        """6 x n Jacobian [linear; angular] of a frame's origin, in world-aligned axes."""
+        """6 x n Jacobian [linear (m/rad); angular (1)] of a frame's origin (name, id, or None:
+        the tip frame) at pose q, in ``base``-aligned axes (LOCAL_WORLD_ALIGNED)."""
         fid = self.tip_frame_id if frame is None else (frame if isinstance(frame, int) else self.frame_id(frame))
         return pin.computeFrameJacobian(self.model, self.data, q, fid, pin.LOCAL_WORLD_ALIGNED).copy()
 
     # --------------------------------------------------------------- gravity
     def gravity(self, q: np.ndarray) -> np.ndarray:
-        """g(q) (paper's tau_g), n-vector."""
+        """g(q) (the paper's tau_g), (n,) Nm at the pose q (rad); sign as in the module docstring."""
         return pin.computeGeneralizedGravity(self.model, self.data, q).copy()
 
     def gravity_jacobian(self, q: np.ndarray) -> np.ndarray:
-        """G(q) = dg/dq, n x n (symmetric for a conservative field)."""
+        """G(q) = dg/dq, (n, n) Nm/rad (symmetric for a conservative field)."""
         return pin.computeGeneralizedGravityDerivatives(self.model, self.data, q).copy()
 
     def _dG_along(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
@@ -120,9 +133,10 @@ class ArmModel:
     def gravity_rates(
         self, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """g, d/dt g and d2/dt2 g along a path with derivatives (q, q', q'').
+        """(g, d/dt g, d2/dt2 g) (Nm, Nm/s, Nm/s^2) along a path given (q, q', q'') (n,).
 
-        d/dt g = G q',  d2/dt2 g = G q'' + (d/dt G) q'  (used in paper eqs. 32, 33).
+        d/dt g = G q',  d2/dt2 g = G q'' + (d/dt G) q'  (paper eqs. 32, 33); (d/dt G) q' by a
+        directional central difference of G with step ``DG_STEP``. Fresh arrays.
         """
         g = pin.computeGeneralizedGravity(self.model, self.data, q).copy()
         G = pin.computeGeneralizedGravityDerivatives(self.model, self.data, q)
@@ -131,7 +145,7 @@ class ArmModel:
         return g, g_dot, g_ddot
 
     def potential_energy(self, q: np.ndarray) -> float:
-        """Gravitational potential energy (its gradient is g(q))."""
+        """Gravitational potential energy at q (J; its gradient is g(q))."""
         return float(pin.computePotentialEnergy(self.model, self.data, q))
 
     # ------------------------------------------ full model (not for UMVIC)
@@ -149,7 +163,7 @@ class ArmModel:
         return pin.rnea(self.model, self.data, q, dq, ddq).copy()
 
     def kinetic_energy(self, q: np.ndarray, dq: np.ndarray) -> float:
-        """0.5 q'^T M(q) q'."""
+        """Kinetic energy 0.5 q'^T M(q) q' (J) of the links."""
         return float(pin.computeKineticEnergy(self.model, self.data, q, dq))
 
 
@@ -179,6 +193,7 @@ class GravityRates:
     """
 
     def __init__(self, arm: ArmModel) -> None:
+        """Args: arm: the ``ArmModel`` whose pinocchio model is used (own data, own buffers)."""
         self.pm = arm.model
         self._d = self.pm.createData()
         self._d_dg = self.pm.createData()
@@ -190,6 +205,7 @@ class GravityRates:
         self._v = np.zeros(n)
 
     def __call__(self, q, dq, ddq, g, g_dot, g_ddot) -> None:
+        """Write g, d/dt g, d2/dt2 g at (q, q', q'') into the (n,) arrays g, g_dot, g_ddot."""
         pm = self.pm
         g[:] = pin.computeGeneralizedGravity(pm, self._d, q)
         G = pin.computeGeneralizedGravityDerivatives(pm, self._d, q)

@@ -33,15 +33,10 @@ f(s) = ID(q(s), q'(s), q''(s)) along the Taylor polynomial of the trajectory at 
 s q' + ... + s^4/24 q''''; its derivatives are exact, so f'(0), f''(0) are the true rates) is
 sampled at 7 points s = -3h..3h and differentiated with the 6th-order central stencils. The step
 h = ``RATE_STEP`` / rho uses the trajectory's own time scale rho = max(1, |q'|, |q''|^(1/2),
-|q'''|^(1/3), |q''''|^(1/4)) (inf norms, 1/s), so it is scale invariant. Measured
-(test/test_derivatives.py): against a closed-form 2-link arm in exact Taylor ("jet")
-arithmetic, worst relative error 1.4e-11 (d/dt ID) and 2.3e-10 (d2/dt2 ID) over 200 random
-states; against an 8th-order difference in t along sinusoids on the 7-joint arm, at that
-reference's ~1e-9 floor. For comparison (same 2-link states): the 3-point recipe of note sec. 2
-(h = 1e-4 / 1e-3) gives 1.1e-6 / 2.9e-4, and an exact d/dt ID from pinocchio's
-``computeRNEADerivatives`` (dID/dq q' + dID/dv q'' + M q''') with a central difference of it for
-d2/dt2 gives 5e-15 / 4.2e-9 at 3x the cost (first implementation, replaced). Cost here: 7 RNEA.
-The mixed form F = M a + C(q, q') w + g uses the symmetry of pinocchio's Christoffel-based
+|q'''|^(1/3), |q''''|^(1/4)) (inf norms, 1/s), so it is scale invariant. Cost: 7 RNEA.
+Relative error about 1e-11 (d/dt ID) and 1e-10 (d2/dt2 ID), tested by test/test_derivatives.py;
+the figures and the methods not chosen: docs/decisions/rigid-body-rates.md. The mixed form
+F = M a + C(q, q') w + g uses the symmetry of pinocchio's Christoffel-based
 C(q, v) w = C(q, w) v (checked in the tests): 4 (M a + C(q, v) w) = ID(q, v + w, 2 a) -
 ID(q, v - w, -2 a), so each stencil point costs 2 RNEA + 1 gravity.
 
@@ -62,10 +57,9 @@ import math
 import numpy as np
 import pinocchio as pin
 
-#: Relative step of the 7-point stencil (dimensionless; h = RATE_STEP / rho seconds). Error scan
-#: against the closed-form 2-link arm (200 random states, |q'''| ~ 30, |q''''| ~ 200), worst
-#: relative error of (d/dt ID, d2/dt2 ID): 1e-3: 1.0e-11, 3.7e-8 (rounding ~ 1/step^2);
-#: 3e-3: 6.5e-12, 2.5e-9; 1e-2: 1.4e-11, 2.3e-10; 3e-2: 9.9e-9, 1.5e-8 (truncation ~ step^6).
+#: Relative step of the 7-point stencil (dimensionless; h = RATE_STEP / rho seconds). Smaller
+#: steps lose to rounding (~ 1/step^2), larger ones to truncation (~ step^6); the error scan
+#: behind 1e-2: docs/decisions/rigid-body-rates.md.
 RATE_STEP = 1e-2
 
 #: 7-point central stencil: offsets, 1st and 2nd derivative weights (6th order)
@@ -103,6 +97,8 @@ class RigidBodyRates:
     """
 
     def __init__(self, model, rate_step: float = RATE_STEP) -> None:
+        """Args: model: ``ArmModel`` (pinocchio model, SEA K, D, J); rate_step: the stencil's
+        relative step (``RATE_STEP``). Raises ValueError unless 0 < rate_step < 0.1."""
         if not (math.isfinite(rate_step) and 0.0 < rate_step < 0.1):
             raise ValueError(f"rate_step must be in (0, 0.1), got {rate_step}")
         self.arm = model
@@ -130,10 +126,9 @@ class RigidBodyRates:
 
     # ------------------------------------------------------------ (a) along a trajectory
     def inverse_dynamics_rates(self, q, dq, ddq, d3q, d4q):
-        """(ID, d/dt ID, d2/dt2 ID) along a trajectory q(t) with derivatives up to order 4.
-
-        ID = M(q) q'' + C(q, q') q' + g(q); rates ~1e-11 / 1e-10 relative (module doc).
-        """
+        """(ID, d/dt ID, d2/dt2 ID) along a trajectory q(t) given q, q', q'', q''', q'''' (n,)
+        (rad, rad/s, ...). ID = M(q) q'' + C(q, q') q' + g(q) in Nm, its rates in Nm/s, Nm/s^2;
+        relative error about 1e-11 / 1e-10 (module docstring). Fresh arrays."""
         h = self.rate_step / time_scale(dq, ddq, d3q, d4q)
         P = self._taylor(h)
         X = np.stack((q, dq, ddq, d3q, d4q))
@@ -142,9 +137,10 @@ class RigidBodyRates:
         return self._finish(np.array([pin.rnea(m, d, Qs[j], Vs[j], As[j]) for j in range(_OFF.size)]), h)
 
     def mixed_dynamics_rates(self, q, dq, ddq, d3q, w, dw, ddw, a, da, dda):
-        """F = M(q) a + C(q, q') w + g(q) and its 1st/2nd time derivatives along q(t) (given up
-        to the 3rd derivative), w(t) and a(t) (up to the 2nd). Uses C(q, v) w = C(q, w) v:
-        4 (M a + C(q, v) w) = ID(q, v + w, 2a) - ID(q, v - w, -2a) (gravity cancels; added back).
+        """(F, F', F'') with F = M(q) a + C(q, q') w + g(q) (Nm), along q(t) (q, q', q'', q''')
+        and the paths w(t) (w, w', w'') and a(t) (a, a', a''), all (n,). Uses C(q, v) w =
+        C(q, w) v: 4 (M a + C(q, v) w) = ID(q, v + w, 2a) - ID(q, v - w, -2a) (gravity cancels;
+        added back). ESP's n_E takes w = q_d', a = q_d''. Fresh arrays.
         """
         n = self.n
         X = np.stack((dq, w, a, ddq, dw, da, d3q, ddw, dda))  # rows: 1st, 2nd, 3rd Taylor terms
@@ -164,7 +160,8 @@ class RigidBodyRates:
         return self._finish(0.25 * (Fp - Fm) + G, h)
 
     def gravity_rates(self, q, dq, ddq, d3q):
-        """g, d/dt g, d2/dt2 g along q(t) by the same stencil (cf. ``ArmModel.gravity_rates``)."""
+        """(g, d/dt g, d2/dt2 g) (Nm, Nm/s, Nm/s^2) along q(t) given q, q', q'', q''' (n,), by the
+        same stencil (cf. ``ArmModel.gravity_rates``, which takes the exact first derivative)."""
         h = self.rate_step / time_scale(dq, ddq, d3q)
         Qs = self._taylor(h)[:, :4] @ np.stack((q, dq, ddq, d3q))
         m, d = self.pm, self.data
@@ -172,28 +169,29 @@ class RigidBodyRates:
 
     # ------------------------------------------------------------ (b) from the measured state
     def joint_torque(self, q, dq, theta, dtheta) -> np.ndarray:
-        """tau_J = K (th - q) + D (th' - q')."""
+        """tau_J = K (th - q) + D (th' - q') (Nm), the spring torque on the link (paper eq. 1)."""
         return self.K * (theta - q) + self.D * (dtheta - dq)
 
     def link_acceleration(self, q, dq, theta, dtheta, damping: bool = True) -> np.ndarray:
-        """q'' = M^-1 [K (th - q) + D (th' - q') - C q' - g] (ABA; tau_e = 0). ``damping=False``:
-        the D = 0 design model (drops the D term)."""
+        """Link acceleration q'' = M^-1 [K (th - q) + D (th' - q') - C q' - g] (rad/s^2; ABA,
+        tau_e = 0) from the measured q, q', th, th'. ``damping=False``: the D = 0 design model
+        (drops the D term)."""
         tau_J = self.K * (theta - q)
         if damping:
             tau_J = tau_J + self.D * (dtheta - dq)
         return pin.aba(self.pm, self.data, q, dq, tau_J).copy()
 
     def minv(self, q, x) -> np.ndarray:
-        """M(q)^-1 x (ABA of the gravity-free model at zero velocity)."""
+        """M(q)^-1 x for an (n,) x (ABA of the gravity-free model at zero velocity)."""
         return pin.aba(self.pm0, self.data0, q, self._zero, x).copy()
 
     def beta1(self, q, dq, ddq) -> np.ndarray:
-        """beta_1 = d/dt ID with q''' = 0, i.e. dID/dq q' + dID/dv q'' (note sec. 2)."""
+        """beta_1 = d/dt ID with q''' = 0, i.e. dID/dq q' + dID/dv q'' (Nm/s; baseline note sec. 2)."""
         dtau_dq, dtau_dv, _ = pin.computeRNEADerivatives(self.pm, self.data, q, dq, ddq)
         return dtau_dq @ dq + dtau_dv @ ddq
 
     def link_jerk(self, q, dq, ddq, theta, dtheta, tau_m=None) -> np.ndarray:
-        """q''' = M^-1 [K (th' - q') + D (th'' - q'') - beta_1(q, q', q'')].
+        """Link jerk q''' = M^-1 [K (th' - q') + D (th'' - q'') - beta_1(q, q', q'')] (rad/s^3).
 
         ``tau_m is None``: D = 0 design model (the D term is dropped; static in the state).
         Otherwise th'' = J^-1 (tau_m - tau_J) with the given motor torque (input dependence of
@@ -219,6 +217,7 @@ class TustinDifferentiator:
     """
 
     def __init__(self, n: int, tau) -> None:
+        """Args: n: channels; tau: time constant(s) (s, > 0), scalar or (n,). Raises ValueError."""
         tau = np.broadcast_to(np.asarray(tau, dtype=float), (n,)).copy()
         if not np.all(np.isfinite(tau)) or np.any(tau <= 0.0):
             raise ValueError(f"TustinDifferentiator: tau must be finite and > 0, got {tau.tolist()}")
@@ -231,6 +230,8 @@ class TustinDifferentiator:
 
     @classmethod
     def from_cutoff(cls, n: int, cutoff_hz) -> "TustinDifferentiator":
+        """n channels with tau = 1 / (2 pi cutoff_hz); cutoff in Hz (> 0), scalar or (n,).
+        Raises ValueError for a non-finite or non-positive cutoff."""
         c = np.asarray(cutoff_hz, dtype=float)
         if not np.all(np.isfinite(c)) or np.any(c <= 0.0):
             raise ValueError(f"TustinDifferentiator: cutoff_hz must be finite and > 0, got {c.tolist()}")
@@ -247,10 +248,13 @@ class TustinDifferentiator:
 
     @property
     def value(self) -> np.ndarray:
+        """The last derivative estimate (n,), the internal buffer (overwritten by ``update``)."""
         return self._v
 
     def update(self, x: np.ndarray, dt: float) -> np.ndarray:
-        """Feed sample x taken dt seconds after the previous one; returns the derivative."""
+        """Feed sample x (n,) taken dt seconds after the previous one; returns the derivative
+        (units of x per s; the internal buffer). The first sample (before any ``reset``) only
+        initialises the filter and returns zeros."""
         if not self.initialised:
             self.reset(x)
             return self._v
@@ -280,6 +284,7 @@ class FastRigidBodyRates(RigidBodyRates):
     buffers, overwritten by the next call of the same method (copy what you keep)."""
 
     def __init__(self, model, rate_step: float = RATE_STEP) -> None:
+        """As ``RigidBodyRates``, plus the buffers."""
         super().__init__(model, rate_step)
         n, m = self.n, _OFF.size
         self._X5 = np.zeros((5, n))  # q, q', q'', q''', q''''
@@ -317,6 +322,8 @@ class FastRigidBodyRates(RigidBodyRates):
         return F[_CENTER], d1, d2
 
     def inverse_dynamics_rates(self, q, dq, ddq, d3q, d4q):
+        """``RigidBodyRates.inverse_dynamics_rates``, bit-identical; returns views of this
+        instance's buffers (overwritten by the next call)."""
         h = self.rate_step / self._time_scale(dq, ddq, d3q, d4q)
         P = self._taylor_into(h)
         X = self._X5
@@ -329,6 +336,8 @@ class FastRigidBodyRates(RigidBodyRates):
         return self._finish_into(F, h)
 
     def mixed_dynamics_rates(self, q, dq, ddq, d3q, w, dw, ddw, a, da, dda):
+        """``RigidBodyRates.mixed_dynamics_rates``, bit-identical; returns views of this
+        instance's buffers (overwritten by the next call)."""
         n = self.n
         X = self._X9
         X[0], X[1], X[2], X[3], X[4], X[5], X[6], X[7], X[8] = dq, w, a, ddq, dw, da, d3q, ddw, dda

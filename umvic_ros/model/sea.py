@@ -64,15 +64,25 @@ class SeaParameters:
 
     @property
     def n(self) -> int:
+        """Number of joints."""
         return len(self.joint_names)
 
     def with_values(self, **arrays: np.ndarray) -> "SeaParameters":
-        """A copy with some arrays replaced (validated again); used for deliberate perturbation."""
+        """A copy with some arrays replaced (e.g. ``K=...``, ``joint_names`` order), validated
+        again (``DescriptionError``); used for deliberate perturbation."""
         return replace(self, **arrays)
 
     @classmethod
     def from_mapping(cls, data: Mapping, joint_names: Sequence[str] | None = None) -> "SeaParameters":
-        """Build from the parsed YAML. ``joint_names`` selects and orders the joints."""
+        """Build from the parsed YAML (``joints: {name: {K, D, J, tau_max}}``, optional
+        ``joint_order`` and ``link_friction: {viscous, coulomb: {name: value}}``, missing
+        friction entries 0). ``joint_names`` selects and orders the joints (default
+        ``joint_order``, else the file's order).
+
+        Raises:
+            DescriptionError: no ``joints`` mapping, a joint without parameters, unknown or
+                missing keys, non-numeric or out-of-range values.
+        """
         if not isinstance(data, Mapping) or not isinstance(data.get("joints"), Mapping):
             raise DescriptionError("SEA file: needs a 'joints' mapping")
         per_joint = data["joints"]
@@ -112,7 +122,8 @@ class SeaParameters:
 
     @classmethod
     def from_yaml(cls, path: str | Path | None = None, joint_names: Sequence[str] | None = None) -> "SeaParameters":
-        """Load ``config/sea_arm.yaml`` (or ``path``)."""
+        """Load ``config/sea_arm.yaml`` (or ``path``) through ``from_mapping`` (its errors; an
+        unreadable file raises OSError)."""
         path = Path(path) if path is not None else config_path("sea_arm.yaml")
         with open(path) as f:
             data = yaml.safe_load(f)

@@ -1,6 +1,6 @@
 """rclpy nodes: the only place in umvic_ros that imports rclpy.
 
-``controller_node`` (``umvic_controller``), ``sim_node`` (``sea_arm_sim``); ``topics`` holds the
-topic names, types and QoS every part imports; ``conversions`` turns messages into numpy arrays
-in model order and back.
+``controller_node`` (``umvic_controller``), ``sim_node`` (``sea_arm_sim``), ``recorder`` (a bag
+of every topic); ``msgs`` turns messages into the runtime's samples and back, ``declare`` the
+schema into ROS parameters, ``spin`` sets up executors and real time, ``profiling`` is opt-in.
 """

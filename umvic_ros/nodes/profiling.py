@@ -1,4 +1,4 @@
-"""Opt-in cProfile of a node process, every thread (for ``umvic_bench loop --profile``, issue 8),
+"""Opt-in cProfile of a node process, every thread (for ``umvic_bench loop --profile``),
 and ``freeze_heap`` (the nodes call it once their start-up is done).
 
 ``UMVIC_PROFILE=PREFIX`` in a node's environment: ``start()`` profiles the calling thread and,
@@ -34,6 +34,8 @@ def _on_thread_start(frame, event, arg):  # the first profile event of a new thr
 
 
 def start() -> bool:
+    """Profile this thread and every thread started later when ``UMVIC_PROFILE`` is set;
+    returns whether profiling started."""
     if not os.environ.get("UMVIC_PROFILE"):
         return False
     threading.setprofile(_on_thread_start)
@@ -42,6 +44,8 @@ def start() -> bool:
 
 
 def stop() -> list[str]:
+    """Stop every profile and write it (``PREFIX.<script>.<thread>.prof``, pstats format);
+    returns their paths ([] without ``UMVIC_PROFILE``)."""
     prefix = os.environ.get("UMVIC_PROFILE")
     if not prefix:
         return []
@@ -60,8 +64,7 @@ def stop() -> list[str]:
 def freeze_heap() -> None:
     """Collect once, then move every object of the start-up (models, MuJoCo, messages, modules)
     into the collector's permanent generation (``gc.freeze``): a full collection then scans only
-    what the loop allocated since, instead of the whole heap. Measured in the 2 kHz sim loop on
-    this machine: gaps between steps of 6-12 ms (full collections of the whole heap) without."""
+    what the loop allocated since, instead of the whole heap (docs/decisions/gc-freeze.md)."""
     import gc
 
     gc.collect()

@@ -3,22 +3,23 @@
     python -m umvic_ros.nodes.recorder --out run/bag --mode lockstep --meta '{"experiment": "x"}'
 
 Subscribes (raw: no deserialization in Python) to every topic of
-:mod:`umvic_ros.nodes.topics` (``ALL_TOPICS``, names resolved for the controller node name),
-with the QoS the topic has in ``--mode`` (``topics.qos_profile``), and writes each message as
-received through :class:`umvic_ros.bags.BagWriter` (which checks that rosbags can read it back
-and re-serializes with the typestore when Fast-CDR padded an empty float64 array).
-The offered QoS per topic goes to the bag's metadata, ``--meta`` (JSON object) to its
-``custom_data``.
+:mod:`umvic_ros.runtime.topics` (``ALL_TOPICS``, names resolved for the controller node name),
+with the QoS the topic has in ``--mode`` (``topics.qos_fields``), and writes each message as
+received (log time = the DDS receive time, ns) through :class:`umvic_ros.bags.BagWriter`
+(which checks that rosbags can read it back and re-serializes with the typestore when
+Fast-CDR padded an empty float64 array). The offered QoS per topic goes to the bag's
+metadata, ``--meta`` (JSON object) to its ``custom_data``. Why this design:
+docs/decisions/recorder.md.
 
-Loss accounting, without trusting anyone: every DDS sample carries its writer's publication
-sequence number (1, 2, ...). Per topic the recorder keeps the highest number seen:
+Loss accounting, from the samples themselves: every DDS sample carries its writer's
+publication sequence number (1, 2, ...). Per topic the recorder keeps the highest number seen:
 ``published_seq`` (what the writer had sent up to the last sample that arrived),
 ``recorded`` = what was written, ``lost`` = published_seq - recorded (samples dropped by
 best-effort transport, overwritten in a KEEP_LAST queue, or sent before the recorder had
 matched the writer). Only samples sent after the last received one are invisible here; the
 runner compares with the publishers' own counts. rmw_fastrtps gives no writer id with the
-sample, so topics with several publishers (``/diagnostics``) get no such count. The statistics go to the bag (``custom_data['recorder']``) and, with ``--stats``, to
-a JSON file.
+sample, so topics with several publishers (``/diagnostics``) get no such count. The
+statistics go to the bag (``custom_data['recorder']``) and, with ``--stats``, to a JSON file.
 
 Stopping: SIGINT or SIGTERM (or ``--duration`` seconds of sim time on ``/clock``, or
 ``--idle-timeout`` wall seconds without any stream message once recording started) ends
@@ -41,13 +42,16 @@ from pathlib import Path
 from typing import Sequence
 
 from umvic_ros.bags import BagWriter, from_ros_message
-from umvic_ros.nodes import topics as T
+from umvic_ros.nodes.msgs import msg_class, qos_profile
+from umvic_ros.runtime import topics as T
 
 NODE_NAME = "umvic_recorder"
 
 
 class TopicStats:
-    """Per topic counters (see the module docstring for their meaning)."""
+    """Per topic counters (see the module docstring for their meaning): ``received``,
+    ``recorded``, ``repaired`` (re-serialized by the typestore), the highest and first DDS
+    sequence numbers (key 0: the single writer), receive times ``first_ns`` / ``last_ns``."""
 
     __slots__ = ("received", "recorded", "repaired", "seq_max", "seq_min", "first_ns", "last_ns")
 
@@ -61,6 +65,9 @@ class TopicStats:
         self.last_ns = 0
 
     def as_dict(self) -> dict:
+        """The JSON statistics of the topic: received, recorded, repaired, published_seq,
+        first_seq (None without sequence numbers) and lost = max(0, published_seq - recorded)
+        (None without)."""
         published = self.seq_max.get(0)
         return {
             "received": self.received,
@@ -81,7 +88,12 @@ class Recorder:
         mode: ``lockstep`` or ``realtime`` (the topics' QoS, see ``topics.qos_fields``).
         specs: topics to record.
         controller_node: name of the controller node (resolves ``~/`` names).
-        meta: custom_data of the bag.
+        meta: custom_data of the bag (``mode`` and ``controller_node`` added unless given).
+
+    The bag is opened and the writer thread started at construction.
+
+    Raises:
+        umvic_ros.bags.BagError: ``out`` exists already (a ValueError).
     """
 
     def __init__(self, node, out: Path, mode: str, specs: Sequence[T.TopicSpec] = T.ALL_TOPICS,
@@ -106,7 +118,7 @@ class Recorder:
         self.subs = []
         for spec in specs:
             name = spec.resolved(controller_node)
-            cls = T.msg_class(spec)
+            cls = msg_class(spec)
             self.bag.add_topic(name, spec.type_name, T.qos_fields(spec, mode))
             self.stats[name] = TopicStats()
 
@@ -115,7 +127,7 @@ class Recorder:
 
             self._repair[name] = repair
             self.subs.append(node.create_subscription(
-                cls, name, self._callback(name, name == T.CLOCK.name, "," not in spec.publisher, spec.stream), T.qos_profile(spec, mode), raw=True))
+                cls, name, self._callback(name, name == T.CLOCK.name, "," not in spec.publisher, spec.stream), qos_profile(spec, mode), raw=True))
         self.writer = threading.Thread(target=self._write_loop, name="bag_writer", daemon=True)
         self.writer.start()
 
@@ -168,10 +180,16 @@ class Recorder:
         return {sub.topic_name: sub.get_publisher_count() for sub in self.subs}
 
     def summary(self) -> dict:
+        """Resolved topic name -> ``TopicStats.as_dict()``."""
         return {name: st.as_dict() for name, st in self.stats.items()}
 
     def close(self) -> dict:
-        """Stop the subscriptions, write what is queued, close the bag; return the stats."""
+        """Stop the subscriptions, write what is queued, store the statistics in the bag's
+        ``custom_data['recorder']``, close the bag; returns :meth:`summary`.
+
+        Raises:
+            RuntimeError: writing a message into the bag failed (the cause chained).
+        """
         for sub in self.subs:
             self.node.destroy_subscription(sub)
         self.subs = []
@@ -187,6 +205,7 @@ class Recorder:
 
 
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
+    """The command line of ``umvic_recorder`` (``python -m umvic_ros.nodes.recorder -h``)."""
     ap = argparse.ArgumentParser(prog=NODE_NAME, description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", required=True, help="bag directory to create")
     ap.add_argument("--mode", choices=T.MODES, default=T.LOCKSTEP)
@@ -205,6 +224,15 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Record until SIGINT / SIGTERM, ``--duration``, ``--idle-timeout`` or a write error,
+    drain, close the bag (module docstring).
+
+    Returns:
+        0 when the bag was closed; 2 for an invalid ``--meta`` or an existing ``--out``.
+
+    Raises:
+        RuntimeError: writing the bag failed (from :meth:`Recorder.close`).
+    """
     args = parse_args(sys.argv[1:] if argv is None else argv)
     try:
         meta = json.loads(args.meta)

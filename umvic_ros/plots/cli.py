@@ -9,6 +9,8 @@ from umvic_ros.plots.figures import FIGURES, plot_run
 
 
 def main(argv: list[str] | None = None) -> int:
+    """The ``umvic_plot`` console script: draw the figures, print each PNG path (or why it was
+    skipped). Returns 0, or 2 when the bag cannot be read or a figure name is unknown."""
     ap = argparse.ArgumentParser(prog="umvic_plot", description=__doc__)
     ap.add_argument("bag", help="rosbag2 directory written by umvic_experiment / the recorder")
     ap.add_argument("--out", required=True, help="directory for the PNG files")

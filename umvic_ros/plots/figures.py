@@ -6,9 +6,10 @@ One PNG per figure, each a column of per-joint (or per-signal) panels over sim t
 * ``gains.png``: K_PJ and K_PM in use (``~/gains``), trigger joints highlighted;
 * ``tau_pss.png``: tau_PSS (eq. 16) with its per-joint bounds +-p_d (``~/tau_pss``);
 * ``energy.png``: the virtual energy store E_psi, the storage V (eq. 13), the shaping powers;
-* ``contact.png``: |F| of the sensed wrench and its 60-sample window mean with the trigger's
-  force and restore thresholds, the simulator's true contact force (``sim/truth``), the
-  intervals where the trigger is active shaded (also in the other figures);
+* ``contact.png``: |F| of the sensed wrench and its mean over the trigger's window (60 samples
+  in config/umvic.yaml) with the trigger's force and restore thresholds, the simulator's true
+  contact force (``sim/truth``), the intervals where the trigger is active shaded (also in the
+  other figures);
 * ``torques.png``: motor torque commands (and their 20 ms moving mean: tau_PSS chatters at the
   control rate) with the limits +-tau_max, the applied torque and the law's unclamped output.
 
@@ -29,7 +30,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from umvic_ros.bags.run import Run  # noqa: E402
-from umvic_ros.nodes import topics as T  # noqa: E402
+from umvic_ros.runtime import topics as T  # noqa: E402
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -92,10 +93,13 @@ def _shade(ax, spans: list[tuple[float, float]], label: bool = False) -> None:
 
 
 def fig_tracking(run: Run) -> Figure | None:
+    """``tracking.png``: per joint of ``run.joints``, q (``joint_states``) and q_d (``~/q_d``)
+    in rad over the stamps (s), and q - q_d in mrad at matched stamps with its RMS; None
+    without either topic."""
     js, q_d = run.joint_states(T.JOINT_STATES), run.joint_states(T.SIG_Q_D)
     if js is None or q_d is None:
         return None
-    from umvic_ros.experiments.metrics import match_stamps
+    from umvic_ros.bags.run import match_stamps
 
     joints = run.joints
     spans = _contact_spans(run)
@@ -124,6 +128,9 @@ def fig_tracking(run: Run) -> Figure | None:
 
 
 def fig_gains(run: Run) -> Figure | None:
+    """``gains.png``: K_PJ and K_PM (Nm/rad) in use per joint (``~/gains`` values
+    ``<joint>/<gain>``), the trigger joints of the run's metadata bold; None without
+    ``~/gains``."""
     gains = run.joint_states(T.SIG_GAINS)
     if gains is None:
         return None
@@ -150,6 +157,8 @@ def fig_gains(run: Run) -> Figure | None:
 
 
 def fig_tau_pss(run: Run) -> Figure | None:
+    """``tau_pss.png``: per joint tau_PSS (eq. 16, ``~/tau_pss`` effort, Nm) with its bounds
+    +-p_d (``~/tau_pss`` position); None without ``~/tau_pss``."""
     pss = run.joint_states(T.SIG_TAU_PSS)
     if pss is None:
         return None
@@ -168,6 +177,9 @@ def fig_tau_pss(run: Run) -> Figure | None:
 
 
 def fig_energy(run: Run) -> Figure | None:
+    """``energy.png`` from ``~/energy``: the virtual store E_psi (J; with the cumulative
+    store-empty steps when there are any), the storage V (eq. 13, J), the powers p_sl, p_sse,
+    p_ss (W) and the delivered fraction of p_sse; None without ``~/energy``."""
     energy = run.joint_states(T.SIG_ENERGY)
     if energy is None:
         return None
@@ -177,11 +189,11 @@ def fig_energy(run: Run) -> Figure | None:
     ax = axes[0]
     ax.plot(t, energy.value("E_psi"), color=C_MEAS, label="E_psi")
     ax.set_ylabel("E_psi [J]")
-    clamps = energy.value("store_clamps")
-    if np.nanmax(clamps, initial=0) > 0:  # cumulative count of store clamps, right axis
+    clamps = energy.value("store_empty_steps")
+    if np.nanmax(clamps, initial=0) > 0:  # cumulative count of store-empty steps, right axis
         ac = ax.twinx()
-        ac.plot(t, clamps, color=C_DES, lw=0.9, ls="--", label="store clamps (count, right)")
-        ac.set_ylabel("clamps [-]", color=C_DES)
+        ac.plot(t, clamps, color=C_DES, lw=0.9, ls="--", label="store empty (steps, right)")
+        ac.set_ylabel("steps [-]", color=C_DES)
         ac.tick_params(axis="y", colors=C_DES)
         ac.grid(False)
         ac.spines["right"].set_visible(True)
@@ -206,6 +218,10 @@ def fig_energy(run: Run) -> Figure | None:
 
 
 def fig_contact(run: Run) -> Figure | None:
+    """``contact.png``: |F| of the sensed wrench (N), the trigger's window-averaged |F| with
+    its force and restore thresholds and window length (``~/contact``), the simulator's true
+    contact force (``sim/truth``), trigger-active intervals shaded; None without both
+    ``~/contact`` and ``wrench``."""
     contact, wrench = run.joint_states(T.SIG_CONTACT), run.wrenches()
     if contact is None and wrench is None:
         return None
@@ -216,7 +232,7 @@ def fig_contact(run: Run) -> Figure | None:
                 label="|F| sensed")
     truth = run.arrays(T.SIM_TRUTH)
     if truth is not None:  # the simulator's true contact force (evaluation only)
-        from umvic_ros.nodes.sim_node import truth_offsets
+        from umvic_ros.sim.truth import truth_offsets
 
         off = truth_offsets()
         if truth.data.shape[1] >= off["contact_force_norm"].stop:
@@ -241,11 +257,15 @@ def fig_contact(run: Run) -> Figure | None:
 
 
 def fig_torques(run: Run) -> Figure | None:
+    """``torques.png``: per joint the motor torque command (Nm; ``torque_command_stamped``,
+    else ``torque_command`` over log time) and its ``MEAN_WINDOW_S`` moving mean, the limits
+    +-tau_max, the applied torque (``motor_states`` effort) and, where ``~/tau`` was recorded,
+    the law's unclamped output; None without either command topic."""
     stamped = run.joint_states(T.TORQUE_COMMAND_STAMPED)
     cmd = run.arrays(T.TORQUE_COMMAND)
     if stamped is None and cmd is None:
         return None
-    from umvic_ros.experiments.metrics import law_torque
+    from umvic_ros.bags.run import law_torque
 
     joints = run.joints
     tau_max = run.tau_max
@@ -318,11 +338,17 @@ FIGURES: dict[str, Callable[[Run], Figure | None]] = {
 def plot_run(bag: Path | str | Run, out: Path | str, names: list[str] | None = None) -> dict[str, Path | None]:
     """Draw the figures of the run in ``bag`` into ``out`` (created).
 
+    Args:
+        bag: a bag directory, or a :class:`~umvic_ros.bags.run.Run` (e.g. the harness's
+            in-memory run).
+        out: directory for ``<name>.png``.
+        names: figures to draw (keys of :data:`FIGURES`; default all).
+
     Returns:
         figure name -> PNG path, or None when the bag lacks the figure's topics.
 
     Raises:
-        ValueError: An unknown figure name.
+        ValueError: An unknown figure name, or ``bag`` is not a rosbag2 bag (BagError).
 
     """
     run = bag if isinstance(bag, Run) else Run(bag)

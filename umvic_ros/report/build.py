@@ -57,7 +57,8 @@ def _fmt(x, nd=3) -> str:
 
 
 def summary(row: dict) -> str:
-    """One-line 'simulated figure' of a table row."""
+    """The 'simulated figure' cell of a table row: the measured values of its claim in one
+    line ("not run" without them)."""
     m, cid = row.get("measured"), row["id"]
     if m is None:
         return "not run"
@@ -184,6 +185,10 @@ def caveat_lines(rows: list[dict], metrics: Mapping[str, dict]) -> list[str]:
 
 
 def write_report(out: Path, metrics: Mapping[str, dict], rows: list[dict], rob: Mapping, meta: Mapping) -> Path:
+    """Write ``out/report.md``: provenance line (``meta``), the world-freezing rule, the claims
+    table (``rows`` of ``claims.evaluate_claims``), caveats, the investigation of every claim
+    that does not hold or is fragile (``rob``: ``robustness.evaluate``), the threshold sweep and
+    one row per run (``metrics``: job key -> metrics.json). Returns the path."""
     runs_dir = out / "runs"
     L = ["# UMVIC paper, section VI, re-run in simulation", ""]
     L.append(f"Generated {meta.get('date')} by `{meta.get('command')}`; {meta.get('jobs')} runs "
@@ -228,7 +233,23 @@ def write_report(out: Path, metrics: Mapping[str, dict], rows: list[dict], rob: 
 def build(out: Path | str, *, run: bool = True, jobs: list[str] | None = None, duration: float | None = None,
           workers: int = 2, figures: bool = True, diagnostics: bool = True, command: str = "umvic_report",
           log=print) -> dict:
-    """Run (or read) the set, evaluate and write the report; returns {rows, robustness, report, wall_time_s}."""
+    """Run (or read) the set, evaluate and write the report (module docstring).
+
+    Args:
+        out: the report directory (``runs/`` created).
+        run: run the jobs with the in-process harness (False: read ``out/runs``).
+        jobs: job keys (default: ``robustness.all_jobs()`` plus ``DIAGNOSTICS`` if
+            ``diagnostics``).
+        duration: override every run's duration (s).
+        workers: parallel harness processes.
+        figures: draw the figures of the nominal runs.
+        command: the command line recorded in the report.
+        log: progress messages.
+
+    Returns:
+        ``{rows, robustness, report (path of report.md), wall_time_s, meta}``; failed jobs
+        are in ``meta["failed"]`` (key -> error), not raised.
+    """
     out = Path(out)
     runs_dir = out / "runs"
     runs_dir.mkdir(parents=True, exist_ok=True)

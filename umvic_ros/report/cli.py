@@ -9,6 +9,7 @@ import sys
 
 
 def parser() -> argparse.ArgumentParser:
+    """The command line of ``umvic_report``."""
     ap = argparse.ArgumentParser(prog="umvic_report", description=__doc__)
     ap.add_argument("--out", required=True, help="output directory (report.md, claims.json, runs/)")
     ap.add_argument("--read", action="store_true", help="do not run: read the finished runs in OUT/runs")
@@ -21,6 +22,8 @@ def parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """The ``umvic_report`` console script: build the report, print one line per claim (id,
+    verdict, claim) and where report.md is. Returns 0, or 1 when a run of the set failed."""
     args = parser().parse_args(argv)
     from umvic_ros.report.build import build
 

@@ -5,9 +5,11 @@
 
 Modules: ``builder`` (MjSpec model: URDF + rotors + spring tendons + motors), ``worlds``
 (config/worlds/*.yaml, placement rules, objects), ``sensors`` (noise, wrench estimate),
-``perturbation`` (plant-only mismatch), ``arm`` (SeaArmSim), ``export`` (``main(argv)`` behind
-``sea_arm_sim --export-mjcf PATH [--world NAME]``), ``probe`` (the fixed-gain probe used by the
-button-force rule), ``bench`` (steps per second).
+``perturbation`` (plant-only mismatch), ``arm`` (SeaArmSim), ``faults`` (fault injection on
+states and commands), ``lockstep`` (one control period: sense, faults, events, truth, step),
+``truth`` (the evaluation vector's layout), ``telemetry`` (per-step records of the realtime
+loop), ``export`` (``main(argv)`` behind ``sea_arm_sim --export-mjcf PATH [--world NAME]``),
+``probe`` (the fixed-gain probe used by the button-force rule), ``bench`` (steps per second).
 """
 
 from umvic_ros.sim.arm import SeaArmSim

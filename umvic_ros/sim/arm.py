@@ -1,4 +1,4 @@
-"""``SeaArmSim``: the stepping API of the simulated series-elastic arm (CONTRACTS section 3).
+"""``SeaArmSim``: the stepping API of the simulated series-elastic arm.
 
     sim = SeaArmSim(world="bar", seed=0, control_dt=5e-4, perturbation=None, overrides=None)
     sim.reset(q0=None)       # static equilibrium at q0 (default: the world's start_pose)
@@ -11,34 +11,19 @@
 
 No rclpy. Deterministic: MuJoCo is stepped single-threaded and all noise comes from one
 ``numpy.random.default_rng(seed)``, so the same seed and commands give bit-identical
-trajectories.
+trajectories. Units: rad, rad/s, Nm, N, m, s; arrays in the model's joint order.
 
-Integrator and step (measured; figures from test/test_sim.py's scenarios and
-umvic_ros/sim/bench.py): the highest natural frequency of the linearised arm + springs +
-rotors is ~700 rad/s (111 Hz: the w2 wrist-roll mode, a light wrist against K = 250 Nm/rad).
-Chosen: ``implicitfast`` (semi-implicit Euler, damping implicit) at 0.25 ms = 2 physics steps
-per 0.5 ms control period: omega dt = 0.17 (stable with a wide margin; contact solref 5 ms >>
-dt). With D = 0, no gravity, no torque, over 10 s the energy's secular drift is 0.03 % and its
-(bounded, first-order-in-dt) oscillation 1.5 % (1 substep: 0.08 % / 3.0 %; 4 substeps:
-0.01 % / 0.7 %; RK4 at 0.5 ms: 0.28 % / 0.32 % but a steady loss and 3x the cost of one step).
-Against the independent RK4 reference plant (test/plant.py) a 2 s closed loop agrees to
-1.8e-4 rad. Cost ~5 us per physics step without contact, ~9 us with (2 cores, shared).
-Worlds may change ``physics.substeps``/``integrator``.
+Integrator and step: ``implicitfast`` (semi-implicit Euler, damping implicit) at 0.25 ms = 2
+physics steps per 0.5 ms control period; the highest natural frequency of the linearised arm +
+springs + rotors is ~700 rad/s (the w2 wrist-roll mode), so omega dt = 0.17. Worlds may change
+``physics.substeps``/``integrator``. Why this integrator and 2 substeps (energy drift, accuracy
+against test/plant.py, cost): docs/decisions/sim-integrator.md.
 
 Stepping path (ROS-free runs; ``python -m umvic_ros.sim.bench``). ``step``, ``sensors`` and the
 events work on preallocated buffers and cached MuJoCo views, with the same floating-point
 operations in the same order as the plain formulas (kept in ``_true_signals``,
 ``_deflection_torque``, ``_raw_wrench``, ``_contacts``), so trajectories, samples, events and
-truth are bit-identical to those formulas (checked against the previous implementation over
-8 runs / 68k samples with noise, quantisation, contacts, hand_ft, cubic springs, payload).
-Measured per 2 kHz control step (best of 7, CPU time, 2 shared cores): ``sensors()`` 7.5 us
-(16 us before; 6 us with ``fresh=False``; ~11 us when the measured q changed, since g(q), J(q)
-and the wrench solve's factor are then recomputed), ``step()`` without physics 2.8 us (3.7;
-person world in a push 9 us: 15), contact events ~4 us with one contact (8-10). Physics
-(mj_step, 2 substeps) is now the larger part: 9.7 us free, ~17-19 us with a contact
-(~110k / 184k instructions per control step, callgrind). 1 substep would halve it but is NOT
-the default: the energy test's bounded oscillation grows from 1.46 % to 2.97 % (bound 2 %)
-and the closed loop vs test/plant.py from 1.8e-4 to 3.6e-4 rad (bound 5e-4), measured.
+truth are bit-identical to those formulas.
 """
 
 from __future__ import annotations
@@ -66,6 +51,17 @@ class SeaArmSim:
     def __init__(self, world: str | Mapping = "free", seed: int = 0, control_dt: float = 5e-4,
                  perturbation: Mapping | None = None, overrides: Mapping | None = None,
                  model: ArmModel | None = None):
+        """Args:
+            world: a world name (config/worlds/NAME.yaml), a YAML path or a mapping.
+            seed: seed of the sensor noise.
+            control_dt: control period (s, > 0); the physics step is control_dt / substeps.
+            perturbation: plant-only mismatch, applied on top of the world's (``perturbation``).
+            overrides: merged over the world file (same keys only).
+            model: the NOMINAL ``ArmModel`` (default: the package's URDF and SEA file).
+        Raises:
+            ValueError: a non-positive control_dt; ``WorldError`` (a ValueError) for an invalid
+                world, ValueError for an invalid perturbation or plant option.
+        """
         if not (np.isfinite(control_dt) and control_dt > 0):
             raise ValueError(f"control_dt must be > 0, got {control_dt}")
         self.model = model if model is not None else ArmModel()  # the NOMINAL model
@@ -177,6 +173,7 @@ class SeaArmSim:
     # ------------------------------------------------------------------ state
     @property
     def time(self) -> float:
+        """Simulation time (s)."""
         return float(self.d.time)
 
     def reset(self, q0: np.ndarray | None = None, seed: int | None = None) -> None:
@@ -184,7 +181,8 @@ class SeaArmSim:
 
         th solves K d + k3 d^3 = g_plant(q) - tau_assist(q) per joint (Newton), with the TRUE
         plant's gravity (payload and mass perturbations included). Counters, latches, noise
-        RNG (re-seeded with ``seed`` or the constructor's) and the tare are reset too.
+        RNG (re-seeded with ``seed`` or the constructor's) and the tare are reset too. Raises
+        ValueError unless q0 is n finite values (rad, model order).
         """
         m, d, ix = self.m, self.d, self.ix
         q = np.array(self.world.start_pose if q0 is None else q0, float).reshape(-1)
@@ -436,7 +434,12 @@ class SeaArmSim:
 
     # ------------------------------------------------------------------ truth
     def truth(self) -> dict:
-        """Evaluation-only signals (never for a controller)."""
+        """Evaluation-only signals (never for a controller), true (noise-free) values at the
+        present state: time; q, dq, theta, dtheta; tau_s (spring + damper torque, Nm);
+        tau_m_requested / tau_m_applied (Nm), clamp_count; contact_force (3,) N on the arm, base
+        axes, its norm, contact_forces per object; hand_wrench (6,); peak_contact_force (N);
+        button_position (m, None without a button); T_link, T_motor, V_spring, V_gravity and
+        their sum energy (J)."""
         m, d, ix = self.m, self.d, self.ix
         q, dq, th, dth = self._true_signals()
         cons = self._contacts() if d.ncon else []

@@ -7,10 +7,10 @@ Each case runs the same loop a harness runs (``sensors()`` -> a cheap fixed-gain
 ``step()``), so the figure includes the Python side of the simulator (sensing with noise, the
 joint-torque wrench estimate, events). Cases: ``free`` (no contact, holding the start pose),
 ``free_track`` (no contact, every joint moving: 0.2-0.4 rad sines at 0.5-1.1 Hz, |q'| up to
-3.6 rad/s, so the measured q changes every sample (measured) and the wrench estimate's
-q-dependent part is recomputed each time; the reference is tabulated before timing), ``bar_contact`` (the probe drives the
-hand into the bar and holds it there: 1-4 active contacts every step), ``button_push`` (hand
-pressing the button), ``phri`` (the person pushing the forearm).
+3.6 rad/s, so the measured q changes every sample and the wrench estimate's q-dependent part
+is recomputed each time; the reference is tabulated before timing), ``bar_contact`` (the probe
+drives the hand into the bar and holds it there: 1-4 active contacts every step),
+``button_push`` (hand pressing the button), ``phri`` (the person pushing the forearm).
 Real-time factor = simulated time / wall time at the 2 kHz control rate; the target for
 ROS-free runs is >= 20x. CPU time (``time.process_time``) is printed too, and the 1-minute
 load average at the start of each case: the machine is shared, so wall figures vary with load
@@ -60,7 +60,9 @@ TRACK_HZ = np.array([0.5, 0.6, 0.7, 0.8, 0.9, 1.0, 1.1])
 
 
 def case(name: str, seconds: float, substeps: int | None = None, fresh: bool = True) -> dict:
-    """Set a case up (untimed: reset, settle into contact), then time ``seconds`` of it."""
+    """Set case ``name`` (a key of ``CASES``) up (untimed: reset, settle into contact), then time
+    ``seconds`` of simulated time of it; ``substeps`` overrides the world's, ``fresh`` selects
+    ``sensors(fresh)``. Returns the figures of ``_timed`` plus ``case``."""
     world, start_f, hold_f, t_start = CASES[name]
     sim = SeaArmSim(world, overrides={"physics": {"substeps": substeps}} if substeps else None)
     w = sim.world
@@ -95,6 +97,8 @@ CASES = {
 
 def run(seconds: float = 4.0, cases=None, substeps: int | None = None, repeat: int = 1,
         fresh: bool = True) -> list[dict]:
+    """``case`` for each of ``cases`` (default all of ``CASES``), ``repeat`` times; one dict of
+    figures per run, its pass number under ``repeat``."""
     out = []
     for k in range(repeat):
         for name in (cases or CASES):
@@ -116,6 +120,8 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
 
 
 def run_and_print(a: argparse.Namespace) -> int:
+    """Run with the parsed options of ``add_arguments``, print the table (and the medians with
+    ``--repeat``), write ``--json``; returns 0. Raises SystemExit for ``--repeat`` < 1."""
     if a.repeat < 1:
         raise SystemExit("--repeat must be >= 1")
     res = run(a.seconds, a.case, a.substeps, a.repeat, fresh=not a.preallocated)
@@ -141,6 +147,7 @@ def run_and_print(a: argparse.Namespace) -> int:
 
 
 def main(argv=None) -> int:
+    """``python -m umvic_ros.sim.bench [options]`` (module docstring); returns the exit code."""
     ap = argparse.ArgumentParser(prog="python -m umvic_ros.sim.bench", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     add_arguments(ap)

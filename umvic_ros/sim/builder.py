@@ -79,6 +79,8 @@ class PlantParams:
 
     @classmethod
     def from_model(cls, model: ArmModel) -> "PlantParams":
+        """The nominal plant of ``model`` (its SEA parameters and link friction, linear springs,
+        no payload, no assist spring, link masses unscaled)."""
         s = model.sea
         return cls(
             joint_names=tuple(model.joint_names),
@@ -93,26 +95,33 @@ class PlantParams:
 
     @property
     def nonlinear_spring(self) -> bool:
+        """Whether any joint has a cubic spring term (k3 != 0)."""
         return self.spring_cubic is not None and bool(np.any(self.spring_cubic != 0.0))
 
 
 def rotor_joint(name: str) -> str:
+    """MuJoCo name of the rotor hinge of link joint ``name``."""
     return f"{name}_rotor"
 
 
 def spring_tendon(name: str) -> str:
+    """MuJoCo name of the spring tendon of link joint ``name``."""
     return f"{name}_spring"
 
 
 def motor_actuator(name: str) -> str:
+    """MuJoCo name of the motor actuator of link joint ``name``."""
     return f"{name}_motor"
 
 
 def build_arm_spec(params: PlantParams, *, timestep: float, integrator: str = "implicitfast",
                    gravity=(0.0, 0.0, -9.81)) -> mujoco.MjSpec:
-    """MjSpec of the arm alone (links from the URDF, rotors, springs, motors).
+    """MjSpec of the arm alone (links from the URDF, rotors, springs, motors; module docstring)
+    with the physics step ``timestep`` (s), the integrator (``mjINT_<NAME>``) and gravity
+    (m/s^2, world frame). World objects are added by ``umvic_ros.sim.worlds``.
 
-    World objects are added by ``umvic_ros.sim.worlds``.
+    Raises:
+        ValueError: a joint of ``params`` or a perturbed body is not in the URDF.
     """
     spec = mujoco.MjSpec.from_file(str(urdf_path()))
     spec.modelname = "sea_arm"
@@ -201,6 +210,9 @@ class ModelIndex:
 
     @classmethod
     def of(cls, m: mujoco.MjModel, joint_names) -> "ModelIndex":
+        """The indices of a compiled model built by ``build_arm_spec``, for ``joint_names``
+        (model order): link and rotor qpos/qvel addresses, motor and tendon ids, and the arm's
+        and the hand's bodies (the subtrees of the first link and of ``left_hand``)."""
         def jid(n):
             return mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n)
 

@@ -1,11 +1,13 @@
 """``sea_arm_sim --export-mjcf PATH [--world NAME]``: write the simulator's model as MJCF and exit.
 
-The nodes engineer's ``umvic_ros.nodes.sim_node:main`` delegates the flag to
-``umvic_ros.sim.export.main(argv)``; until then: ``python -m umvic_ros.sim.export --export-mjcf
-out.xml --world bar``. With the default linear springs the file is self-contained: plain
-``mujoco.MjModel.from_xml_path`` gets the same rotors (armature), spring tendons (stiffness K,
-damping D), motors (ctrlrange +-tau_max), link friction, joint limits, world objects and
-options (timestep = control_dt / substeps, integrator). Not in the file: the clamp counter,
+``umvic_ros.nodes.sim_node:main`` (the ``sea_arm_sim`` console script) hands ``--export-mjcf``
+and ``--describe`` to ``main(argv)`` here, without starting ROS; the same without the script:
+``python -m umvic_ros.sim.export --export-mjcf out.xml --world bar``. With the default linear
+springs the file is self-contained: plain ``mujoco.MjModel.from_xml_path`` gets the same rotors
+(armature), spring tendons (stiffness K, damping D), motors (ctrlrange +-tau_max), link
+friction, joint limits, world objects and options (timestep = control_dt / substeps,
+integrator); a cubic spring is written as MuJoCo's polynomial tendon stiffness, which only
+MuJoCo >= 4 reads. Not in the file: the clamp counter,
 sensor noise, events and the person's mocap script (SeaArmSim's Python side).
 ``--describe`` prints the world's resolved geometry (placement rules) as JSON instead.
 """
@@ -98,7 +100,8 @@ def full_precision_xml(spec) -> str:
 
 
 def export_mjcf(path: str | Path, world: str = "free", control_dt: float = 5e-4) -> Path:
-    """Write the MJCF of ``SeaArmSim(world)`` to ``path``; returns the path."""
+    """Write the MJCF of ``SeaArmSim(world, control_dt=control_dt)`` to ``path`` (parent
+    directories created); returns the path. Raises as ``SeaArmSim`` for an invalid world."""
     sim = SeaArmSim(world=world, control_dt=control_dt)
     xml = full_precision_xml(sim.spec)
     p = Path(path)
@@ -108,6 +111,7 @@ def export_mjcf(path: str | Path, world: str = "free", control_dt: float = 5e-4)
 
 
 def build_parser(prog: str = "sea_arm_sim") -> argparse.ArgumentParser:
+    """The parser of ``--export-mjcf PATH``, ``--world NAME``, ``--control-dt S``, ``--describe``."""
     ap = argparse.ArgumentParser(prog=prog, description="Export the series-elastic arm simulator model.")
     ap.add_argument("--export-mjcf", metavar="PATH", help="write the model as MJCF to PATH and exit")
     ap.add_argument("--world", default="free", help="world name (config/worlds/NAME.yaml) or a YAML path")
@@ -117,6 +121,7 @@ def build_parser(prog: str = "sea_arm_sim") -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run the export (or ``--describe``) for ``argv``; returns 0, or 2 when neither is asked."""
     a = build_parser().parse_args(argv)
     if a.describe:
         print(json.dumps(SeaArmSim(world=a.world, control_dt=a.control_dt).describe(), indent=2))

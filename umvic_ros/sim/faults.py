@@ -1,4 +1,4 @@
-"""Fault injection between the simulator and a controller (issue 7 item 4), ROS-free.
+"""Fault injection between the simulator and a controller, ROS-free.
 
 The physics is never touched: faults change what the controller is SENT (state messages) and
 what the plant is GIVEN (motor commands). The sim node applies a ``FaultInjector`` to every
@@ -107,9 +107,11 @@ class Fault:
 
     @property
     def last(self) -> int:
+        """The last step in which the fault is active."""
         return self.first + self.steps_n - 1
 
     def active(self, k: int) -> bool:
+        """Whether the fault is active in step k."""
         return self.first <= k < self.first + self.steps_n
 
 
@@ -137,8 +139,10 @@ def _unknown(m: Mapping, allowed: Sequence[str], key: str) -> None:
 
 
 def load_fault_spec(text_or_path: str | Path | Mapping | None) -> dict:
-    """YAML text, a path to a YAML file, or a mapping -> the mapping (``{}`` for empty).
-    A file may hold the spec itself or ``{faults: spec}``."""
+    """YAML text, a path to a YAML file (a ``Path``, or a one-line string ending in .yaml/.yml),
+    or a mapping -> the mapping (``{}`` for None or empty). A file may hold the spec itself or
+    ``{faults: spec}``. Raises ``FaultSpecError`` for a missing file, invalid YAML or a
+    non-mapping (the keys are checked by ``FaultInjector``)."""
     if text_or_path is None or text_or_path == "":
         return {}
     if isinstance(text_or_path, Mapping):
@@ -169,6 +173,8 @@ class FaultInjector:
         joint_names: model joint order of the per-joint signals.
         dt: control period (s).
         seed: default seed when the spec has none.
+    Raises:
+        FaultSpecError: an invalid spec (the message names the key).
     """
 
     def __init__(self, spec: Mapping | str | Path | None, joint_names: Sequence[str], dt: float, seed: int = 0):
@@ -211,6 +217,7 @@ class FaultInjector:
 
     @property
     def enabled(self) -> bool:
+        """Whether the spec has any fixed event or random kind with a rate > 0."""
         return bool(self.fixed or self._random)
 
     # ------------------------------------------------------------------ parsing
@@ -358,7 +365,8 @@ class FaultInjector:
         return f
 
     def advance(self, k: int) -> list[Fault]:
-        """The faults active in step k (k must not decrease)."""
+        """The faults active in step k; draws the random events up to it. Raises ValueError
+        when k is before the last step asked for."""
         if k == self._k:
             return self._active
         if k < self._k:
@@ -386,6 +394,7 @@ class FaultInjector:
         return self._active
 
     def step_of(self, t: float) -> int:
+        """The step k = round(t / control_dt) of sim time t (s)."""
         return int(round(t / self.dt))
 
     def _count(self, kind: str) -> None:
@@ -451,7 +460,8 @@ class FaultInjector:
 
 
 def describe(faults: Sequence[Fault], dt: float) -> list[dict]:
-    """Faults as plain dicts (start/duration in s)."""
+    """Faults as plain dicts (kind, start and duration in s for the control period ``dt``, and
+    the kind's parameters)."""
     out = []
     for f in faults:
         d = {"kind": f.kind, "start": f.first * dt, "duration": f.steps_n * dt}

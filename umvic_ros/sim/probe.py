@@ -30,22 +30,30 @@ AVERAGE_WINDOW = 60  # samples: the trigger's signal is the norm of the 60-sampl
 
 
 def quintic(s: float) -> float:
+    """Quintic smoothstep 10 s^3 - 15 s^4 + 6 s^5 of s clamped to [0, 1]."""
     s = min(max(s, 0.0), 1.0)
     return s**3 * (10 - 15 * s + 6 * s**2)
 
 
 class Probe:
+    """The fixed-gain motor PD of the module docstring on one ``SeaArmSim``."""
+
     def __init__(self, sim: SeaArmSim):
+        """Args: sim: the simulator (its nominal model gives g and K)."""
         self.sim = sim
         self.K = sim.model.sea.K
 
     def torque(self, q_d: np.ndarray, theta: np.ndarray, dtheta: np.ndarray) -> np.ndarray:
+        """tau_m = g(q_d) + K_P (th_d - th) - K_D th' (Nm) for q_d (rad) and the measured th, th'
+        (n,), model order."""
         g = self.sim.model.gravity(q_d)
         th_d = q_d + g / self.K
         return g + PROBE_KP * (th_d - theta) - PROBE_KD * dtheta
 
     def run(self, q_of_t, duration: float, record_every: int = 1) -> dict:
-        """Drive along q_of_t(t) for ``duration`` s; record sensed and true signals."""
+        """Drive along q_of_t(t) (rad) for ``duration`` s; every ``record_every`` steps record
+        t, the true q, the norms of the sensed and of the true 60-sample averaged force, the true
+        force norm (N) and the events. Returns {name: array (events: list)}."""
         sim = self.sim
         n = int(round(duration / sim.control_dt))
         buf = np.zeros((AVERAGE_WINDOW, 3))
@@ -124,6 +132,8 @@ def button_probe(world="bar_button", seed=0, rigid=True) -> dict:
 
 
 def main(argv=None) -> int:
+    """``python -m umvic_ros.sim.probe [WORLD] [--seed N] [--compliant]``: print the
+    ``button_probe`` figures as JSON; returns 0."""
     ap = argparse.ArgumentParser(prog="python -m umvic_ros.sim.probe", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("world", nargs="?", default="bar_button")

@@ -67,6 +67,8 @@ class Quantiser:
     """
 
     def __init__(self, step: np.ndarray, buf: np.ndarray):
+        """Args: step: quantisation step per entry of ``buf`` (0: not quantised); buf: the
+        buffer quantised in place by each call."""
         mask = step > 0
         idx = np.flatnonzero(mask)
         self._view = self._mask = None
@@ -103,6 +105,9 @@ class SensorModel:
     BLOCK = 256  # samples per generator call
 
     def __init__(self, cfg: dict, rng: np.random.Generator, n: int):
+        """Args: cfg: the world's ``sensors`` section (``noise``, ``quantisation`` tables by
+        signal); rng: the simulator's generator; n: joints. Raises ValueError for an unknown
+        signal or a negative or non-finite value."""
         self.rng = rng
         for table, what in ((cfg["noise"], "noise"), (cfg["quantisation"], "quantisation")):
             unknown = set(table) - set(_SIGNALS)
@@ -158,6 +163,8 @@ class WrenchSolver:
     """w minimising |J^T w - tau|^2 + lam2 |w|^2, i.e. w = (J J^T + lam2 I)^-1 J tau (Cholesky)."""
 
     def __init__(self, lam2: float):
+        """Args: lam2: the damping lambda^2 (>= 0, ``sensors.wrench_dls_damping``); ValueError
+        otherwise."""
         if not (np.isfinite(lam2) and lam2 >= 0):
             raise ValueError(f"sensors.wrench_dls_damping must be >= 0, got {lam2}")
         import mujoco

@@ -79,12 +79,8 @@ DEFAULTS: dict[str, Any] = {
     "sensors": {
         "wrench_source": "joint_torque_estimate",  # or hand_ft
         "wrench_frame": "left_hand",
-        # damped least squares lambda^2 of the J^T inversion. The hand Jacobian's smallest
-        # singular value is 0.04-0.1 on the worlds' nominal path (0.01 with the elbow nearly
-        # straight); measured at a button press pose (sv_min 0.02): lambda^2 = 1e-3 biased the
-        # static force by 5 %, 1e-4 by 1.5 %, 1e-5 by 0.2 %, while the per-sample force noise
-        # per 0.05 Nm of joint-torque noise grew from 0.5 to 1.2 to 1.4 N (and impact
-        # transients of the wrist torques are amplified alike). 1e-4 is the compromise.
+        # damped least squares lambda^2 of the J^T inversion (a bias against noise trade-off:
+        # docs/decisions/wrench-dls-damping.md)
         "wrench_dls_damping": 1e-4,
         "noise": {"q": 0.0, "dq": 0.0, "theta": 0.0, "dtheta": 0.0, "tau_s": 0.0,
                   "force": 0.0, "torque": 0.0},
@@ -132,6 +128,7 @@ def _merge(base: Any, over: Any, path: str) -> Any:
 
 
 def world_path(name: str) -> Path:
+    """The file of world ``name``: ``config/worlds/<name>.yaml`` (not checked for existence)."""
     return config_path("worlds", f"{name}.yaml")
 
 
@@ -174,7 +171,9 @@ class World:
 
 
 def load_world(world: str | Path | Mapping, arm: ArmModel, overrides: Mapping | None = None) -> World:
-    """Load a world by name (config/worlds/NAME.yaml), path or mapping, merged over DEFAULTS."""
+    """Load a world by name (config/worlds/NAME.yaml), path (ending in .yaml) or mapping, merged
+    over DEFAULTS and then ``overrides``; validated, with the objects placed by the rules of the
+    module docstring (``World.resolved``). Raises ``WorldError`` naming the key."""
     if isinstance(world, Mapping):
         raw = dict(world)
         text = yaml.safe_dump(raw, sort_keys=True).encode()
@@ -381,6 +380,7 @@ class PersonScript:
     Cosine ramps of ``ramp_time`` into and out of each push window; the largest push wins."""
 
     def __init__(self, w: World):
+        """Args: w: a world with a ``person`` section."""
         p, cfg = w.resolved["person"], w.data["person"]
         self.ramp = float(cfg["ramp_time"])
         self.pushes = tuple((float(push["start"]), float(push["start"]) + float(push["duration"]))
@@ -396,6 +396,7 @@ class PersonScript:
         return self._rest + s * self._delta
 
     def __call__(self, t: float) -> np.ndarray:
+        """The mocap position (3,) m, base frame, at time t (s)."""
         ramp, s = self.ramp, 0.0
         for t0, t1 in self.pushes:
             if t0 - ramp <= t <= t1 + ramp:

@@ -1,72 +1,35 @@
-"""UMVIC gain rules (paper V.A-V.C, eq. 38) and gain validation (eqs. 29, 31; design note).
+"""UMVIC gain rules (paper V.A-V.C, eq. 38): the gain set, its schedule, the ``gains`` section.
 
-Gains are diagonal, one value per joint, in the model's joint order:
+Gains are diagonal, one value per joint, model joint order: K_PM (motor position, Nm/rad:
+K_PM th_E in eq. 5; in V, eq. 13), K_DM (motor damping, Nms/rad: K_DM th_E'), K_PJ (link
+position, Nm/rad: K_PJ q_ES; in V), K_DJ (link damping, Nms/rad: a_v1 K_DJ q_E'; eq. 17).
 
-    K_PM  motor position gain    (tau_m term K_PM th_E, eq. 5; appears in V, eq. 13)
-    K_DM  motor damping gain     (K_DM th_E')
-    K_PJ  link position gain     (K_PJ q_ES; appears in V)
-    K_DJ  link damping gain      (a_v1 K_DJ q_E'; cancelled by the PSS, eq. 17)
-
-Schedule (``GainSchedule``)
----------------------------
+Schedule (``GainSchedule``):
 * Increases ramp from the current value to the target along the quintic smoothstep
-  ``K = K0 + (K1 - K0) h(s)``, ``h(s) = 10 s^3 - 15 s^4 + 6 s^5``, ``s' = 1 / ramp_time``, so K is
-  C2 in time and the rate ``K' = (K1 - K0) h'(s) s'`` is known exactly: it is what the law's
-  eq. (38) needs, ``p_sse = p_ss - 0.5 th_E^T K_PM' th_E - 0.5 q_ES^T K_PJ' q_ES``.
+  ``K = K0 + (K1 - K0) h(s)``, ``h(s) = 10 s^3 - 15 s^4 + 6 s^5``, ``s' = 1 / ramp_time``: K is C2
+  in time and ``K' = (K1 - K0) h'(s) s'`` is known exactly, as the law's eq. (38) needs,
+  ``p_sse = p_ss - 0.5 th_E^T K_PM' th_E - 0.5 q_ES^T K_PJ' q_ES``.
 * Ramps of the stiffness gains K_PM, K_PJ are *suspended* (s' = 0, K' = 0) while th_E' ~ 0
   (Theorem 2: the PSS can only deliver power through th_e'), i.e. while
   ``max_i |th_E'_i| <= rest_velocity``, except on a joint where also |th_E_i| <= rest_error and
   |q_ES_i| <= rest_error (V.C: "if th_E' = 0 and q_ES = th_E = 0, then even impedance increases
-  are permitted" -- so gains can be raised at rest after homing; the energy such a ramp
-  injects is at most 0.5 dK rest_error^2 per joint). The exception is per joint because the
-  residual terms of (37)/(40) are per joint (the gains are diagonal). K_DM and K_DJ do not
-  appear in V, so their ramps are never suspended (they are ramped only for smooth torque).
-* Decreases are abrupt (the paper drops gains "abruptly" on contact): applied at the next
-  ``update``; the energy they remove from V (eq. 13),
-  ``released = 0.5 sum_i (K_PM_old - K_PM_new)_i th_E_i^2 + 0.5 sum_i (K_PJ_old - K_PJ_new)_i q_ES_i^2``
-  (>= 0), is returned so the law's energy ledger can account for it.
+  are permitted": gains can be raised at rest after homing, a ramp then injecting at most
+  0.5 dK rest_error^2 per joint; per joint as the residual terms of (37)/(40)). K_DM, K_DJ are
+  not in V: their ramps are never suspended (ramped for a smooth torque only).
+* Decreases are abrupt (the paper drops gains "abruptly" on contact), applied at the next
+  ``update``, which returns the energy they remove from V (13), for the law's ledger (J, >= 0):
+  ``released = 0.5 sum_i (K_PM_old - K_PM_new)_i th_E_i^2 + 0.5 sum_i (K_PJ_old - K_PJ_new)_i q_ES_i^2``.
 
-Timing convention: ``update(t, ...)`` first advances the ramps over [t_prev, t] with the
-suspension decided at t_prev, then applies pending decreases, then decides the suspension for
-the coming interval from the state at t and returns K(t) and K'(t) for that interval. So
-K(t_next) - K(t) ~= K'(t) (t_next - t) under the zero-order hold of a sampled loop.
-
-Hot path: when no ramp is active and no target is pending, ``update`` returns the same
-preallocated objects after a couple of attribute tests (no numpy call).
-
-Validation (``validate_gains``)
--------------------------------
-Refused (``GainError``, naming the joint and the numbers): non-finite gains, K_PM <= 0,
-K_PJ <= 0 for a nominal set (V of eq. 13 must be positive definite; a contact set may use
-K_PJ = 0), K_DM < 0, K_DJ < 0; and, for the conversions where the arm holds at
-(I + K_PM K^-1)(g(q) - g(q_d)) = (K_PM + K_PJ) q_E ("simplified", a_v1 at all times, eq. 9; also
-"full_model" and motor_pd with K_PJ = 0), a hold equilibrium that is not stable somewhere in the
-workspace: with ``c = (K_PM + K_PJ) / (1 + K_PM / K)`` per joint, the quasi-static stiffness of
-the closed loop about a rest pose q is ``diag(c) + G(q)`` (G = dg/dq). It must be positive
-definite at every pose of the joint box: that is NECESSARY (otherwise the hold at such a q_d is
-a saddle) and, over the convex joint box, SUFFICIENT for the equilibrium to be unique (the map
-q -> B^-1 [(K_PM+K_PJ) q_E - B (g(q) - g(q_d))], B = I + K_PM K^-1, has a symmetric negative
-definite Jacobian there, so it is injective). Checked on a cached set of poses (a 3-level grid
-of every joint's range plus random poses, ``gravity_gradient_samples``).
-
-Warned (``GainReport.warnings``), not refused:
-* the paper's band (29) ``0.5 (T_M + T_M^T) > 0``, per joint ``4 K K_PM > (K_PJ - K)^2`` (for
-  "switching" and "simplified"), or (31) with T_ML, ``4 K (K_PM + K) > (K_PJ - K)^2`` (for the
-  linear-K alternative (30), conversion "linear_c0"): SUFFICIENT conditions of the switching
-  law's GAS proof, stricter than needed (det T_M = K (K_PM + K_PJ) > 0 already gives the
-  trivial solution of T_M x = 0);
-* the per-joint Gershgorin bound ``c_i > max_q (-G_ii(q) + sum_{j != i} |G_ij(q)|)`` (max over
-  the samples): where it holds for every joint, diag(c) + G(q) > 0 follows joint by joint with
-  a margin; where it fails, the verdict rests on the sampled eigenvalue test alone, which is
-  not a proof between samples. (Measured on Baxter's left arm: the cached 3187 poses give
-  min lambda within 0.01 Nm/rad of 20000 random poses, max ||G|| 57.5 vs 58.6 Nm/rad.)
+Timing: ``update(t, ...)`` advances the ramps over [t_prev, t] with the suspension decided at
+t_prev, applies pending decreases, decides the suspension for the coming interval from the state
+at t and returns K(t), K'(t): K(t_next) - K(t) ~= K'(t) (t_next - t) under the zero-order hold.
+With no active ramp and no pending target it returns the same preallocated objects at once.
 """
 
 from __future__ import annotations
 
 import math
-import weakref
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Mapping, Sequence
 
 import numpy as np
@@ -77,12 +40,7 @@ PM, DM, PJ, DJ = 0, 1, 2, 3
 #: the gains that appear in V (13); their rates enter p_sse (38), their decreases release energy
 STIFFNESS_GAINS: tuple[str, ...] = ("K_PM", "K_PJ")
 #: at most this many active ramps are advanced with plain floats, more with numpy arrays
-FEW_RAMPS = 32  # (measured: as fast as numpy for all 28 gains of the 7-joint arm, 4x faster for 2)
-
-#: conversions (the umvic.conversion option) and which equilibrium / band check applies
-HOLD_EQUILIBRIUM_MODES = ("simplified", "full_model")
-BAND_T_M_MODES = ("switching", "simplified")
-BAND_T_ML_MODES = ("linear_c0",)
+FEW_RAMPS = 32
 
 
 class GainError(ValueError):
@@ -92,7 +50,8 @@ class GainError(ValueError):
 # --------------------------------------------------------------------------- GainSet
 class GainSet:
     """Four per-joint gain arrays, as named views ``K_PM, K_DM, K_PJ, K_DJ`` of one (4, n)
-    float array ``array`` (rows PM, DM, PJ, DJ). Also used for the rates K'."""
+    float array ``array`` (rows PM, DM, PJ, DJ). Also used for the rates K'. Built from n
+    (zeros) or from a (4, n) array (copied; ValueError for another shape)."""
 
     __slots__ = ("array", "K_PM", "K_DM", "K_PJ", "K_DJ")
 
@@ -165,8 +124,7 @@ def _h(s):
 
 
 def _abs_max(a: np.ndarray) -> float:
-    """max_i |a_i| as ``float(np.abs(a).max())`` (NaN if any element is NaN), with Python floats
-    (3x cheaper for 7 elements)."""
+    """max_i |a_i| as ``float(np.abs(a).max())`` (NaN if any is NaN), with Python floats."""
     v = a.tolist()
     t = sum(v)
     return max(map(abs, v)) if t == t else float(np.abs(a).max())
@@ -183,7 +141,8 @@ class GainSchedule:
 
     ::
 
-        sched = GainSchedule(targets, ramp_time=2.0, joint_names=model.joint_names)
+        sched = GainSchedule(targets, 2.0, initial_scale=0.25, rest_velocity=0.01, rest_error=2e-3,
+                             joint_names=model.joint_names)
         sched.reset(t0)                                  # gains = initial, ramp to targets
         K, dK, released = sched.update(t, theta_E, dtheta_E, q_ES)   # every control step
         K.K_PJ, dK.K_PM                                  # views, overwritten by the next call
@@ -196,23 +155,24 @@ class GainSchedule:
     rest_velocity:  rad/s, th_E' ~ 0 threshold on max_i |th_E'_i| (ramps of K_PM/K_PJ suspended).
     rest_error:     rad, |th_E_i|, |q_ES_i| <= rest_error lets joint i ramp at rest (V.C).
 
-    Attributes (read-only views): ``gains``, ``rates``, ``targets`` (GainSet), ``released_total``
-    (J, sum of released energies), ``suspended`` ((4, n) bool: ramp held in the last update),
-    ``ramping`` (any ramp unfinished), ``suspended_updates`` (count of updates in which some
-    ramp was held).
+    Attributes (read-only views): ``gains``, ``rates`` (K'), ``targets`` (GainSet),
+    ``released_total`` (J), ``suspended`` ((4, n) bool: held in the last update), ``ramping``
+    (any ramp unfinished), ``suspended_updates`` (updates in which some ramp was held).
     """
 
     def __init__(
         self,
         targets: Mapping[str, Sequence[float]] | GainSet,
-        ramp_time: float = 2.0,
+        ramp_time: float,
         *,
+        initial_scale: float,
+        rest_velocity: float,
+        rest_error: float,
         joint_names: Sequence[str] | None = None,
         n: int | None = None,
-        initial_scale: float = 1.0,
-        rest_velocity: float = 0.01,
-        rest_error: float = 2e-3,
     ) -> None:
+        """Arguments as in the class docstring; ``n`` (or ``joint_names``) gives the joint count.
+        Raises ``GainError`` for a non-finite or out-of-range value."""
         if n is None:
             n = len(joint_names) if joint_names is not None else np.asarray(
                 targets.array if isinstance(targets, GainSet) else targets["K_PM"]).shape[-1]
@@ -271,8 +231,8 @@ class GainSchedule:
         Applied at the next ``update``: gains above their new target drop at once (energy
         released reported), gains below it ramp up from their current value over
         ``ramp_time``. Unknown names raise ``KeyError``; bad values ``GainError``. Signs and
-        the gain conditions are the caller's (``validate_gains``) to check beforehand.
-        ``t`` is accepted for the interface's signature; timing comes from ``update``.
+        the gain conditions are the caller's to check (``validate_gains``). ``t`` is unused
+        (the interface's signature); timing comes from ``update``.
         """
         unknown = [k for k in targets if k not in GAIN_NAMES]
         if unknown:
@@ -349,13 +309,11 @@ class GainSchedule:
         self._rates_flat[self._idx] = self._delta_a * _dh(sa) * allowed * self._ramp_rate
         return self.gains, self.rates, released
 
-    # Grouped mode (the per-entry ramps of ``_ent`` with numpy whole-array updates): entries
-    # with the same progress s and the same hold decision form a group (the bring-up ramp: one
-    # group until a hold splits it); per step h(s) and h'(s) are computed once per group and the
-    # (4, n) arrays K = start + delta h, K' = 30 delta u u / ramp_time (u = s - s^2) in a few
-    # whole-array operations. Bit-identical to ``_advance_few`` / ``_decide_few`` (the same
-    # floating-point operations per entry; test/test_umvic_fast.py). Group 0 is the inactive
-    # entries (delta = 0, h = u = 0).
+    # Grouped mode: entries of ``_ent`` with the same progress s and hold decision form a group
+    # (the bring-up ramp: one group until a hold splits it); h(s), h'(s) once per group, then
+    # K = start + delta h, K' = 30 delta u u / ramp_time (u = s - s^2) as whole-array operations,
+    # bit-identical to ``_advance_few`` / ``_decide_few`` (test/test_umvic_fast.py). Group 0: the
+    # inactive entries (delta = 0, h = u = 0).
     def _group_init(self) -> None:
         self._grouped = self._ent is not None and bool(self._ent)
         if not self._grouped:
@@ -617,192 +575,11 @@ class GainSchedule:
         return released
 
 
-# ------------------------------------------------------------------- validation
-@dataclass
-class GainReport:
-    """Outcome of ``validate_gains`` (returned only when nothing was refused).
-
-    label:          "nominal", "contact", ...
-    conversion:     the mode checked
-    warnings:       human-readable, each naming the joint and the numbers
-    band:           per joint (lo, hi) of the K_PJ band of the paper's (29) or (31) at the given
-                    K_PM (NaN when the mode has no band)
-    c:              per joint hold stiffness (K_PM + K_PJ) / (1 + K_PM / K) (Nm/rad)
-    gershgorin:     per joint max_q (-G_ii + sum_{j != i} |G_ij|) over the samples (Nm/rad)
-    G_norm_max:     max_q ||G(q)||_2 over the samples (Nm/rad)
-    lambda_min:     min over the samples of lambda_min(diag(c) + G(q)) (Nm/rad; NaN if not checked)
-    lambda_min_q:   the pose where it occurs
-    """
-
-    label: str
-    conversion: str
-    warnings: list[str] = field(default_factory=list)
-    band: np.ndarray | None = None
-    c: np.ndarray | None = None
-    gershgorin: np.ndarray | None = None
-    G_norm_max: float = float("nan")
-    lambda_min: float = float("nan")
-    lambda_min_q: np.ndarray | None = None
-
-    def summary(self) -> dict:
-        """JSON-friendly numbers."""
-        f = lambda a: None if a is None else np.asarray(a).tolist()  # noqa: E731
-        return {"label": self.label, "conversion": self.conversion, "warnings": list(self.warnings),
-                "band": f(self.band), "c": f(self.c), "gershgorin": f(self.gershgorin),
-                "G_norm_max": self.G_norm_max, "lambda_min": self.lambda_min,
-                "lambda_min_q": f(self.lambda_min_q)}
-
-
-@dataclass(frozen=True)
-class GravityGradientSamples:
-    """G(q) at a fixed set of poses in the joint box (computed once per model)."""
-
-    q: np.ndarray  # (N, n)
-    G: np.ndarray  # (N, n, n), symmetrised
-    gershgorin: np.ndarray  # (n,) max_q (-G_ii + sum_{j != i} |G_ij|)
-    G_norm_max: float
-
-
-_SAMPLES: "weakref.WeakKeyDictionary[object, GravityGradientSamples]" = weakref.WeakKeyDictionary()
-
-
-def gravity_gradient_samples(model, n_random: int = 1000, seed: int = 0) -> GravityGradientSamples:
-    """G(q) = dg/dq over the joint box: a 3-level grid (q_min, mid, q_max) on every joint whose
-    axis moves gravity (all, for n <= 8) plus ``n_random`` uniform poses. Cached per model."""
-    try:
-        return _SAMPLES[model]
-    except (KeyError, TypeError):
-        pass
-    n = model.n
-    lo, hi = np.asarray(model.q_min, float), np.asarray(model.q_max, float)
-    levels = np.stack([lo, 0.5 * (lo + hi), hi])  # (3, n)
-    if n <= 8:
-        idx = np.indices((3,) * n).reshape(n, -1).T  # (3^n, n)
-        grid = levels[idx, np.arange(n)]
-    else:
-        grid = levels
-    rng = np.random.default_rng(seed)
-    qs = np.vstack([grid, lo + (hi - lo) * rng.random((n_random, n))])
-    G = np.empty((len(qs), n, n))
-    for k, q in enumerate(qs):
-        G[k] = model.gravity_jacobian(q)
-    G = 0.5 * (G + G.transpose(0, 2, 1))
-    diag = np.diagonal(G, axis1=1, axis2=2)
-    gersh = (np.abs(G).sum(axis=2) - np.abs(diag) - diag).max(axis=0)
-    out = GravityGradientSamples(qs, G, gersh, float(np.linalg.norm(G, 2, axis=(1, 2)).max()))
-    try:
-        _SAMPLES[model] = out
-    except TypeError:
-        pass
-    return out
-
-
-def check_gain_values(gains: GainSet, joint_names: Sequence[str], *, label: str = "nominal",
-                      allow_zero_K_PJ: bool = False, link_terms: bool = True) -> None:
-    """Refuse non-finite gains, K_PM <= 0, K_PJ <= 0 (< 0 if ``allow_zero_K_PJ``), K_DM < 0,
-    K_DJ < 0. With ``link_terms=False`` (motor_pd) K_PJ and K_DJ are unused and only need to be
-    finite."""
-    rules = [("K_PM", PM, 0.0, True), ("K_DM", DM, 0.0, False)]
-    if link_terms:
-        rules += [("K_PJ", PJ, 0.0, not allow_zero_K_PJ), ("K_DJ", DJ, 0.0, False)]
-    a = gains.array
-    bad = np.argwhere(~np.isfinite(a))
-    if bad.size:
-        r, i = bad[0]
-        raise GainError(f"{label} gains: {GAIN_NAMES[r]} of {joint_names[i]} = {a[r, i]} is not finite")
-    for name, r, lo, strict in rules:
-        row = a[r]
-        badi = np.flatnonzero(row <= lo if strict else row < lo)
-        if badi.size:
-            i = int(badi[0])
-            raise GainError(f"{label} gains: {name} of {joint_names[i]} = {row[i]:g}; must be "
-                            f"{'>' if strict else '>='} {lo:g}")
-
-
-def validate_gains(
-    gains: Mapping[str, Sequence[float]] | GainSet,
-    model,
-    *,
-    conversion: str = "simplified",
-    label: str = "nominal",
-    link_terms: bool = True,
-    allow_zero_K_PJ: bool | None = None,
-) -> GainReport:
-    """Check a gain set (model order) for the given conversion; raise ``GainError`` if unsafe,
-    else return the numbers and warnings (see the module docstring for which check is
-    necessary and which is the paper's sufficient condition).
-
-    conversion: "simplified" | "full_model" (hold-equilibrium check, band of T_M warned),
-                "switching" (band of T_M warned), "linear_c0" (band of T_ML warned).
-    link_terms: False for motor_pd (no K_PJ/K_DJ terms; hold stiffness uses K_PJ = 0).
-    allow_zero_K_PJ: default True for label "contact", False otherwise.
-    """
-    names = tuple(model.joint_names)
-    n = model.n
-    gs = GainSet.from_mapping(gains, n, names)
-    if allow_zero_K_PJ is None:
-        allow_zero_K_PJ = label != "nominal"
-    check_gain_values(gs, names, label=label, allow_zero_K_PJ=allow_zero_K_PJ, link_terms=link_terms)
-    K = np.asarray(model.sea.K, float)
-    K_PM = gs.K_PM
-    K_PJ = gs.K_PJ if link_terms else np.zeros(n)
-    rep = GainReport(label=label, conversion=conversion)
-
-    # the paper's sufficient band (29) / (31), per joint: |K_PJ - K| < 2 sqrt(K * X)
-    if link_terms and conversion in BAND_T_M_MODES + BAND_T_ML_MODES:
-        X = K_PM if conversion in BAND_T_M_MODES else K_PM + K
-        w = 2.0 * np.sqrt(K * X)
-        rep.band = np.stack([K - w, K + w], axis=1)
-        eq = "(29) T_M: 4 K K_PM > (K_PJ - K)^2" if conversion in BAND_T_M_MODES else \
-            "(31) T_ML: 4 K (K_PM + K) > (K_PJ - K)^2"
-        for i in range(n):
-            if not (K[i] - w[i] < K_PJ[i] < K[i] + w[i]):
-                rep.warnings.append(
-                    f"{label} gains: K_PJ of {names[i]} = {K_PJ[i]:g} outside the paper's sufficient band "
-                    f"{eq}: {K[i] - w[i]:.1f} < K_PJ < {K[i] + w[i]:.1f} (K = {K[i]:g}, K_PM = {K_PM[i]:g}); "
-                    "sufficient, not necessary: accepted")
-
-    samples = gravity_gradient_samples(model)
-    c = (K_PM + K_PJ) / (1.0 + K_PM / K)
-    rep.c = c
-    rep.gershgorin = samples.gershgorin.copy()
-    rep.G_norm_max = samples.G_norm_max
-    if conversion in HOLD_EQUILIBRIUM_MODES or not link_terms:
-        H = samples.G.copy()
-        H[:, np.arange(n), np.arange(n)] += c
-        lam, vec = np.linalg.eigh(H)
-        k = int(np.argmin(lam[:, 0]))
-        rep.lambda_min = float(lam[k, 0])
-        rep.lambda_min_q = samples.q[k].copy()
-        if rep.lambda_min <= 0.0:
-            i = int(np.argmax(np.abs(vec[k][:, 0])))
-            raise GainError(
-                f"{label} gains: the hold equilibrium (I + K_PM K^-1)(g(q) - g(q_d)) = (K_PM + K_PJ) q_E is "
-                f"unstable at q = {np.round(samples.q[k], 3).tolist()}: lambda_min(diag(c) + G(q)) = "
-                f"{rep.lambda_min:.2f} Nm/rad <= 0, dominated by {names[i]} with c = (K_PM + K_PJ)/(1 + K_PM/K) "
-                f"= ({K_PM[i]:g} + {K_PJ[i]:g})/(1 + {K_PM[i]:g}/{K[i]:g}) = {c[i]:.2f} Nm/rad against a gravity "
-                f"gradient bound of {samples.gershgorin[i]:.2f} Nm/rad (max ||G|| = {samples.G_norm_max:.2f}); "
-                f"raise K_PM or K_PJ of {names[i]}")
-        for i in range(n):
-            if c[i] <= samples.gershgorin[i]:
-                rep.warnings.append(
-                    f"{label} gains: {names[i]}: c = (K_PM + K_PJ)/(1 + K_PM/K) = {c[i]:.2f} Nm/rad <= its "
-                    f"Gershgorin gravity-gradient bound {samples.gershgorin[i]:.2f} Nm/rad: uniqueness of the hold "
-                    f"equilibrium rests on the sampled test (min eigenvalue {rep.lambda_min:.2f} Nm/rad)")
-    return rep
-
-
-def contact_gain_set(nominal: GainSet, joint_index: Sequence[int], K_PJ_contact: Sequence[float]) -> GainSet:
-    """The nominal set with K_PJ replaced at the given (model) joint indices."""
-    out = nominal.copy()
-    out.K_PJ[np.asarray(joint_index, dtype=int)] = np.asarray(K_PJ_contact, float)
-    return out
-
-
 # ------------------------------------------------------------ config section
 @dataclass(frozen=True)
 class GainsConfig:
-    """The validated ``gains`` section (arrays in model order)."""
+    """The validated ``gains`` section: ``targets`` (frozen GainSet, model order), ramp_time (s),
+    initial_scale, rest_velocity (rad/s), rest_error (rad); see ``GainSchedule``."""
 
     targets: GainSet
     ramp_time: float
@@ -810,73 +587,14 @@ class GainsConfig:
     rest_velocity: float
     rest_error: float
 
-    def __getattr__(self, k):  # cfg.gains.K_PM etc.
+    def __getattr__(self, k):
+        """``cfg.gains.K_PM`` etc.: the target arrays."""
         if k in GAIN_NAMES:
             return getattr(self.targets, k)
         raise AttributeError(k)
 
     def make_schedule(self, joint_names: Sequence[str]) -> GainSchedule:
+        """A new ``GainSchedule`` over these targets and rules."""
         return GainSchedule(self.targets, self.ramp_time, joint_names=joint_names,
                             initial_scale=self.initial_scale, rest_velocity=self.rest_velocity,
                             rest_error=self.rest_error)
-
-
-def _register_section() -> None:
-    from umvic_ros.control.config import REQUIRED, Param, register_section
-
-    def build(v, ctx) -> GainsConfig:
-        targets = GainSet(np.stack([v[k] for k in GAIN_NAMES])).freeze()  # (GainSchedule copies it)
-        return GainsConfig(targets, v.ramp_time, v.initial_scale, v.rest_velocity, v.rest_error)
-
-    def check(cfg) -> list[str]:
-        """The gain conditions of the configured controller and mode, nominal and contact sets."""
-        ctrl = cfg.controller
-        if ctrl not in ("umvic", "umvic_full_model", "motor_pd"):
-            return []
-        um = cfg.section("umvic")
-        um_conv = um.get("conversion", "simplified") if isinstance(um, Mapping) else getattr(um, "conversion",
-                                                                                           "simplified")
-        conv = "full_model" if ctrl == "umvic_full_model" else str(um_conv)
-        link = ctrl != "motor_pd"
-        nominal = cfg.gains.targets
-        reports = [validate_gains(nominal, cfg.model, conversion=conv, label="nominal", link_terms=link)]
-        g = cfg.gains
-        if g.initial_scale < 1.0:  # bring-up starts here (and ramps up): it must hold the arm too
-            initial = GainSet(nominal.array * g.initial_scale)
-            reports.append(validate_gains(initial, cfg.model, conversion=conv, label=f"initial (initial_scale = "
-                                          f"{g.initial_scale:g} x nominal)", link_terms=link,
-                                          allow_zero_K_PJ=False))
-        trig = cfg.section("trigger")
-        if link and getattr(trig, "enabled", False) and len(getattr(trig, "joints", ())):
-            idx = [cfg.joint_names.index(j) for j in trig.joints]
-            contact = contact_gain_set(nominal, idx, trig.K_PJ_contact)
-            reports.append(validate_gains(contact, cfg.model, conversion=conv, label="contact", link_terms=link))
-        cfg.reports["gains"] = reports
-        return [w for r in reports for w in r.warnings]
-
-    register_section(
-        "gains",
-        [
-            Param("K_PM", "per_joint", REQUIRED, "motor position gain (eq. 5, K_PM th_E)", "Nm/rad",
-                  lo=0.0, lo_open=True, hi=1e5),
-            Param("K_DM", "per_joint", REQUIRED, "motor damping gain (K_DM th_E')", "Nms/rad", lo=0.0, hi=1e4),
-            Param("K_PJ", "per_joint", REQUIRED, "link position gain (K_PJ q_ES)", "Nm/rad",
-                  lo=0.0, lo_open=True, hi=1e5),
-            Param("K_DJ", "per_joint", REQUIRED, "link damping gain (a_v1 K_DJ q_E')", "Nms/rad", lo=0.0, hi=1e4),
-            Param("ramp_time", "float", 2.0, "duration of every gain increase ramp (bring-up and restores)", "s",
-                  lo=0.0, lo_open=True, hi=600.0),
-            Param("initial_scale", "float", 0.25, "gains start at initial_scale * targets at bring-up and ramp "
-                  "in (the initial set is validated like the nominal one)", lo=0.0, lo_open=True, hi=1.0),
-            Param("rest_velocity", "float", 0.01, "th_E' ~ 0 threshold (max over joints of |th_E'_i|) below "
-                  "which K_PM/K_PJ ramps are suspended (Theorem 2)", "rad/s", lo=0.0, hi=10.0),
-            Param("rest_error", "float", 2e-3, "a joint with |th_E_i|, |q_ES_i| <= rest_error may ramp at rest "
-                  "(V.C)", "rad", lo=0.0, hi=1.0),
-        ],
-        build=build,
-        check=check,
-        owner="control/gains.py",
-        description="UMVIC gains per joint and the gain rules (V.A-V.C)",
-    )
-
-
-_register_section()

@@ -1,7 +1,7 @@
 """The switching link-to-motor conversion of the UMVIC law (paper (26)/(30), (34), (35), tau_C0 (7)
 and (39), Appendix B switches, Appendix C for a nonlinear spring): ``SwitchingConversion``, selected
-by ``umvic.conversion: switching | linear_c0`` (``umvic._make_conversion``). The law itself is
-``umvic.UmvicController``.
+by ``umvic.conversion: switching | linear_c0`` (``law.make_conversion``). The law itself is
+``law.UmvicController``.
 
 Numerical zeros used here:
 
@@ -20,7 +20,8 @@ import math
 
 import numpy as np
 
-from umvic_ros.control.umvic import CubicSpring, SimplifiedConversion, UmvicConfigError
+from umvic_ros.control.umvic.reference import ConversionError, SimplifiedConversion
+from umvic_ros.model.springs import CubicSpring
 
 
 def secant_rates(spring, delta, ddelta, dddelta):
@@ -28,7 +29,7 @@ def secant_rates(spring, delta, ddelta, dddelta):
     (the K(t) of section V.B and its derivatives in Appendix C (52), (53)). Cubic spring:
     K = K0 + K3 delta^2, K' = 2 K3 delta delta', K'' = 2 K3 (delta'^2 + delta delta'')."""
     if not isinstance(spring, CubicSpring):
-        raise UmvicConfigError(f"umvic.spring: secant rates of {type(spring).__name__} are not implemented")
+        raise ConversionError(f"umvic.spring: secant rates of {type(spring).__name__} are not implemented")
     K3 = spring.K3
     K = spring.K0 + K3 * delta * delta
     dK = 2.0 * K3 * delta * ddelta
@@ -80,41 +81,22 @@ class SwitchingConversion:
     p_ss gets th_E'^T tau_C0 - th_E'^T K_DJ q_E'. With it the V' identity holds in both branches
     (test/test_switching_nonlinear.py, linear and cubic spring).
 
-    Decision for a nonlinear spring: OFFERED, with the paper's (39) + a_vc (51) as the default of
-    ``switching`` (``linear_c0``: a_vc = 0), NOT the default conversion (``simplified`` stays). Measured
-    (``python test/test_switching_nonlinear.py``; cubic K3 = 2e5 / 5e4 Nm/rad^3, exact plant at 2 kHz
-    with Baxter's limits, gains of test_umvic_law.py; rest at Q0 (|g_s1| = 34 Nm) 2 s with noise
-    1e-4 rad / 1e-3 rad/s; slow sinusoid of test_umvic_closed_loop.py, 8 s, RMS over 1-8 s):
-    * the V' identity holds in both branches to 2e-11, Appendix C's th_d', th_d'' to 2e-10, a step
-      q_d under gravity is reached to 6e-6 rad (tests of that file);
-    * eps_switch = 1e-9 (default): with sensor noise a_v0 never switches on (0 steps), so the law is
-      the simplified one, bit for bit (identical figures); noise-free it is active only at exact
-      rest (the first 0.5 s of the sinusoid run, one switch);
-    * eps_switch = 3e-3 (noise level): at rest a_v0 on 1918 of 4000 steps (1439 switches), a_vc = 0
-      on 780 (967 switches); max |tau| 35.7 Nm vs 35.5 simplified, no clamp, max deviation 0.11 mrad
-      (same as simplified; RMS wander 0.04 vs 0.015 mrad). Sinusoid noise-free: RMS s1/e1 2.0/1.7 mrad,
-      max 11.8 mrad vs simplified 1.5/0.7, 6.2; with noise (4 seeds) RMS s1 1.0-1.4, e1 0.9-1.3,
-      max 7.7-10.4 mrad vs simplified 1.1-1.4, 0.7-1.1, 6.7-16.9; on the sinusoid with noise a_v0 on
-      730-800 of 16000 steps (670-705 switches), a_vc = 0 on 200-300 (270-380 switches), max |tau|
-      46.2-47.1 Nm vs 46.1-46.8, no clamp. ``linear_c0`` (a_vc = 0) alike: rest 0.08 mrad, 35.6 Nm;
-      sinusoid with noise RMS s1 1.0-1.3, e1 0.9-1.1, max 7.1-18.4 mrad. No measured gain in
-      tracking, no clamp, no jump: safe, so offered; not the default because it buys nothing
-      measured here and needs three filtered derivatives.
-    * Linear spring: ``power_c0`` changed the a_v0 branch of the existing modes (eps_switch = 1e-9
-      with noise: unchanged, a_v0 never on). At rest with noise, eps_switch = 3e-3 (test_umvic_switching.py):
-      switching max deviation 0.14 -> 0.094 mrad, max |tau| 35.5 -> 35.7 Nm, a_v0 on 1340 -> 2202 of
-      4000 steps; linear_c0 0.10 -> 0.081 mrad, 35.65 -> 35.53 Nm, 1571 -> 2435 steps; no clamp.
-    * with the simulator worlds' sensors (14-bit positions, 0.002 rad/s) at rest: max deviation
-      0.50 mrad (simplified and eps 1e-9), 0.62 mrad (eps 6e-3: a_v0 on 1772 of 4000 steps, a_vc = 0
-      on 265), linear_c0 0.72 mrad; max |tau| 36.0-36.6 Nm, no clamp.
-    * a_vc dropping removes K th_e = K (th - th_d) from (39), a term that vanishes at the equilibrium
-      th = th_d (a step of K th_E, not a pull towards q = 0 as with a_vs = 0); a_vs = "appendix_b" stays refused (``umvic.A_VS_REFUSED``), and with a nonlinear
-      spring it is refused even for tests (not measured; tau_MD's K(t) (th_d - a_vs q_d) would be wrong).
+    Nonlinear spring: offered, with the paper's (39) + a_vc (51) as the default of ``switching``
+    (``linear_c0``: a_vc = 0), but not the default conversion (``simplified`` stays): safe, and
+    no better in tracking (docs/decisions/switching-nonlinear-spring.md). a_vc dropping removes
+    K th_e = K (th - th_d) from (39), a term that vanishes at the equilibrium th = th_d (a step of
+    K th_E, not a pull towards q = 0 as with a_vs = 0). ``a_vs = "appendix_b"`` stays refused
+    (``law.A_VS_REFUSED``); with a nonlinear spring it is refused even for tests (tau_MD's
+    K(t) (th_d - a_vs q_d) would be wrong).
     """
 
     state_dependent = True
 
     def __init__(self, model, spring, variant: str, a_vs_rule: str, eps_switch: float, cutoff_hz: float) -> None:
+        """Args: model: ``ArmModel``; spring: ``LinearSpring`` or ``CubicSpring``; variant:
+        "switching" | "linear_c0"; a_vs_rule: "one" | "appendix_b"; eps_switch: rad/s;
+        cutoff_hz: Hz of the filtered derivatives. Raises ``ConversionError`` for a spring
+        without secant rates, or a nonlinear spring with ``a_vs_rule`` other than "one"."""
         from umvic_ros.model.derivatives import TustinDifferentiator
 
         n = model.n
@@ -125,7 +107,7 @@ class SwitchingConversion:
         if self.nonlinear:
             secant_rates(spring, np.zeros(n), np.zeros(n), np.zeros(n))  # refuses an unknown spring
             if a_vs_rule != "one":
-                raise UmvicConfigError(f"umvic.a_vs: {a_vs_rule!r} with a nonlinear spring is not offered (not "
+                raise ConversionError(f"umvic.a_vs: {a_vs_rule!r} with a nonlinear spring is not offered (not "
                                        "measured; the law's K(t) (th_d - q_d) assumes a_vs = 1); use a_vs: one")
         self.base = SimplifiedConversion(model, spring)
         self.K = self.base.K
@@ -154,9 +136,12 @@ class SwitchingConversion:
 
     @property
     def n_prepared_hits(self):
+        """Evaluations of the a_v1 branch served by the ``prepare`` cache (count)."""
         return self.base.n_prepared_hits
 
     def reset(self) -> None:
+        """Restart: cache, filters (restarted by the next sample), switches (a_v1 = a_vs = 1) and
+        counters cleared."""
         self.base.reset()
         for f in (self.ddtheta, self.d3theta, self.ddq):
             f.initialised = False
@@ -168,11 +153,12 @@ class SwitchingConversion:
         self.n_a_vc0 = 0
 
     def evaluate(self, t, ref) -> None:
-        """The reference-only a_v1 branch (prepared)."""
+        """The reference-only a_v1 branch at (t, ref) (``SimplifiedConversion.evaluate``, cached)."""
         self.base.evaluate(t, ref)
 
     def power_c0(self, dtheta_E, dq_E, K_DJ) -> float:
-        """th_E'^T tau_C0 - th_E'^T K_DJ q_E': what p_ss (17) gains in the a_v0 branch (class doc)."""
+        """th_E'^T tau_C0 - th_E'^T K_DJ q_E' (W): what p_ss (17) gains in the a_v0 branch (class
+        docstring), for th_E', q_E' (n,) rad/s and K_DJ (n,) Nms/rad."""
         return float(dtheta_E @ self.tau_c0) - float(dtheta_E @ (K_DJ * dq_E))
 
     def _a_vst(self, state, ddth, ddq) -> float:
@@ -185,7 +171,9 @@ class SwitchingConversion:
         return 0.0
 
     def evaluate_state(self, t, ref, state) -> None:
-        """Filters, switches and the active branch at (t, ref, measured state)."""
+        """At time t (s): update the filtered th'', th''', q'' from the measured state, decide
+        a_v1, a_v0, a_a1, a_vs (and a_vc), and compute th_d, th_d', th_d'', tau_md_ref, tau_C0 and
+        q_E of the active branch (the law reads them)."""
         b = self.base
         b.evaluate(t, ref)
         dt = 0.0 if self._t_meas is None else t - self._t_meas

@@ -1,4 +1,5 @@
-"""Message <-> numpy conversion, joint-name matching and the spring-torque motor estimate."""
+"""The loop's inputs: messages -> samples, joint-name matching, the wrench guard and the spring-torque
+motor estimate (runtime/inputs.py, nodes/msgs.py)."""
 
 import math
 
@@ -7,16 +8,16 @@ import pytest
 from geometry_msgs.msg import WrenchStamped
 from sensor_msgs.msg import JointState
 
-from umvic_ros.nodes.conversions import (
-    InputError,
-    JointMatcher,
-    SpringTorqueMotorEstimate,
-    fill_joint_state,
-    joint_state_arrays,
-    wrench_array,
-)
+from umvic_ros.nodes.msgs import fill_joint_state, joint_sample, wrench_sample
+from umvic_ros.runtime.inputs import InputError, InputSync, JointMatcher, SpringTorqueMotorEstimate
 
 JOINTS = ("left_s0", "left_s1", "left_e0", "left_e1", "left_w0", "left_w1", "left_w2")
+
+
+def joint_state_arrays(msg, matcher, fields=("position", "velocity", "effort")):
+    """The configured entries of a JointState's fields, through its sample."""
+    s = joint_sample(msg)
+    return matcher.take(s.name, [getattr(s, f) for f in fields], fields)
 
 
 def js(names, pos, vel=None, eff=None):
@@ -64,11 +65,18 @@ def test_fill_never_leaves_empty_arrays_and_wrench():
     assert len(m.velocity) == 7 and len(m.effort) == 7
     w = WrenchStamped()
     w.wrench.force.x, w.wrench.torque.z = 1.5, -2.0
-    np.testing.assert_array_equal(wrench_array(w), [1.5, 0, 0, 0, 0, -2.0])
+    counts = {}
+    sync = InputSync(JointMatcher(JOINTS), lambda k: counts.__setitem__(k, counts.get(k, 0) + 1))
+    assert sync.wrench(wrench_sample(w), 500.0)
+    np.testing.assert_array_equal(sync.wr["w"], [1.5, 0, 0, 0, 0, -2.0])
     w.wrench.force.y = math.nan
-    with pytest.raises(InputError) as e:
-        wrench_array(w)
-    assert e.value.kind == "wrench_nonfinite"
+    w.header.stamp.nanosec = 1
+    assert sync.wrench(wrench_sample(w), 500.0)
+    assert sync.wr["w"] is None and counts == {"wrench.wrench_nonfinite": 1}
+    w.wrench.force.y = 600.0
+    w.header.stamp.nanosec = 2
+    sync.wrench(wrench_sample(w), 500.0)
+    assert sync.wr["w"] is None and counts["wrench.wrench_too_large"] == 1
 
 
 def run_filter(est, K, sigma_tau, A=0.01, f=2.0, dt=5e-4, T=3.0, seed=0):
@@ -115,6 +123,6 @@ def test_spring_torque_estimate_noise_matches_the_documented_gain(cutoff):
 
 def test_spring_torque_estimate_rejects_bad_parameters():
     with pytest.raises(ValueError):
-        SpringTorqueMotorEstimate(np.array([843.0, 0.0]))
+        SpringTorqueMotorEstimate(np.array([843.0, 0.0]), 50.0)
     with pytest.raises(ValueError):
         SpringTorqueMotorEstimate(np.array([843.0]), cutoff_hz=0.0)

@@ -14,24 +14,17 @@ satisfying th_e'^T tau_PSS = p exactly while unbounded (``p_d = inf``):
 A fourth, not from the paper or the note: ``min_norm_reg`` tau = th_e' p / (|th_e'|^2 + reg^2),
 the minimum-norm form made Lipschitz in th_e' (``reg`` rad/s, default 0.1). It delivers only the
 fraction |th_e'|^2 / (|th_e'|^2 + reg^2) of p (the rest goes to the E_psi store like any
-shortfall). Reason: the three exact forms are discontinuous where th_e' crosses zero, so under
-the bound they become bang-bang and the loop amplifies rounding (a 1e-12 rad change of the start
-pose changes the RMS errors by up to 2x). Measured (SpongPlant, 2 kHz, s1/e1 sinusoids of 8 s
-period + w1 ramp, 2-12 s), gain dependent, so it is an option, not the default: with the gains
-of test/test_umvic_law.py the RMS error of s1/e1 fell from 1.03/0.61 mrad (sign_l1) to
-0.65/0.35 and the hold joints from 0.7-1.7 to <= 0.16 mrad (umvic_full_model: < 0.005 mrad on
-every joint); with the wrist gains of config/umvic.yaml (K_PJ 60, K_DJ 1) w0/w1 went to 10 mrad
-(1.3 with sign_l1): those gains need the full cancellation.
+shortfall). It exists because the three exact forms are discontinuous where th_e' crosses zero,
+so under the bound they become bang-bang; what it gains depends on the gains, so it is an
+option, not the default.
 
-Default ``sign_l1`` (config/umvic.yaml), not the paper's form: measured on the same closed loop
-(config gains, p_d = 0.2 tau_max) the paper's 1/(r th_e'_i) clamped on 4678 of 24000 steps
-(sign_l1: 258), delivered 76 % of |p_sse| (80 %) and gave RMS errors 1.2-2.1 mrad on every
-joint (1.1-1.4) on the slow reference, 4.1-7.4 mrad (4.8-8.7) on the fast one.
+Default ``sign_l1`` (config/umvic.yaml), not the paper's form. The measurements behind both
+choices: docs/decisions/pss-distribution.md.
 
 Saturation prevention (section V.D): every |tau_PSS_i| <= p_d_i. ``paper`` and ``min_norm`` are
 clipped per joint; ``sign_l1`` is scaled as a whole (|s| <= 1), which keeps it optimal. The power
 actually delivered, p_sl = th_e'^T tau_PSS, is returned; the shortfall p - p_sl is the caller's
-to account for (the E_psi store of ``umvic.py``). p_sl always has the sign of p and
+to account for (the E_psi store of ``law.py``). p_sl always has the sign of p and
 |p_sl| <= |p|. Clamps are counted per joint (``n_clamp``) and per call (``clamped_last``).
 
 Numerical-zero thresholds (documented, per instance):
@@ -67,6 +60,9 @@ class PssDistribution:
 
     def __init__(self, kind: str, p_d, eps_dtheta: float = EPS_DTHETA, reg: float = PSS_REG,
                  out: np.ndarray | None = None) -> None:
+        """Args: kind: one of ``DISTRIBUTIONS``; p_d: (n,) bounds (Nm, > 0; inf = unbounded;
+        ``sign_l1``: all finite or all inf); eps_dtheta: rad/s (>= 0); reg: rad/s (>= 0,
+        ``min_norm_reg`` only); out: see the class docstring. Raises ValueError for any other."""
         if kind not in DISTRIBUTIONS:
             raise ValueError(f"pss_distribution must be one of {DISTRIBUTIONS}, got {kind!r}")
         p_d = np.array(p_d, dtype=float).reshape(-1)
@@ -103,6 +99,7 @@ class PssDistribution:
                       "min_norm_reg": self._min_norm}[kind]
 
     def reset(self) -> None:
+        """Clear the clamp counters and flags and set tau_PSS to zero."""
         self.n_clamp[:] = 0
         self.n_clamp_calls = 0
         self.clamped[:] = False
@@ -110,6 +107,8 @@ class PssDistribution:
         self.tau[:] = 0.0
 
     def __call__(self, dtheta_e: np.ndarray, p: float) -> float:
+        """tau_PSS for th_e' (n,) rad/s and the power p (W) into ``self.tau`` (Nm); returns
+        p_sl = th_e'^T tau_PSS (W), with the sign of p and |p_sl| <= |p|."""
         return self._call(dtheta_e, p)
 
     # ----------------------------------------------------------------- per kind

@@ -1,4 +1,4 @@
-"""control/config.py: load_config refuses what is wrong, naming the dotted key and the reason."""
+"""umvic_ros/params: one schema; load_config refuses what is wrong, naming the dotted key and the reason."""
 
 import copy
 import math
@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 import yaml
 
-from umvic_ros.control import config as C
-from umvic_ros.control.config import ConfigError, Param, load_config, load_config_file, parameter_descriptors
+from umvic_ros.params import loader as C
+from umvic_ros.params import schema as S
+from umvic_ros.params import ConfigError, load_config, load_config_file
 from umvic_ros.model import ArmModel
 from umvic_ros.paths import config_path
 
@@ -122,7 +123,7 @@ def test_runtime_update_applies_or_refuses(model):
 
 
 def test_descriptors_cover_every_key_of_the_default_file(model, params):
-    ds = {d.name: d for d in parameter_descriptors(model, params)}
+    ds = {d.name: d for d in S.descriptors(model.n)}
     for key, value in C.flatten(params).items():
         assert key in ds, key
         d = ds[key]
@@ -134,27 +135,8 @@ def test_descriptors_cover_every_key_of_the_default_file(model, params):
     assert ds["joints"].read_only and "state_triggered" in ds["loop.mode"].choices
 
 
-def test_registration_mechanism(model, params):
-    saved = dict(C._SECTIONS)
-    try:
-        C.register_section("demo_section", [Param("x", "float", 1.0, lo=0.0, hi=2.0),
-                                            Param("sub.y", "per_joint", 0.5, lo=0.0)], owner="test")
-        cfg = load_config({**params, "demo_section": {"sub": {"y": [1.0] * 7}}}, model)
-        assert cfg.demo_section.x == 1.0 and cfg.demo_section.sub.y.tolist() == [1.0] * 7
-        with pytest.raises(ConfigError, match=r"demo_section\.x: 3 outside \[0, 2\]"):
-            load_config({**params, "demo_section": {"x": 3.0}}, model)
-        with pytest.raises(ValueError, match="already registered"):
-            C.register_section("demo_section", [], owner="someone else")
-        C.register_section("demo_prov", [], owner="config", provisional=True)
-        C.register_section("demo_prov", [Param("z", "bool", False)], owner="real owner")  # replaces
-        assert load_config({**params, "demo_prov": {"z": True}}, model).demo_prov.z is True
-    finally:
-        C._SECTIONS.clear()
-        C._SECTIONS.update(saved)
-
-
-def test_every_registered_parameter_is_described(model):
-    ds = parameter_descriptors(model)
+def test_every_schema_parameter_is_described(model):
+    ds = S.descriptors(model.n)
     assert len(ds) > 40
     missing = [d.name for d in ds if len(d.description) < 10]
     assert not missing, missing

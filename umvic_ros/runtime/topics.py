@@ -1,9 +1,9 @@
 """The topics of the umvic_ros nodes: names, message types and QoS, in one place.
 
-Everyone who publishes, subscribes or records imports these (CONTRACTS section 4); nobody
-restates a name. The module itself needs neither rclpy nor any message package: names, type
-names and QoS are plain data, so a rosbags-based recorder can use them too.
-``qos_profile(spec, mode)`` and ``msg_class(spec)`` import rclpy / the message package lazily.
+Everyone who publishes, subscribes or records imports these; nobody restates a name. The module
+needs neither rclpy nor any message package: names, type names and QoS are plain data, so a
+rosbags-based recorder and the in-process harness use them too (``nodes/msgs.py``,
+``qos_profile``, turns them into rclpy QoS profiles).
 
 Names are relative (remappable with ``--ros-args -r joint_states:=/robot/joint_states``);
 ``~/`` names are private to the controller node: with the default node name
@@ -43,8 +43,9 @@ array (position, velocity, effort of a JointState, data of a Float64MultiArray).
 
 from __future__ import annotations
 
-import importlib
 from dataclasses import dataclass
+
+from umvic_ros.control.gains.schedule import GAIN_NAMES  # noqa: F401  (the ~/gains layout: T.GAIN_NAMES)
 
 LOCKSTEP = "lockstep"
 REALTIME = "realtime"
@@ -79,6 +80,7 @@ class TopicSpec:
 
     @property
     def private(self) -> bool:
+        """Whether the name is private to the controller node (``~/...``)."""
         return self.name.startswith("~/")
 
     def resolved(self, controller_node: str = "umvic_controller", namespace: str = "/") -> str:
@@ -105,7 +107,7 @@ CLOCK = TopicSpec("/clock", "rosgraph_msgs/msg/Clock", "sim", doc="sim time")
 SIM_EVENTS = TopicSpec("sim/events", "std_msgs/msg/String", "sim", stream=False, latched=True, depth=100,
                        doc="JSON of SeaArmSim.events() whenever it changes")
 SIM_TRUTH = TopicSpec("sim/truth", FLOAT64_ARRAY, "sim",
-                      doc="evaluation signals; layout in umvic_ros.nodes.sim_node (TRUTH_LAYOUT)")
+                      doc="evaluation signals; layout in umvic_ros.sim.truth (TRUTH_LAYOUT)")
 
 # ----------------------------------------------------------- anyone -> controller
 REFERENCE = TopicSpec("reference", "trajectory_msgs/msg/JointTrajectory", "user", stream=False, depth=10,
@@ -134,11 +136,10 @@ SIG_TAU = TopicSpec("~/tau", JOINT_STATE, "controller",
 DIAGNOSTICS = TopicSpec("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", "controller, sim", stream=False,
                         depth=10, doc="a few Hz; counts of rejected inputs, trigger window, loop stats")
 
-GAIN_NAMES = ("K_PM", "K_DM", "K_PJ", "K_DJ")
 #: ~/energy: V (eq. 13, when the law provides it; 0 if not), E_psi (the virtual store),
-#: p_ss (17), p_sse (38), p_sl (41), delivered = cumulative fraction of p_sse delivered by tau_PSS,
-#: store_clamps = count of energy-store clamps
-ENERGY_NAMES = ("V", "E_psi", "p_ss", "p_sse", "p_sl", "pss_delivered_frac", "store_clamps")
+#: p_ss (17), p_sse (38), p_sl (41), pss_delivered_frac = cumulative fraction of p_sse delivered
+#: by tau_PSS, store_empty_steps = steps on which the store would have gone negative
+ENERGY_NAMES = ("V", "E_psi", "p_ss", "p_sse", "p_sl", "pss_delivered_frac", "store_empty_steps")
 #: ~/contact: active (0/1), force_norm = |mean force over the window| (N), force_threshold (N),
 #: restore_threshold (N), window_samples, window_s (at the measured wrench rate), events (count)
 CONTACT_NAMES = ("active", "force_norm", "force_threshold", "restore_threshold", "window_samples",
@@ -155,7 +156,7 @@ CONTROLLER_SIGNALS = (SIG_Q_D, SIG_THETA_D, SIG_TAU_PSS, SIG_GAINS, SIG_ENERGY, 
 ALL_TOPICS = SIM_TOPICS + (REFERENCE,) + CONTROLLER_OUTPUTS + CONTROLLER_SIGNALS + (DIAGNOSTICS,)
 
 SERVICES = {  # std_srvs/srv/Trigger, private to the controller node
-    "~/hold": "hold the current pose (torque g(q) at the measured q, gains out) until ~/resume",
+    "~/hold": "freeze the reference at the measured pose (the law keeps running) until ~/resume",
     "~/resume": "leave hold: restart from the measured pose with gains ramping in",
     "~/reset_trigger": "clear the contact trigger; K_PJ ramps back to nominal",
     "~/tare_wrench": "take the current window mean as the wrench offset",
@@ -163,7 +164,9 @@ SERVICES = {  # std_srvs/srv/Trigger, private to the controller node
 
 
 def qos_fields(spec: TopicSpec, mode: str) -> dict:
-    """The QoS of ``spec`` in ``mode`` as plain values (for rosbags' offered_qos_profiles)."""
+    """The QoS of ``spec`` in ``mode`` (``LOCKSTEP`` | ``REALTIME``) as plain values: history,
+    depth, reliability, durability (for rosbags' offered_qos_profiles). Raises ValueError for
+    another mode."""
     if mode not in MODES:
         raise ValueError(f"mode {mode!r}: must be one of {MODES}")
     if mode == LOCKSTEP:
@@ -176,25 +179,3 @@ def qos_fields(spec: TopicSpec, mode: str) -> dict:
         "reliability": "reliable" if reliable else "best_effort",
         "durability": "transient_local" if spec.latched else "volatile",
     }
-
-
-def qos_profile(spec: TopicSpec, mode: str, control: bool = False):
-    """An rclpy QoSProfile for ``spec`` in ``mode``; ``control``: a control-path subscription
-    (depth ``CONTROL_DEPTH`` for a realtime stream)."""
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-
-    f = qos_fields(spec, mode)
-    depth = CONTROL_DEPTH if (control and mode == REALTIME and spec.stream) else f["depth"]
-    return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST,
-        depth=depth,
-        reliability=ReliabilityPolicy.RELIABLE if f["reliability"] == "reliable" else ReliabilityPolicy.BEST_EFFORT,
-        durability=DurabilityPolicy.TRANSIENT_LOCAL if f["durability"] == "transient_local" else DurabilityPolicy.VOLATILE,
-    )
-
-
-def msg_class(spec_or_type: TopicSpec | str):
-    """The Python message class, e.g. sensor_msgs.msg.JointState."""
-    type_name = spec_or_type.type_name if isinstance(spec_or_type, TopicSpec) else spec_or_type
-    pkg, kind, name = type_name.split("/")
-    return getattr(importlib.import_module(f"{pkg}.{kind}"), name)

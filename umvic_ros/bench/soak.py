@@ -1,7 +1,7 @@
-"""Soak benchmark (issue 7; NOT a CI test): lockstep with injected faults through the real
-nodes and the recorder for minutes, reporting memory growth and lost bag messages.
+"""Soak benchmark (NOT a CI test): lockstep with injected faults through the real nodes and
+the recorder for minutes, reporting memory growth and lost bag messages.
 
-    python -m umvic_ros.nodes.soak --minutes 10 --json soak.json [--out DIR] [--domain 80]
+    python -m umvic_ros.bench.soak --minutes 10 --json soak.json [--out DIR] [--domain 80]
            [--faults FILE] [--world free] [--seed 0] [--sample-s 5]
 
 Processes (started as the experiment runner starts them, umvic_ros.experiments.runner): the
@@ -38,7 +38,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from umvic_ros.nodes import topics as T
+from umvic_ros.runtime import topics as T
 
 SOAK_FAULTS = """\
 # umvic_ros.sim.faults format; random faults from 5 s of sim time (after the bring-up)
@@ -61,6 +61,7 @@ _DONE = re.compile(r"sea_arm_sim: (\d+) steps, sim time ([0-9.]+) s, ([0-9.]+) s
 
 
 def rss_mb(pid: int) -> float | None:
+    """Resident set size (VmRSS of /proc/PID/status) in MB; None when it cannot be read."""
     try:
         for line in Path(f"/proc/{pid}/status").read_text().splitlines():
             if line.startswith("VmRSS:"):
@@ -71,7 +72,9 @@ def rss_mb(pid: int) -> float | None:
 
 
 def summarise_rss(samples: list[tuple[float, float]], warmup: float) -> dict:
-    """samples: (s since stepping began, MB)."""
+    """The ``rss_mb`` figures of one process (module docstring) from ``samples`` of (s since
+    stepping began, MB); growth and slope over the samples at ``warmup`` s and later (all
+    samples when fewer than two are). {} without samples."""
     if not samples:
         return {}
     t = np.array([s[0] for s in samples])
@@ -88,12 +91,20 @@ def summarise_rss(samples: list[tuple[float, float]], warmup: float) -> dict:
 
 
 def bag_counts(bag: Path) -> dict[str, int]:
+    """Messages per topic of a bag, from its metadata.yaml."""
     meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     return {t["topic_metadata"]["name"]: int(t["message_count"]) for t in meta["topics_with_message_count"]}
 
 
 def run(args) -> dict:
-    from umvic_ros.experiments.runner import Proc, _matched, _received, _ros_env, _wait_for, node_command
+    """The soak run (module docstring) with the options of :func:`main`; returns the figures.
+
+    Raises:
+        SystemExit: ``--out``/bag exists; RunError: a process exited while starting up;
+        RuntimeError: a process exited, the simulator did not end within ``--minutes`` + 3
+        min, or the recorder failed.
+    """
+    from umvic_ros.experiments.runner import Proc, matched, received_counts, ros_env, wait_for, node_command
 
     out = Path(args.out or f"/tmp/umvic_soak_{time.strftime('%Y%m%d_%H%M%S')}")
     bag = out / "bag"
@@ -111,7 +122,7 @@ def run(args) -> dict:
         "world": args.world, "mode": T.LOCKSTEP, "duration": 0.0, "seed": args.seed,
         "wall_duration": args.minutes * 60.0, "truth_decimation": args.truth_decimation,
         "faults": faults}}}))
-    env = _ros_env(args.domain)
+    env = ros_env(args.domain)
     logs = out / "logs"
     ready, status, stats_file = logs / "recorder.ready", logs / "recorder_status.json", logs / "recorder_stats.json"
     procs: dict[str, Proc] = {}
@@ -125,12 +136,12 @@ def run(args) -> dict:
                                               "--ready-file", str(ready), "--status-file", str(status),
                                               "--drain", "2.0", "--drain-max", "60"],
                                  logs / "recorder.log", env)
-        _wait_for(ready.exists, 60.0, [procs["recorder"]], "the recorder's subscriptions")
+        wait_for(ready.exists, 60.0, [procs["recorder"]], "the recorder's subscriptions")
         procs[CONTROLLER] = Proc(CONTROLLER, node_command("umvic_controller", "umvic_ros.nodes.controller_node")
                                  + ["--ros-args", "--params-file", str(ctl_file), "-p", "use_sim_time:=true"],
                                  logs / f"{CONTROLLER}.log", env)
         wanted = [s.resolved(CONTROLLER) for s in T.CONTROLLER_OUTPUTS + T.CONTROLLER_SIGNALS]
-        _wait_for(lambda: _matched(status, wanted), 90.0, list(procs.values()), "the recorder to match the controller")
+        wait_for(lambda: matched(status, wanted), 90.0, list(procs.values()), "the recorder to match the controller")
         procs[SIM] = Proc(SIM, node_command("sea_arm_sim", "umvic_ros.nodes.sim_node")
                           + ["--ros-args", "--params-file", str(sim_file)], logs / f"{SIM}.log", env)
         print(f"soak: {args.minutes:g} min lockstep with faults, ROS_DOMAIN_ID {args.domain}, out {out}", flush=True)
@@ -140,7 +151,7 @@ def run(args) -> dict:
         limit = args.minutes * 60.0 + 180.0
         while True:
             now = time.monotonic()
-            if t_step0 is None and _received(status).get(sim_key, 0) > 0:
+            if t_step0 is None and received_counts(status).get(sim_key, 0) > 0:
                 t_step0 = now
             if now >= next_sample:
                 next_sample = now + args.sample_s
@@ -167,7 +178,7 @@ def run(args) -> dict:
         cmd_key = T.TORQUE_COMMAND_STAMPED.resolved()
         last, t_change, t_wait = None, time.monotonic(), time.monotonic()
         while time.monotonic() - t_wait < 300.0:
-            rx = _received(status)
+            rx = received_counts(status)
             got = [rx.get(k, 0) for k in watched] + [rx.get(cmd_key, 0)]
             if got != last:
                 last, t_change = got, time.monotonic()
@@ -232,7 +243,9 @@ def _controller_diagnostics(bag: Path) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m umvic_ros.nodes.soak", description=__doc__.split("\n\n")[0])
+    """``python -m umvic_ros.bench.soak``: run, print the summary (topics with losses only),
+    write ``--json``. Returns 0 when no message was lost, else 1."""
+    ap = argparse.ArgumentParser(prog="python -m umvic_ros.bench.soak", description=__doc__.split("\n\n")[0])
     ap.add_argument("--minutes", type=float, default=10.0, help="wall minutes of lockstep stepping")
     ap.add_argument("--json", help="write the figures to this file")
     ap.add_argument("--out", help="directory for bag, logs, params (default /tmp/umvic_soak_<time>)")

@@ -1,0 +1,1 @@
+"""UMVIC gains: ``schedule`` (GainSet, GainSchedule, the gains section) and ``validation``."""
