@@ -16,15 +16,17 @@ def _check(result, n_steps):
     assert result["n_joints"] == 7 and result["n_steps"] == n_steps
     for name, r in result["controllers"].items():
         assert "error" not in r, (name, r)
-        keys = ["step_us"] + (["step_incl_prepare_us"] if r["has_prepare"] else [])
+        keys = ["step_us", "step_min_us"] + (["step_incl_prepare_us"] if r["has_prepare"] else [])
         for key in keys:
             s = r[key]
             for q in ("p50", "p99", "max"):
                 assert math.isfinite(s[q]) and s[q] > 0.0, (name, key, q, s)
             assert s["p50"] <= s["p99"] <= s["max"]
+        assert r["step_min_us"]["max"] <= r["step_us"]["max"], (name, r)  # the first pass is one of them
     assert result["trajectory_sample_us"]["p50"] > 0.0
-    noise = result["machine_noise_us"]  # a fixed busy wait: never shorter than its work
-    assert noise["work_us"] <= noise["p50"] <= noise["p99"] <= noise["max"]
+    noise = result["machine_noise_us"]  # a fixed amount of work, calibrated to its length
+    assert noise["reps"] >= 1 and 0 < noise["p50"] <= noise["p99"] <= noise["max"]
+    assert noise["p99_over_p50"] == pytest.approx(noise["p99"] / noise["p50"])
 
 
 def test_step_writes_and_prints_json(tmp_path, capsys):

@@ -1,7 +1,7 @@
-"""``umvic_bench loop`` and ``umvic_bench lockstep`` run for real (issue 8): every key of the
-issue is in the JSON with a sane value, and the counts agree with each other. No timing
-thresholds (those figures are benchmarks, not tests); ``loop_figures`` is checked exactly on
-synthetic telemetry."""
+"""``umvic_bench loop`` and ``umvic_bench lockstep`` run for real: every key is in the JSON with a
+sane value, the counts agree with each other, and the ratios are the quotients of the figures
+beside them. No timing thresholds (those figures are benchmarks, not tests); ``loop_figures`` is
+checked exactly on synthetic telemetry."""
 
 from __future__ import annotations
 
@@ -92,6 +92,11 @@ def test_bench_loop_and_lockstep_json(tmp_path, ros_domain):
     assert 0 <= c["missed_in_stalls"] <= c["missed"]
     assert set(loop["cpu_threads_pct"]) == {"sim", "controller"}
     assert loop["setup"]["rt"] == "none" and loop["setup"]["keep_warm"] is False
+    # the node's compute over the law's step, both measured in this invocation
+    cc, law = loop["controller_compute_us"], loop["law_step_us"]
+    assert 0 < cc["p50"] <= cc["p99"] and 0 < law["p50"] <= law["p99"]
+    assert loop["controller_compute_over_step"] == pytest.approx(cc["p50"] / law["p50"], abs=0.01)
+    assert 0 < loop["machine_noise_us"]["p50"] <= loop["machine_noise_us"]["p99"]
 
     ls = _bench(["lockstep", "--duration", "0.5"], tmp_path, "lockstep", 150)
     for part in ("dds", "in_process"):
@@ -99,6 +104,10 @@ def test_bench_loop_and_lockstep_json(tmp_path, ros_domain):
         assert d["steps"] == 1000, (part, d)
         assert _finite(d["steps_per_s"]) and d["steps_per_s"] > 0
         assert d["realtime_multiple"] == pytest.approx(d["steps_per_s"] / 2000.0, abs=1e-3)
+    ip = ls["in_process"]
+    assert 0 < ip["physics_cpu_us_per_step"] < ip["cpu_us_per_step"]
+    assert ip["harness_over_physics"] == pytest.approx(ip["cpu_us_per_step"] / ip["physics_cpu_us_per_step"],
+                                                       rel=0.01)
     assert ls["dds"]["sim_time_s"] == pytest.approx(0.5)
 
 

@@ -114,17 +114,25 @@ def run_dds(exp, domain: int, out: Path, timeout: float, cpu: int = -1, lean: bo
 
 
 def run_in_process(exp) -> dict:
-    """The ``in_process`` figures (``run_harness`` of ``exp``): {steps, steps_per_s,
-    realtime_multiple, loop_wall_s, us_per_step}, over the stepping loop alone."""
+    """The ``in_process`` figures (``run_harness`` of ``exp``) over the stepping loop alone:
+    {steps, steps_per_s, realtime_multiple, loop_wall_s, us_per_step, cpu_us_per_step,
+    physics_cpu_us_per_step, harness_over_physics}. ``harness_over_physics`` = harness CPU per step /
+    the CPU per step of the physics alone (``sim.bench.physics_cpu_per_step``, the same world and
+    number of steps, in this process right after): a ratio that means the same on any machine."""
     from umvic_ros.experiments.harness import run_harness
     from umvic_ros.model import ArmModel
+    from umvic_ros.sim.bench import physics_cpu_per_step
 
     model = ArmModel()
     res = run_harness(exp, model=model)
     steps = int(res.metrics["sim_steps"])
     rate = steps / res.loop_wall_s
+    cpu = res.loop_cpu_s / steps
+    phys = physics_cpu_per_step(exp.world, steps, seed=exp.seed)
     return {"steps": steps, "steps_per_s": round(rate, 1), "realtime_multiple": round(rate / RATE_HZ, 3),
-            "loop_wall_s": round(res.loop_wall_s, 3), "us_per_step": round(1e6 / rate, 1)}
+            "loop_wall_s": round(res.loop_wall_s, 3), "us_per_step": round(1e6 / rate, 1),
+            "cpu_us_per_step": round(1e6 * cpu, 1), "physics_cpu_us_per_step": round(1e6 * phys, 1),
+            "harness_over_physics": round(cpu / phys, 2)}
 
 
 def run(args) -> dict:

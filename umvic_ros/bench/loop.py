@@ -52,9 +52,13 @@ inside the window (all times from that one clock, in the simulator process):
 * ``state_publish_us`` {p50, p99}: start_k -> state k+1 handed to the joint_states publisher
   (physics, sensors, the other two state topics): how much of the slot is left for the round
   trip.
-* ``setup``: what was asked and what the nodes reported (their real-time set-up; the
-  controller's own compute time per step, ``controller_compute_us`` {p50, p99}: the ControlLoop
-  step with the law, from its exit line), ``loadavg`` (1, 5, 15 min) at the start and the end.
+* ``controller_compute_us`` {p50, p99}: the controller's own compute per state (its ControlLoop
+  step with the law, from its exit line); ``law_step_us`` {p50, p99}: the law's step alone
+  (``umvic_bench step``'s ``step_us`` of the same controller, measured in this invocation right
+  after the window); ``controller_compute_over_step`` = their p50 ratio; ``machine_noise_us``
+  (``bench.step.time_machine_noise``: a fixed amount of step-like work, this machine's tail).
+* ``setup``: what was asked and what the nodes reported (their real-time set-up),
+  ``loadavg`` (1, 5, 15 min) at the start and the end.
 
 ``--probe`` (instead of the loop): the cost of one message and of one wake-up on this
 machine, the units the loop is made of. ``pipe_wakeup``: round trip of one byte between two
@@ -295,6 +299,7 @@ def run(args) -> dict:
             w.wait()
     tel = dict(np.load(tel_file))
     fig = loop_figures(tel, w0, w1)
+    fig.update(_law_step_figures(args, _node_reports(procs).get("controller_compute_us")))
     hz = os.sysconf("SC_CLK_TCK")
     wall = (w1 - w0) * 1e-9
     fig["cpu_pct"] = {("sim" if k == SIM else "controller"):
@@ -314,7 +319,8 @@ def run(args) -> dict:
                     "loadavg_start": load0, "loadavg_end": loadavg(), "out": str(out),
                     "nodes": _node_reports(procs)}
     order = ("rate_hz", "period_us", "missed_deadlines_pct", "state_age_us", "fresh_torque_pct", "round_trip_us",
-             "cpu_pct", "cpu_threads_pct", "state_publish_us", "counts", "setup")
+             "cpu_pct", "cpu_threads_pct", "state_publish_us", "controller_compute_us", "law_step_us",
+             "controller_compute_over_step", "machine_noise_us", "counts", "setup")
     return {k: fig[k] for k in order}
 
 
@@ -418,6 +424,25 @@ def _node_reports(procs) -> dict:
             out["controller_compute_us"] = {k: round(float(d[f"compute_ms_{k}"]) * 1e3, 1) for k in ("p50", "p99")
                                             if f"compute_ms_{k}" in d}
     return out
+
+
+def _law_step_figures(args, compute: dict | None) -> dict:
+    """In the same invocation, after the loop: the law's own step (``bench.step``, the loop's
+    controller on a replay of the simulator's closed loop) and the machine's timing tail, and
+    ``controller_compute_over_step`` = the node's compute p50 (its ControlLoop step with the law)
+    / the law's ``step_us`` p50."""
+    from umvic_ros.bench.step import default_params, record_closed_loop, time_controller, time_machine_noise
+    from umvic_ros.model import ArmModel
+
+    model = ArmModel()
+    params = default_params()
+    replay = record_closed_loop(model, params, 2000)
+    law = time_controller(args.controller, model, params, replay)["step_us"]
+    noise = time_machine_noise(len(replay))
+    ratio = compute["p50"] / law["p50"] if compute and compute.get("p50") else float("nan")
+    return {"controller_compute_us": compute, "law_step_us": {k: round(law[k], 1) for k in ("p50", "p99")},
+            "controller_compute_over_step": round(ratio, 2),
+            "machine_noise_us": {k: round(noise[k], 1) for k in ("work_us", "p50", "p99")}}
 
 
 def add_parser(sub) -> None:

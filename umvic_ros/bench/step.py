@@ -30,10 +30,11 @@ What the figures cover (read before comparing them with a target):
   command (``ControlLoop.prepare_next``, from nodes/controller_node.py), so ``step_us`` is its
   state-to-torque cost when states come on schedule; a state off schedule (late, early, after
   a dropout) costs ``step_without_prepare_us`` (th_d computed inside ``step``).
-* ``machine_noise_us`` is what this timer reports for a FIXED amount of busy work
-  (``NOISE_WORK_US``, the p50 target of the step), interleaved like the step passes: its p99 -
-  p50 is the machine's own timing tail (interrupts, the hypervisor), which any step of that
-  length carries.
+* ``machine_noise_us`` is what this timer reports for a FIXED amount of small-vector work
+  (calibrated to ``NOISE_WORK_US``, the p50 target of the step), interleaved like the step passes:
+  its p99 / p50 is the machine's own timing tail (interrupts, the hypervisor, a slower moment of
+  a shared host), which any step of that length carries. ``step_min_us`` (each step's minimum
+  over several passes) is the step's tail without it.
 """
 
 from __future__ import annotations
@@ -142,11 +143,30 @@ def record_closed_loop(model, params: Mapping, n_steps: int, record_from: float 
 NOISE_WORK_US = 20.0
 
 
+def _noise_work(a: np.ndarray, b: np.ndarray, out: np.ndarray, reps: int) -> None:
+    """A fixed amount of small-vector numpy work (the instruction mix of a control step)."""
+    for _ in range(reps):
+        np.multiply(a, b, out=out)
+        np.add(out, a, out=out)
+        np.subtract(out, b, out=out)
+        float(out @ a)
+
+
 def time_machine_noise(n: int, work_us: float = NOISE_WORK_US, gap_us: float = 20.0) -> dict:
-    """perf_counter_ns around ``work_us`` of busy waiting, ``n`` times, ``gap_us`` apart (the
-    rest of a replayed step), gc disabled: the timing tail of the machine itself."""
+    """perf_counter_ns around a FIXED AMOUNT of small-vector work (calibrated once to take about
+    ``work_us`` at this moment), ``n`` times, ``gap_us`` of busy waiting apart, gc disabled: the
+    timing tail of the machine itself for work of a step's kind and length. A slower moment of the
+    machine shows up here as it does in the steps (a fixed-duration wait would not show it).
+    Returns {work_us, reps, p50, p99, max, mean, p99_over_p50}."""
     clock = time.perf_counter_ns
-    work, gap = int(work_us * 1e3), int(gap_us * 1e3)
+    a, b, o = np.linspace(0.1, 0.7, 7), np.linspace(1.0, 2.0, 7), np.zeros(7)
+    ts = []
+    for _ in range(100):  # calibrate: the repetition count whose median takes work_us now
+        t0 = clock()
+        _noise_work(a, b, o, 8)
+        ts.append(clock() - t0)
+    reps = max(1, int(round(8 * work_us * 1e3 / float(np.median(ts)))))
+    gap = int(gap_us * 1e3)
     out = np.empty(n, dtype=np.int64)
     gc.collect()
     was = gc.isenabled()
@@ -154,8 +174,7 @@ def time_machine_noise(n: int, work_us: float = NOISE_WORK_US, gap_us: float = 2
     try:
         for k in range(n):
             t0 = clock()
-            while clock() - t0 < work:
-                pass
+            _noise_work(a, b, o, reps)
             out[k] = clock() - t0
             t1 = clock()
             while clock() - t1 < gap:
@@ -163,7 +182,8 @@ def time_machine_noise(n: int, work_us: float = NOISE_WORK_US, gap_us: float = 2
     finally:
         if was:
             gc.enable()
-    return {"work_us": work_us, **_stats(out)}
+    st = _stats(out)
+    return {"work_us": work_us, "reps": reps, **st, "p99_over_p50": st["p99"] / st["p50"]}
 
 
 def _stats(ns: np.ndarray) -> dict:
@@ -209,8 +229,10 @@ def _timed_pass(ctrl, ts, states, refs, prepare: str, settled: bool = False) -> 
     return out
 
 
-def time_controller(name: str, model, params: Mapping, replay: Replay, warmup: int = 200) -> dict:
-    """Per-step timings of one controller on the replay (see the module docstring)."""
+def time_controller(name: str, model, params: Mapping, replay: Replay, warmup: int = 200, passes: int = 5) -> dict:
+    """Per-step timings of one controller on the replay (see the module docstring). ``step_min_us``:
+    each step's minimum over ``passes`` passes of ``step_us``, then its percentiles (the code's own
+    tail, without the machine's: see ``machine_noise_us``)."""
     ctrl = build_controller(name, model, params)
     ts, states, refs = replay.t, replay.states(), replay.refs()
     has_prepare = callable(getattr(ctrl, "prepare", None))
@@ -218,10 +240,16 @@ def time_controller(name: str, model, params: Mapping, replay: Replay, warmup: i
     _timed_pass(ctrl, ts[:w], states[:w], refs[:w], "none")  # warm-up
     res: dict = {}
     if has_prepare:
-        res["step_us"] = _stats(_timed_pass(ctrl, ts, states, refs, "outside"))
+        first = _timed_pass(ctrl, ts, states, refs, "outside")
+        res["step_us"] = _stats(first)
+        res["step_min_us"] = _stats(np.min([first] + [_timed_pass(ctrl, ts, states, refs, "outside")
+                                                      for _ in range(passes - 1)], axis=0))
         res["step_incl_prepare_us"] = _stats(_timed_pass(ctrl, ts, states, refs, "inside"))
     else:
-        res["step_us"] = _stats(_timed_pass(ctrl, ts, states, refs, "none"))
+        first = _timed_pass(ctrl, ts, states, refs, "none")
+        res["step_us"] = _stats(first)
+        res["step_min_us"] = _stats(np.min([first] + [_timed_pass(ctrl, ts, states, refs, "none")
+                                                      for _ in range(passes - 1)], axis=0))
     res["step_without_prepare_us"] = _stats(_timed_pass(ctrl, ts, states, refs, "none")) if has_prepare else None
     if res["step_without_prepare_us"] is None:
         del res["step_without_prepare_us"]
@@ -287,7 +315,7 @@ def format_table(result: dict) -> str:
         if "error" in r:
             lines.append(f"{name:<18} ERROR {r['error']}")
             continue
-        for key in ("step_us", "step_incl_prepare_us", "step_without_prepare_us", "step_settled_us"):
+        for key in ("step_us", "step_min_us", "step_incl_prepare_us", "step_without_prepare_us", "step_settled_us"):
             if key in r:
                 s = r[key]
                 lines.append(f"{name:<18} {key:<22} {s['p50']:8.1f} {s['p99']:8.1f} {s['max']:8.1f}")
@@ -295,7 +323,7 @@ def format_table(result: dict) -> str:
     lines.append(f"{'trajectory':<18} {'sample':<22} {s['p50']:8.1f} {s['p99']:8.1f} {s['max']:8.1f}")
     s = result.get("machine_noise_us")
     if s:
-        what = f"fixed {s['work_us']:g} us busy"
+        what = f"fixed work ~{s['work_us']:g} us"
         lines.append(f"{'machine noise':<18} {what:<22} {s['p50']:8.1f} {s['p99']:8.1f} {s['max']:8.1f}")
     return "\n".join(lines)
 

@@ -95,6 +95,7 @@ class HarnessResult:
     figures: dict = field(default_factory=dict)
     wall_time_s: float = 0.0
     loop_wall_s: float = 0.0  # the stepping loop alone (umvic_bench lockstep)
+    loop_cpu_s: float = 0.0  # its process CPU time
 
 
 def run_harness(exp: Experiment, out: Path | str | None = None, *, figures: bool = False,
@@ -168,7 +169,7 @@ def run_harness(exp: Experiment, out: Path | str | None = None, *, figures: bool
         sig[key] = _Rec(n_steps, labels)
     truth_rows, truth_t = [], []
     events: list[tuple[float, str]] = []
-    t_loop = time.perf_counter()
+    t_loop, c_loop = time.perf_counter(), time.process_time()
     for k in range(n_steps):
         st = cycle.state()  # the same samples; everything below copies what it keeps
         s, t, ns, tau_applied = st.sensors, st.time, st.stamp_ns, st.tau_applied
@@ -200,7 +201,7 @@ def run_harness(exp: Experiment, out: Path | str | None = None, *, figures: bool
                 if key in sg:
                     sig[key].add(t, sg[key])
         cycle.apply(tau_model)
-    loop_wall = time.perf_counter() - t_loop
+    loop_wall, loop_cpu = time.perf_counter() - t_loop, time.process_time() - c_loop
 
     tau_max = np.asarray(model.sea.tau_max, dtype=float)[[list(names).index(j) for j in joints]]
     meta = run_meta(exp, params, tau_max, controller_params=exp.controller_params)
@@ -238,7 +239,7 @@ def run_harness(exp: Experiment, out: Path | str | None = None, *, figures: bool
     metrics = compute_metrics(run, messages_published=published, extra=extra)
     for name in exp.metrics:
         metrics.update(extra_metrics(name, run, exp))
-    res = HarnessResult(exp, metrics, run, wall_time_s=wall, loop_wall_s=loop_wall)
+    res = HarnessResult(exp, metrics, run, wall_time_s=wall, loop_wall_s=loop_wall, loop_cpu_s=loop_cpu)
     if out is not None:
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)

@@ -156,3 +156,19 @@ def main(argv=None) -> int:
 
 if __name__ == "__main__":
     sys.exit(main())
+
+
+def physics_cpu_per_step(world: str, n: int, seed: int = 0) -> float:
+    """CPU seconds (``time.process_time``) per control step of the physics alone: ``mj_step`` with
+    the world's substeps from its start pose, torques held at the start's static equilibrium (the
+    denominator of ``harness_over_physics``)."""
+    import mujoco
+
+    sim = SeaArmSim(world, seed=seed)
+    sim.reset()
+    sim.step(np.asarray(sim.sensors().tau_s, dtype=float))  # the motor torques of the equilibrium
+    m, d, k = sim.m, sim.d, sim.substeps
+    c0 = time.process_time()
+    for _ in range(n):
+        mujoco.mj_step(m, d, k)
+    return (time.process_time() - c0) / n
