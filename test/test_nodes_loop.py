@@ -290,6 +290,23 @@ def test_refused_trajectory_does_not_crash_and_commands_stay_safe(model, base):
         assert np.all(np.isfinite(o.tau)) and np.all(np.abs(o.tau) <= np.asarray(model.sea.tau_max))
 
 
+def test_refused_second_task_trajectory_keeps_the_first_and_the_loop_running(model, base):
+    """The bar rule holds at once (a bar behind the arm) and trajectory 2 asks for a move too fast
+    for the velocity limits: the switch is refused (counted, said), trajectory 1 goes on, no step fails."""
+    home = [0.0, 0.3, 0.0, 1.7, 0.0, 0.3, 0.0]
+    params = short_params(base, **{
+        "task.enabled": True, "task.bar_center": [-10.0, 0.0, 0.0], "task.bar_normal": [1.0, 0.0, 0.0],
+        "task.bar_radius": 0.02, "task.then.waypoints": [0.0, -1.0, 0.0, 0.5, 0.0, 1.5, 0.0],
+        "task.then.waypoint_times": [0.05], "task.then.blend_time": 0.5})
+    pl = SpongPlant(model, dt=5e-4, substeps=1)
+    lp, outs, _ = closed_loop(model, params, 400, x0=pl.at_rest(np.array(home)))
+    assert lp.counts.get("task.refused") == 1, lp.counts
+    assert "second trajectory refused" in lp.last_error and lp.state == RUN
+    assert not hasattr(lp.traj, "observe")  # trajectory 1 alone from then on
+    for o in outs:
+        assert o.publish and np.all(np.isfinite(o.tau)) and np.all(np.abs(o.tau) <= np.asarray(model.sea.tau_max))
+
+
 def test_reference_topic_replaces_the_trajectory_and_bad_ones_are_refused(model, base):
     from builtin_interfaces.msg import Duration
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint

@@ -308,7 +308,12 @@ class ControlLoop:
         if self.state != RUN:
             return self._unsafe(stamp_ns, t, dt, None)
         if self.hold_ref is None and hasattr(self.traj, "observe"):  # control/task.py: switch on measured q
-            self.traj.observe(t, state.q)
+            try:
+                self.traj.observe(t, state.q)
+            except ValueError as e:  # TrajectoryError: trajectory 2 from here is refused; keep trajectory 1
+                self.count("task.refused")
+                self.last_error = f"task: second trajectory refused, trajectory 1 goes on: {e}"
+                self.traj = self.traj.first
         ref = self._reference().sample(t)
         try:
             out = self.controller.step(t, state, ref)
