@@ -22,8 +22,16 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>pinocchio</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>  <!-- umvic_plot -->
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-pytest-timeout</test_depend>
+  <test_depend>python3-hypothesis</test_depend>
+  <test_depend>builtin_interfaces</test_depend>
+  <!-- No rosdep key, pip only (the tests that need them skip without them; README, colcon test
+       on a robot PC): mujoco (the simulator), rosbags (bags, metrics, figures), mcap and
+       mcap-ros2-support (the second bag reader of the tests). -->
 
   <export>
     <build_type>ament_python</build_type>

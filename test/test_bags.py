@@ -5,6 +5,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
+pytest.importorskip("rosbags")  # bags: pip only (no rosdep key); skipped on a robot PC without it
+
 from rosbags.rosbag2 import Reader
 from rosbags.serde import SerdeError
 

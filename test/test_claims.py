@@ -5,6 +5,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
+pytest.importorskip("rosbags")  # bags: pip only (no rosdep key); skipped on a robot PC without it
+
 import yaml
 
 from umvic_ros.params import ConfigError, load_config
@@ -144,6 +147,7 @@ def test_hbi_files_differ_only_in_controller_period_and_duration():
 
 
 def test_task_bar_numbers_are_the_worlds_resolved_bar(arm):
+    pytest.importorskip("mujoco")  # the simulator is optional on a robot PC
     from umvic_ros.sim.worlds import load_world
 
     b = load_world("bar_button", arm).resolved["bar"]
@@ -165,6 +169,7 @@ def _task_cfg(arm, **over):
 
 
 def test_switch_happens_on_the_controllers_fk_and_keeps_the_reference_c4(arm):
+    pytest.importorskip("mujoco")  # the simulator is optional on a robot PC
     from umvic_ros.sim.worlds import load_world
 
     cfg = _task_cfg(arm)

@@ -12,6 +12,10 @@ import subprocess
 
 import numpy as np
 import pytest
+
+pytest.importorskip("rosbags")  # bags: pip only (no rosdep key); skipped on a robot PC without it
+pytest.importorskip("mujoco")  # the simulator: pip only (no rosdep key); skipped on a robot PC without it
+
 from rosbags.rosbag2 import Reader
 
 from umvic_ros.bags import typestore

@@ -8,6 +8,8 @@ import json
 import numpy as np
 import pytest
 
+pytest.importorskip("rosbags")  # bags: pip only (no rosdep key); skipped on a robot PC without it
+
 from run_bag import JOINTS, TAU_MAX, write_run_bag
 from umvic_ros.bags.run import Run
 from umvic_ros.bags.run import match_stamps

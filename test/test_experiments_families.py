@@ -13,6 +13,9 @@ import json
 import numpy as np
 import pytest
 
+pytest.importorskip("rosbags")  # bags: pip only (no rosdep key); skipped on a robot PC without it
+pytest.importorskip("mujoco")  # the simulator: pip only (no rosdep key); skipped on a robot PC without it
+
 from umvic_ros.experiments.config import load_experiment
 from umvic_ros.experiments.harness import run_harness
 from umvic_ros.experiments.runner import run_experiment

@@ -6,7 +6,6 @@ Reference numbers are the derived checks of ../shared/reference/baxter_left_arm.
 import subprocess
 import sys
 
-import mujoco
 import numpy as np
 import pytest
 import yaml
@@ -59,6 +58,7 @@ def test_gravity_at_zero_matches_reference(arm):
 
 def test_urdf_loads_unchanged_in_mujoco_and_agrees_with_pinocchio(arm):
     """Same URDF file, no edits: gravity and mass matrix equal at 100 random poses (1e-9 rel)."""
+    mujoco = pytest.importorskip("mujoco")  # the simulator is optional on a robot PC
     m = mujoco.MjModel.from_xml_path(str(urdf_path()))
     assert m.nv == 7
     assert [m.joint(i).name for i in range(m.njnt)] == list(JOINTS)

@@ -6,6 +6,9 @@ import math
 
 import numpy as np
 import pytest
+
+pytest.importorskip("hypothesis")  # rosdep key python3-hypothesis (test_depend); skipped where it is not installed
+
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 

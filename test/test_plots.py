@@ -3,9 +3,13 @@ readable size; figures whose topics are missing are skipped, not faked."""
 
 from __future__ import annotations
 
-import matplotlib
 import numpy as np
 import pytest
+
+pytest.importorskip("rosbags")  # bags: pip only (no rosdep key); skipped on a robot PC without it
+pytest.importorskip("matplotlib")  # rosdep key python3-matplotlib (exec_depend of umvic_plot)
+
+import matplotlib
 
 from run_bag import write_run_bag
 from umvic_ros.bags import BagWriter

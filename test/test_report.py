@@ -10,6 +10,9 @@ import json
 
 import pytest
 
+pytest.importorskip("rosbags")  # bags: pip only (no rosdep key); skipped on a robot PC without it
+pytest.importorskip("mujoco")  # the simulator: pip only (no rosdep key); skipped on a robot PC without it
+
 from umvic_ros.experiments import claims as C
 from umvic_ros.experiments import robustness as R
 from umvic_ros.paths import config_path

@@ -6,9 +6,12 @@ import json
 import subprocess
 import sys
 
-import mujoco
 import numpy as np
 import pytest
+
+pytest.importorskip("mujoco")  # the simulator: pip only (no rosdep key); skipped on a robot PC without it
+
+import mujoco
 
 from umvic_ros.model import ArmModel
 from umvic_ros.paths import config_path

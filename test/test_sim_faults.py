@@ -8,6 +8,8 @@ import math
 import numpy as np
 import pytest
 
+pytest.importorskip("mujoco")  # the simulator: pip only (no rosdep key); skipped on a robot PC without it
+
 from umvic_ros.sim.faults import FaultInjector, FaultSpecError
 
 JOINTS = ("left_s0", "left_s1", "left_e0", "left_e1", "left_w0", "left_w1", "left_w2")

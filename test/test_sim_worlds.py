@@ -1,8 +1,11 @@
 """Worlds of umvic_ros.sim: the button, the wrench estimate, contact events, placement rules."""
 
-import mujoco
 import numpy as np
 import pytest
+
+pytest.importorskip("mujoco")  # the simulator: pip only (no rosdep key); skipped on a robot PC without it
+
+import mujoco
 import yaml
 
 from umvic_ros.model import ArmModel
