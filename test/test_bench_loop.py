@@ -64,6 +64,7 @@ def test_loop_figures_on_synthetic_telemetry():
 
 @pytest.mark.timeout(150)
 def test_bench_loop_and_lockstep_json(tmp_path, ros_domain):
+    pytest.importorskip("mujoco")  # the benches run the simulator, optional on a robot PC
     # no SCHED_FIFO and no busy loops here: the suite may share the machine with other tests
     loop = _bench(["loop", "--duration", "2", "--warmup", "0.5", "--rt", "none", "--no-keep-warm"], tmp_path, "loop", 120)
     for key in ("rate_hz", "period_us", "missed_deadlines_pct", "state_age_us", "fresh_torque_pct",

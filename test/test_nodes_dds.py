@@ -245,6 +245,7 @@ def run(ctx, tmp: Path, permute: bool, duration: float, with_params: bool):
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory, ros_context):
+    pytest.importorskip("mujoco")  # sea_arm_sim: the simulator is optional on a robot PC
     a = run(ros_context, tmp_path_factory.mktemp("run_a"), permute=False, duration=DURATION_A, with_params=True)
     b = run(ros_context, tmp_path_factory.mktemp("run_b"), permute=True, duration=DURATION_B, with_params=False)
     for r in (a, b):

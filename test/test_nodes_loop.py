@@ -380,6 +380,8 @@ def test_sim_export_mjcf_needs_no_ros(tmp_path):
     import subprocess
     import sys
 
+    pytest.importorskip("mujoco")  # the simulator is optional on a robot PC
+
     out = tmp_path / "arm.xml"
     r = subprocess.run([sys.executable, "-m", "umvic_ros.nodes.sim_node", "--export-mjcf", str(out), "--world", "bar"],
                        capture_output=True, text=True, timeout=120)

@@ -44,10 +44,18 @@ def test_package_xml_declares_the_ros_dependencies():
 def test_every_console_script_resolves_to_a_main():
     scripts = console_scripts()
     assert {"umvic_controller", "sea_arm_sim", "umvic_experiment", "umvic_plot", "umvic_bench"} <= set(scripts)
+    in_venv = sys.prefix != sys.base_prefix  # the pip route; colcon puts them in install/lib/umvic_ros
     for name, target in scripts.items():
         module, func = target.split(":")
-        assert callable(getattr(importlib.import_module(module), func)), name
-        assert (Path(sys.prefix) / "bin" / name).exists(), f"{name} not installed in the venv's bin"
+        try:
+            mod = importlib.import_module(module)
+        except ModuleNotFoundError as e:
+            if (e.name or "").split(".")[0] == "mujoco":  # sea_arm_sim on a robot PC without the simulator
+                continue
+            raise
+        assert callable(getattr(mod, func)), name
+        if in_venv:
+            assert (Path(sys.prefix) / "bin" / name).exists(), f"{name} not installed in the venv's bin"
 
 
 @pytest.mark.timeout(300)
