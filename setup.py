@@ -50,6 +50,7 @@ setup(
             "umvic_plot = umvic_ros.plots.cli:main",
             "umvic_bench = umvic_ros.bench.cli:main",
             "umvic_report = umvic_ros.report.cli:main",
+            "umvic_recorder = umvic_ros.nodes.recorder:main",
         ],
     },
 )

@@ -8,6 +8,7 @@ process is gone afterwards, also when the run fails. ROS domain: conftest's ``ro
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 
 import numpy as np
@@ -36,7 +37,9 @@ def _alive(out) -> list[str]:
 def lockstep_run(tmp_path_factory, ros_domain):
     out = tmp_path_factory.mktemp("smoke")
     exp = load_experiment("smoke")
-    res = run_experiment(exp, out, domain_id=ros_domain, log=lambda s: None)
+    lines: list[str] = []
+    res = run_experiment(exp, out, domain_id=ros_domain, log=lines.append, progress_every=0.5)
+    res.log_lines = lines
     yield res
     assert _alive(out) == []
 
@@ -134,3 +137,67 @@ def test_refused_parameters_fail_fast_and_leave_nothing(tmp_path, ros_domain):
     with pytest.raises(RunError, match="umvic_controller exited"):
         run_experiment(load_experiment(bad), tmp_path / "run", domain_id=ros_domain, log=lambda s: None)
     assert _alive(tmp_path) == []
+
+
+PROGRESS = re.compile(r"umvic_experiment: smoke: sim ([0-9.]+) / 1 s, (\?|[0-9.e+-]+)x real time, ETA (.+)$")
+
+
+@pytest.mark.timeout(180)
+def test_lockstep_bag_time_axis_is_sim_time_and_progress_is_printed(lockstep_run):
+    res = lockstep_run
+    store = typestore()
+    stamped, commands, clock = [], [], []
+    with Reader(res.bag) as reader:
+        for conn, t, data in reader.messages():
+            msg = store.deserialize_cdr(data, conn.msgtype)
+            if conn.msgtype in ("sensor_msgs/msg/JointState", "geometry_msgs/msg/WrenchStamped"):
+                assert t == msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec, conn.topic
+                if conn.topic == "/torque_command_stamped":
+                    stamped.append((t, list(msg.effort)))
+            elif conn.topic == "/torque_command":
+                commands.append((t, list(msg.data)))
+            elif conn.topic == "/clock":
+                clock.append((t, msg.clock.sec * 1_000_000_000 + msg.clock.nanosec))
+    assert all(t == c for t, c in clock) and len(clock) > 1000
+    # every command at the stamp of the state it was computed from: the stamped twin's torques
+    assert sorted(commands) == sorted(stamped) and len(commands) == res.metrics["sim_steps"]
+    run = Run(res.bag)
+    assert run.meta["log_time"] == "sim" and run.meta["recorder_log_time"]["unstamped_commands"] == 0
+    with Reader(res.bag) as reader:
+        assert reader.duration <= 1e9            # the bag spans the run's 1 s of sim time, not its wall time
+    progress = [PROGRESS.search(line) for line in res.log_lines if ": sim " in line]
+    assert progress and all(progress), res.log_lines
+    sims = [float(m.group(1)) for m in progress]
+    assert sims == sorted(sims) and 0 <= sims[0] and sims[-1] <= 1.0
+
+
+@pytest.mark.timeout(180)
+def test_lean_profile_records_its_topics_at_its_rates(tmp_path, ros_domain):
+    from umvic_ros.bags.recording import profile
+
+    exp = load_experiment("smoke")
+    res = run_experiment(exp, tmp_path, domain_id=ros_domain, figures=False, log=lambda s: None,
+                         record_profile="lean")
+    m = res.metrics
+    steps = m["sim_steps"]
+    lean = profile("lean")
+    assert m["record_profile"] == "lean"
+    assert {k for k, v in m["messages_recorded"].items() if v} == {s.resolved() for s in lean.topics()} - {"/reference"}
+    run = Run(res.bag)
+    for spec in (T.JOINT_STATES, T.MOTOR_STATES, T.TORQUE_COMMAND_STAMPED, T.SIG_Q_D, T.SIG_GAINS, T.SIG_ENERGY,
+                 T.SIG_CONTACT):
+        series = run.joint_states(spec)
+        k = np.round(series.stamp / 5e-4).astype(int)
+        # the kept steps: every 10th (200 Hz), the same on every topic (the sim may lose a tail)
+        assert list(k) == list(range(0, 10 * len(k), 10)), spec.name
+        name = spec.resolved()
+        pub, rec, dec, lost = (m["messages_published"][name], m["messages_recorded"][name],
+                               m["messages_decimated"].get(name, 0), m["messages_lost"][name])
+        assert rec + dec + lost == pub == steps, (name, pub, rec, dec, lost)
+        if spec.publisher == "controller":
+            assert lost == 0 and rec == steps // 10, (name, rec)
+    clock = run.get(T.CLOCK)
+    assert list(np.round(clock / 0.1).astype(int)) == list(range(len(clock))) and len(clock) >= 9   # 10 Hz
+    assert m["messages_recorded"].get("/torque_command", 0) == 0 and "/sim/truth" not in run.counts
+    assert m["bag_mb_per_sim_min"] is not None and m["bag_bytes"] > 0
+    assert np.isfinite(m["joints"]["left_w1"]["rms_error_rad"])     # metrics come from the lean bag

@@ -43,7 +43,7 @@ def test_package_xml_declares_the_ros_dependencies():
 
 def test_every_console_script_resolves_to_a_main():
     scripts = console_scripts()
-    assert {"umvic_controller", "sea_arm_sim", "umvic_experiment", "umvic_plot", "umvic_bench"} <= set(scripts)
+    assert {"umvic_controller", "sea_arm_sim", "umvic_experiment", "umvic_plot", "umvic_bench", "umvic_recorder"} <= set(scripts)
     in_venv = sys.prefix != sys.base_prefix  # the pip route; colcon puts them in install/lib/umvic_ros
     for name, target in scripts.items():
         module, func = target.split(":")

@@ -1,6 +1,8 @@
 """``umvic_experiment EXPERIMENT --out DIR [--controller NAME] [--mode lockstep|realtime]
-[--duration S]``: run config/experiments/EXPERIMENT.yaml through DDS (sim and controller as
-separate processes), record DIR/bag/, write DIR/metrics.json and DIR/figures/*.png."""
+[--duration S] [--record-profile full|lean]``: run config/experiments/EXPERIMENT.yaml through
+DDS (sim and controller as separate processes), record DIR/bag/, write DIR/metrics.json and
+DIR/figures/*.png; while it runs, a line every few seconds with sim time, real-time factor and
+ETA."""
 
 from __future__ import annotations
 
@@ -8,6 +10,7 @@ import argparse
 import os
 import sys
 
+from umvic_ros.bags.recording import PROFILES
 from umvic_ros.experiments.config import ExperimentError, experiment_names, load_experiment
 from umvic_ros.runtime.topics import MODES
 
@@ -30,6 +33,9 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--duration", type=float, help="sim time (s), overrides the experiment file")
     ap.add_argument("--seed", type=int, help="simulator noise seed")
     ap.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID (default: env, else 50-79)")
+    ap.add_argument("--record-profile", choices=sorted(PROFILES), default="full",
+                    help="what the recorder records: full (every topic, every step) or lean (for long runs: "
+                         + PROFILES["lean"].doc + ")")
     ap.add_argument("--no-figures", action="store_true", help="skip the figures")
     ap.add_argument("--force", action="store_true", help="replace a previous run in --out")
     return ap
@@ -56,7 +62,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"umvic_experiment: --domain-id {domain} must be in 0..232", file=sys.stderr)
         return 2
     try:
-        res = run_experiment(exp, args.out, domain_id=domain, figures=not args.no_figures, force=args.force)
+        res = run_experiment(exp, args.out, domain_id=domain, figures=not args.no_figures, force=args.force,
+                             record_profile=args.record_profile)
     except RunError as e:
         print(f"umvic_experiment: {exp.name} failed: {e}", file=sys.stderr)
         return 1

@@ -23,7 +23,8 @@ Keys (per joint objects are keyed by joint name, in the controller's ``joints`` 
 * ``trigger_events``: last ``events`` of ``~/contact``.
 * ``messages_published`` / ``messages_recorded`` / ``messages_lost`` per topic (resolved name):
   published counts come from the publishers (the runner collects them), recorded counts from
-  the bag; lost = published - recorded. Nothing is hidden: a topic the publishers did not
+  the bag; lost = published - recorded - decimated (``messages_decimated``: left out by a
+  recording profile, bags/recording.py). Nothing is hidden: a topic the publishers did not
   report has ``messages_published`` null.
 
 """
@@ -60,6 +61,7 @@ def compute_metrics(
     run: Run,
     *,
     messages_published: Mapping[str, int | None] | None = None,
+    messages_decimated: Mapping[str, int] | None = None,
     extra: Mapping[str, object] | None = None,
 ) -> dict[str, object]:
     """Compute the metrics of one run.
@@ -67,6 +69,8 @@ def compute_metrics(
     Args:
         run: The run's bag.
         messages_published: Per resolved topic name, messages the publishers sent.
+        messages_decimated: Per resolved topic name, messages the recorder left out on purpose
+            (its recording profile's decimation).
         extra: Keys added to (or overriding) the result, e.g. the runner's wall time.
 
     Returns:
@@ -111,8 +115,9 @@ def compute_metrics(
 
     published = dict(messages_published or {})
     recorded = {name: run.counts.get(name, 0) for name in sorted(set(run.counts) | set(published))}
+    decimated = {k: int(v) for k, v in (messages_decimated or {}).items() if v}
     lost = {
-        name: (published[name] - recorded[name]) if published.get(name) is not None else None
+        name: (published[name] - recorded[name] - decimated.get(name, 0)) if published.get(name) is not None else None
         for name in recorded
     }
     out: dict[str, object] = {
@@ -140,6 +145,7 @@ def compute_metrics(
         'messages_published': {k: published.get(k) for k in recorded},
         'messages_recorded': recorded,
         'messages_lost': lost,
+        'messages_decimated': decimated,
     }
     out.update(extra or {})
     return out

@@ -4,7 +4,8 @@ plus the recorder, then metrics and figures.
 
 Layout of the output directory::
 
-    DIR/bag/                 rosbag2 (MCAP) of every topic of umvic_ros.runtime.topics
+    DIR/bag/                 rosbag2 (MCAP) of the topics of umvic_ros.runtime.topics that the
+                             recording profile records (bags/recording.py: full or lean)
     DIR/metrics.json         umvic_ros.experiments.metrics (+ the runner's keys below)
     DIR/figures/*.png        umvic_ros.plots
     DIR/params/*.yaml        the exact parameter files the two nodes were started with
@@ -24,7 +25,11 @@ repeated lockstep attempts: docs/decisions/experiment-runner.md.
 ``messages_published`` per topic: the simulator's own count for its per-step topics (its
 ``counts`` line: one state message of each kind per step, less the states a fault injection
 dropped), and for the other topics the highest DDS
-publication sequence number the recorder saw (``messages_published_source`` says which).
+publication sequence number the recorder saw (``messages_published_source`` says which);
+``messages_decimated``: what the recording profile left out (not lost).
+
+While the simulator runs, a progress line every ``progress_every`` s: sim time (the recorder's
+latest ``/clock``), real-time factor and ETA (``experiments/progress.py``).
 """
 
 from __future__ import annotations
@@ -43,7 +48,9 @@ from typing import Callable, Mapping, Sequence
 
 import yaml
 
+from umvic_ros.bags.recording import profile as record_profile_of
 from umvic_ros.experiments.config import CONTROLLER_NODE, Experiment, controller_parameters, run_meta
+from umvic_ros.experiments.progress import PROGRESS_EVERY_S, Progress
 from umvic_ros.runtime import topics as T
 
 SIM_NODE = "sea_arm_sim"
@@ -200,20 +207,22 @@ def _last_diagnostics(run) -> dict[str, dict[str, str]]:
 
 
 def _run_processes(exp: Experiment, out: Path, bag: Path, meta: dict, env: dict, nice: int, ctl_file: Path,
-                   sim_file: Path, wall_timeout: float, domain_id: int, log: Callable[[str], None]):
+                   sim_file: Path, wall_timeout: float, domain_id: int, log: Callable[[str], None],
+                   record_profile: str = "full", progress_every: float = PROGRESS_EVERY_S):
     """One attempt: start the three processes, run, stop them; returns the sim's final line
     (steps, sim time, steps per wall second) and what it published per step topic."""
     procs: list[Proc] = []
     sim_line, sim_pub = None, {}
+    recorded = record_profile_of(record_profile).topics()
     try:
         ready = out / "logs" / "recorder.ready"
         status = out / "logs" / "recorder_status.json"
         for f in (ready, status):
             f.unlink(missing_ok=True)
-        rec = Proc("recorder", [sys.executable, "-m", "umvic_ros.nodes.recorder", "--out", str(bag),
-                                "--mode", exp.mode, "--meta", json.dumps(meta), "--controller-node", CONTROLLER_NODE,
-                                "--stats", str(out / "logs" / "recorder_stats.json"), "--ready-file", str(ready),
-                                "--status-file", str(status)],
+        rec = Proc("recorder", node_command("umvic_recorder", "umvic_ros.nodes.recorder")
+                   + ["--out", str(bag), "--mode", exp.mode, "--profile", record_profile, "--meta", json.dumps(meta),
+                      "--controller-node", CONTROLLER_NODE, "--stats", str(out / "logs" / "recorder_stats.json"),
+                      "--ready-file", str(ready), "--status-file", str(status)],
                    out / "logs" / "recorder.log", env, nice=RECORDER_NICE if nice else 0)
         procs.append(rec)
         wait_for(lambda: ready.exists(), 30.0, [rec], "the recorder's subscriptions")
@@ -225,14 +234,23 @@ def _run_processes(exp: Experiment, out: Path, bag: Path, meta: dict, env: dict,
         # so that both running participants discover the new simulator together
         # (docs/decisions/experiment-runner.md); the sim's lockstep start then waits for the
         # controller (and 0.2 s more)
-        wanted = [s.resolved(CONTROLLER_NODE) for s in T.CONTROLLER_OUTPUTS + T.CONTROLLER_SIGNALS]
+        wanted = [s.resolved(CONTROLLER_NODE) for s in T.CONTROLLER_OUTPUTS + T.CONTROLLER_SIGNALS if s in recorded]
         wait_for(lambda: matched(status, wanted), 60.0, [rec, ctl], "the recorder to match the controller")
         sim = Proc(SIM_NODE, node_command("sea_arm_sim", "umvic_ros.nodes.sim_node")
                    + ["--ros-args", "--params-file", str(sim_file)], out / "logs" / f"{SIM_NODE}.log", env, nice=nice)
         procs.append(sim)
         log(f"umvic_experiment: {exp.name}: world {exp.world}, controller {meta['controller']}, {exp.mode}, "
             f"{exp.duration:g} s sim time (ROS_DOMAIN_ID {domain_id}, logs in {out / 'logs'})")
-        wait_for(lambda: sim.poll() is not None, wall_timeout, [rec, ctl], f"{exp.duration:g} s of sim time")
+        progress = Progress(exp.duration, progress_every)
+
+        def sim_done() -> bool:
+            sim_s = max(0.0, recorder_clock_s(status))
+            progress.observe(sim_s)
+            if progress.due():
+                log(f"umvic_experiment: {exp.name}: {progress.sim_line(sim_s)}")
+            return sim.poll() is not None
+
+        wait_for(sim_done, wall_timeout, [rec, ctl], f"{exp.duration:g} s of sim time")
         if sim.poll() != 0:
             raise RunError(f"{SIM_NODE} exited with {sim.poll()}:\n{sim.tail()}")
         sim_log = sim.log.read_text(errors="replace")
@@ -244,7 +262,8 @@ def _run_processes(exp: Experiment, out: Path, bag: Path, meta: dict, env: dict,
             # heartbeats), in realtime (best effort: no repairs) until the sim's streams are quiet
             sim_pub = sim_published(sim_log, int(sim_line[0]))
             watched = {spec.resolved(CONTROLLER_NODE): sim_pub[spec.resolved()] for spec in SIM_STEP_TOPICS}
-            watched[T.TORQUE_COMMAND.resolved(CONTROLLER_NODE)] = sim_pub[T.JOINT_STATES.resolved()]
+            command = T.TORQUE_COMMAND if T.TORQUE_COMMAND in recorded else T.TORQUE_COMMAND_STAMPED
+            watched[command.resolved(CONTROLLER_NODE)] = sim_pub[T.JOINT_STATES.resolved()]
             if exp.mode == T.LOCKSTEP:
                 _wait_recorded(status, watched, CATCH_UP_QUIET_S, [rec, ctl])
             else:
@@ -262,7 +281,8 @@ def _run_processes(exp: Experiment, out: Path, bag: Path, meta: dict, env: dict,
 
 
 def run_experiment(exp: Experiment, out: Path | str, *, domain_id: int, figures: bool = True,
-                   force: bool = False, log: Callable[[str], None] = print) -> RunResult:
+                   force: bool = False, log: Callable[[str], None] = print, record_profile: str = "full",
+                   progress_every: float = PROGRESS_EVERY_S) -> RunResult:
     """Run ``exp`` and write everything into ``out`` (see the module docstring).
 
     Args:
@@ -272,15 +292,19 @@ def run_experiment(exp: Experiment, out: Path | str, *, domain_id: int, figures:
         figures: draw the figures.
         force: delete a previous run in ``out`` first.
         log: progress messages.
+        record_profile: what the recorder records (``bags.recording.PROFILES``: full, lean).
+        progress_every: wall seconds between two progress lines while the simulator runs.
 
     Raises:
         RunError: a process failed or the run exceeded its wall timeout.
+        ValueError: an unknown ``record_profile``.
     """
     from umvic_ros.bags.run import Run
     from umvic_ros.experiments.metric_sets import extra_metrics
     from umvic_ros.experiments.metrics import compute_metrics
     from umvic_ros.model.sea import SeaParameters
 
+    record_profile_of(record_profile)  # an unknown profile fails here, before anything starts
     out = Path(out)
     bag = out / "bag"
     if bag.exists():
@@ -311,7 +335,8 @@ def run_experiment(exp: Experiment, out: Path | str, *, domain_id: int, figures:
     for attempt in range(1, attempts + 1):
         if attempt > 1:
             shutil.rmtree(bag, ignore_errors=True)
-        sim_line, sim_pub = _run_processes(exp, out, bag, meta, env, nice, ctl_file, sim_file, wall_timeout, domain_id, log)
+        sim_line, sim_pub = _run_processes(exp, out, bag, meta, env, nice, ctl_file, sim_file, wall_timeout, domain_id, log,
+                                           record_profile, progress_every)
         late = _late_start(stats_file, exp)
         if not late or attempt == attempts:
             break
@@ -327,6 +352,8 @@ def run_experiment(exp: Experiment, out: Path | str, *, domain_id: int, figures:
             published[name], source[name] = st["published_seq"], "dds_sequence"
     for name, n in sim_pub.items():
         published[name], source[name] = n, SIM_NODE
+    decimated = {name: st["decimated"] for name, st in stats.items() if st.get("decimated")}
+    bag_bytes = sum(f.stat().st_size for f in bag.iterdir() if f.is_file())
     diags = _last_diagnostics(run)
     sim_diag = next((v for k, v in diags.items() if k.startswith(SIM_NODE)), {})
     extra = {
@@ -337,11 +364,14 @@ def run_experiment(exp: Experiment, out: Path | str, *, domain_id: int, figures:
         "sim_steps": int(sim_line[0]) if sim_line else None,
         "sim_steps_per_wall_s": float(sim_line[2]) if sim_line else None,
         "messages_published_source": source,
+        "record_profile": record_profile,
+        "bag_bytes": bag_bytes,
+        "bag_mb_per_sim_min": round(bag_bytes / 1e6 / (exp.duration / 60.0), 2) if exp.duration > 0 else None,
         "recorder_repaired": {k: v["repaired"] for k, v in stats.items() if v["repaired"]},
         "world_hash_sim": sim_diag.get("world_hash"),
         "diagnostics": diags,
     }
-    metrics = compute_metrics(run, messages_published=published, extra=extra)
+    metrics = compute_metrics(run, messages_published=published, messages_decimated=decimated, extra=extra)
     for name in exp.metrics:
         metrics.update(extra_metrics(name, run, exp))
     metrics_path = out / "metrics.json"
@@ -364,6 +394,16 @@ def _late_start(stats_file: Path, exp: Experiment) -> dict[str, int]:
         return {}
     names = [spec.resolved(CONTROLLER_NODE) for spec in SIM_STEP_TOPICS + T.CONTROLLER_OUTPUTS]
     return {k: stats[k]["first_seq"] for k in names if k in stats and (stats[k].get("first_seq") or 1) > 1}
+
+
+def recorder_clock_s(status: Path) -> float:
+    """The latest sim time (s, ``/clock``) the recorder has received, from its ``--status-file``
+    (-1 while the file is missing or unreadable, or before the first /clock)."""
+    try:
+        ns = json.loads(status.read_text())["clock_ns"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return -1.0
+    return ns * 1e-9 if isinstance(ns, int) and ns >= 0 else -1.0
 
 
 def received_counts(status: Path) -> dict[str, int]:

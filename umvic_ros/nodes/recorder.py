@@ -1,14 +1,20 @@
 """``umvic_recorder``: record the umvic_ros topics into a rosbag2 bag (MCAP, rosbags library).
 
-    python -m umvic_ros.nodes.recorder --out run/bag --mode lockstep --meta '{"experiment": "x"}'
+    umvic_recorder --out run/bag --mode lockstep [--profile lean] [--meta '{"experiment": "x"}']
+    ros2 run umvic_ros umvic_recorder --out run/bag --ros-args -r __node:=recorder
 
-Subscribes (raw: no deserialization in Python) to every topic of
-:mod:`umvic_ros.runtime.topics` (``ALL_TOPICS``, names resolved for the controller node name),
-with the QoS the topic has in ``--mode`` (``topics.qos_fields``), and writes each message as
-received (log time = the DDS receive time, ns) through :class:`umvic_ros.bags.BagWriter`
-(which checks that rosbags can read it back and re-serializes with the typestore when
-Fast-CDR padded an empty float64 array). The offered QoS per topic goes to the bag's
-metadata, ``--meta`` (JSON object) to its ``custom_data``. Why this design:
+Subscribes (raw: no deserialization in Python) to the topics of
+:mod:`umvic_ros.runtime.topics` that the recording profile records (``--profile``: ``full``,
+every topic, every message; ``lean``, fewer topics, decimated; see
+:mod:`umvic_ros.bags.recording`), names resolved for the controller node name, with the QoS
+the topic has in ``--mode`` (``topics.qos_fields``), and writes each message as received
+through :class:`umvic_ros.bags.BagWriter` (which checks that rosbags can read it back and
+re-serializes with the typestore when Fast-CDR padded an empty float64 array). Log time
+(``--log-time``): in lockstep by default the message's sim time (header stamp; sim/truth's
+time; a torque_command the stamp of its stamped twin), so the bag's time axis is sim time; in
+realtime the DDS receive time. The offered QoS per topic goes to the bag's metadata, ``--meta``
+(JSON object) to its ``custom_data`` with ``log_time`` and ``record_profile``. Arguments after
+``--ros-args`` (what ``ros2 run`` and launch files append) go to rclpy. Why this design:
 docs/decisions/recorder.md.
 
 Loss accounting, from the samples themselves: every DDS sample carries its writer's
@@ -18,8 +24,9 @@ publication sequence number (1, 2, ...). Per topic the recorder keeps the highes
 best-effort transport, overwritten in a KEEP_LAST queue, or sent before the recorder had
 matched the writer). Only samples sent after the last received one are invisible here; the
 runner compares with the publishers' own counts. rmw_fastrtps gives no writer id with the
-sample, so topics with several publishers (``/diagnostics``) get no such count. The
-statistics go to the bag (``custom_data['recorder']``) and, with ``--stats``, to a JSON file.
+sample, so topics with several publishers (``/diagnostics``) get no such count. Messages a
+profile leaves out by decimation are counted as ``decimated``, not lost. The statistics go to
+the bag (``custom_data['recorder']``) and, with ``--stats``, to a JSON file.
 
 Stopping: SIGINT or SIGTERM (or ``--duration`` seconds of sim time on ``/clock``, or
 ``--idle-timeout`` wall seconds without any stream message once recording started) ends
@@ -42,6 +49,7 @@ from pathlib import Path
 from typing import Sequence
 
 from umvic_ros.bags import BagWriter, from_ros_message
+from umvic_ros.bags import recording as R
 from umvic_ros.nodes.msgs import msg_class, qos_profile
 from umvic_ros.runtime import topics as T
 
@@ -50,32 +58,35 @@ NODE_NAME = "umvic_recorder"
 
 class TopicStats:
     """Per topic counters (see the module docstring for their meaning): ``received``,
-    ``recorded``, ``repaired`` (re-serialized by the typestore), the highest and first DDS
-    sequence numbers (key 0: the single writer), receive times ``first_ns`` / ``last_ns``."""
+    ``recorded``, ``repaired`` (re-serialized by the typestore), ``decimated`` (left out by the
+    profile), the highest and first DDS sequence numbers (key 0: the single writer), receive
+    times ``first_ns`` / ``last_ns``."""
 
-    __slots__ = ("received", "recorded", "repaired", "seq_max", "seq_min", "first_ns", "last_ns")
+    __slots__ = ("received", "recorded", "repaired", "decimated", "seq_max", "seq_min", "first_ns", "last_ns")
 
     def __init__(self) -> None:
         self.received = 0
         self.recorded = 0
         self.repaired = 0
+        self.decimated = 0
         self.seq_max: dict[int, int] = {}
         self.seq_min: dict[int, int] = {}
         self.first_ns = 0
         self.last_ns = 0
 
     def as_dict(self) -> dict:
-        """The JSON statistics of the topic: received, recorded, repaired, published_seq,
-        first_seq (None without sequence numbers) and lost = max(0, published_seq - recorded)
-        (None without)."""
+        """The JSON statistics of the topic: received, recorded, repaired, decimated,
+        published_seq, first_seq (None without sequence numbers) and lost = max(0,
+        published_seq - recorded - decimated) (None without)."""
         published = self.seq_max.get(0)
         return {
             "received": self.received,
             "recorded": self.recorded,
             "repaired": self.repaired,
+            "decimated": self.decimated,
             "published_seq": published,
             "first_seq": self.seq_min.get(0),
-            "lost": None if published is None else max(0, published - self.recorded),
+            "lost": None if published is None else max(0, published - self.recorded - self.decimated),
         }
 
 
@@ -86,25 +97,37 @@ class Recorder:
         node: an rclpy Node to create the subscriptions on.
         out: bag directory to create.
         mode: ``lockstep`` or ``realtime`` (the topics' QoS, see ``topics.qos_fields``).
-        specs: topics to record.
+        specs: topics to record (those of ``profile``).
         controller_node: name of the controller node (resolves ``~/`` names).
-        meta: custom_data of the bag (``mode`` and ``controller_node`` added unless given).
+        meta: custom_data of the bag (``mode``, ``controller_node``, ``log_time`` and
+            ``record_profile`` added unless given).
+        log_time: ``sim`` or ``receive`` (default: ``sim`` in lockstep, ``receive`` in realtime).
+        profile: recording profile name (``bags.recording.PROFILES``).
 
     The bag is opened and the writer thread started at construction.
 
     Raises:
         umvic_ros.bags.BagError: ``out`` exists already (a ValueError).
+        ValueError: an unknown ``log_time`` or ``profile``.
     """
 
     def __init__(self, node, out: Path, mode: str, specs: Sequence[T.TopicSpec] = T.ALL_TOPICS,
-                 controller_node: str = "umvic_controller", meta: dict | None = None):
+                 controller_node: str = "umvic_controller", meta: dict | None = None,
+                 log_time: str | None = None, profile: str = "full"):
         from rclpy.serialization import deserialize_message
 
         self.node = node
         self.mode = mode
+        prof = R.profile(profile)
+        specs = prof.topics(specs)
+        log_time = log_time or ("sim" if mode == T.LOCKSTEP else "receive")
+        self.timing = R.LogTime(specs, controller_node, log_time)
+        self.decimator = R.Decimator({s.resolved(controller_node): round(prof.period_s(s) * 1e9) for s in specs})
         self.meta = dict(meta or {})
         self.meta.setdefault("mode", mode)
         self.meta.setdefault("controller_node", controller_node)
+        self.meta.setdefault("log_time", log_time)
+        self.meta.setdefault("record_profile", profile)
         self.bag = BagWriter(out, custom_data=self.meta)
         self.bag.open()
         self.queue: collections.deque = collections.deque()
@@ -167,13 +190,21 @@ class Recorder:
                     self._wake.clear()
                     continue
                 topic, t_ns, data = queue.popleft()
-                stats = self.stats[topic]
-                before = self.bag.repaired[topic]
-                self.bag.write_cdr(topic, t_ns, data, repair=self._repair[topic])
-                stats.recorded += 1
-                stats.repaired += self.bag.repaired[topic] - before
+                for item in self.timing.take(topic, t_ns, data):
+                    self._write(*item)
         except BaseException as e:  # noqa: BLE001 - reported by close()
             self.error = e
+
+    def _write(self, topic: str, t_ns: int, t_key: int, data) -> None:
+        """Write one message at log time ``t_ns`` unless the profile decimates it (at ``t_key``)."""
+        stats = self.stats[topic]
+        if not self.decimator.keep(topic, t_key):
+            stats.decimated += 1
+            return
+        before = self.bag.repaired[topic]
+        self.bag.write_cdr(topic, t_ns, data, repair=self._repair[topic])
+        stats.recorded += 1
+        stats.repaired += self.bag.repaired[topic] - before
 
     def publisher_counts(self) -> dict[str, int]:
         """Matched publishers per topic (what DDS discovery has found so far)."""
@@ -196,21 +227,57 @@ class Recorder:
         self._closing.set()
         self._wake.set()
         self.writer.join()
+        if self.error is None:
+            try:
+                for item in self.timing.flush():
+                    self._write(*item)
+            except BaseException as e:  # noqa: BLE001 - reported below
+                self.error = e
         summary = self.summary()
         self.bag.set_custom_data("recorder", summary)
+        self.bag.set_custom_data("recorder_log_time", {"log_time": self.meta["log_time"],
+                                                       "unstamped_commands": self.timing.unstamped})
         self.bag.close()
         if self.error is not None:
             raise RuntimeError(f"{NODE_NAME}: writing the bag failed: {self.error}") from self.error
         return summary
 
 
+def split_ros_args(argv: Sequence[str]) -> tuple[list[str], list[str]]:
+    """``argv`` (without the program name) -> (own arguments, ROS arguments): every
+    ``--ros-args ... [--]`` block goes to the second list (each block with its ``--ros-args``),
+    as rcl's ``remove_ros_args`` does, without needing rclpy."""
+    own, ros, i = [], [], 0
+    argv = list(argv)
+    while i < len(argv):
+        if argv[i] == "--ros-args":
+            j = i + 1
+            while j < len(argv) and argv[j] != "--":
+                j += 1
+            ros += argv[i:j]
+            i = j + 1
+        else:
+            own.append(argv[i])
+            i += 1
+    return own, ros
+
+
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
-    """The command line of ``umvic_recorder`` (``python -m umvic_ros.nodes.recorder -h``)."""
-    ap = argparse.ArgumentParser(prog=NODE_NAME, description=__doc__.split("\n\n")[0])
+    """The command line of ``umvic_recorder`` (``umvic_recorder --help``); ``--ros-args``
+    blocks are left out (:func:`split_ros_args`)."""
+    ap = argparse.ArgumentParser(
+        prog=NODE_NAME, description=__doc__.split("\n\n")[0].replace("``", ""),
+        epilog="profiles: " + "; ".join(f"{p.name}: {p.doc}" for p in R.PROFILES.values())
+               + ". Arguments after --ros-args go to rclpy (remaps, node name, parameters).")
     ap.add_argument("--out", required=True, help="bag directory to create")
-    ap.add_argument("--mode", choices=T.MODES, default=T.LOCKSTEP)
+    ap.add_argument("--mode", choices=T.MODES, default=T.LOCKSTEP, help="the topics' QoS (default lockstep)")
+    ap.add_argument("--profile", choices=sorted(R.PROFILES), default="full",
+                    help="what to record (default full: every topic, every message)")
+    ap.add_argument("--log-time", choices=R.LOG_TIMES, default=None,
+                    help="bag log time: the message's sim time (default in lockstep) or the DDS receive time "
+                         "(default in realtime)")
     ap.add_argument("--meta", default="{}", help="JSON object stored in the bag's custom_data")
-    ap.add_argument("--controller-node", default="umvic_controller")
+    ap.add_argument("--controller-node", default="umvic_controller", help="resolves the ~/ signal names")
     ap.add_argument("--duration", type=float, default=0.0,
                     help="stop once /clock has advanced this many seconds (0: no limit)")
     ap.add_argument("--idle-timeout", type=float, default=0.0,
@@ -233,7 +300,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     Raises:
         RuntimeError: writing the bag failed (from :meth:`Recorder.close`).
     """
-    args = parse_args(sys.argv[1:] if argv is None else argv)
+    own, ros_args = split_ros_args(sys.argv[1:] if argv is None else argv)
+    args = parse_args(own)
     try:
         meta = json.loads(args.meta)
         if not isinstance(meta, dict):
@@ -252,7 +320,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         reason["why"] = reason["why"] or signal.Signals(signum).name
         stop.set()
 
-    rclpy.init(args=["--ros-args"], signal_handler_options=SignalHandlerOptions.NO)
+    rclpy.init(args=[NODE_NAME] + (ros_args or ["--ros-args"]), signal_handler_options=SignalHandlerOptions.NO)
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
     node = Node(NODE_NAME)
@@ -269,7 +337,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 executor.spin_once(timeout_sec=0.05)
 
         try:
-            rec = Recorder(node, Path(args.out), args.mode, controller_node=args.controller_node, meta=meta)
+            rec = Recorder(node, Path(args.out), args.mode, controller_node=args.controller_node, meta=meta,
+                           log_time=args.log_time, profile=args.profile)
         except ValueError as e:
             print(f"{NODE_NAME}: {e}", file=sys.stderr)
             return 2
@@ -284,7 +353,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             if args.status_file and time.monotonic() - status_t > 0.1:
                 status_t = time.monotonic()
                 tmp = Path(args.status_file + ".tmp")
-                tmp.write_text(json.dumps({"publishers": rec.publisher_counts(),
+                tmp.write_text(json.dumps({"publishers": rec.publisher_counts(), "clock_ns": rec.clock_ns,
                                            "received": {k: v.received for k, v in rec.stats.items()}}))
                 tmp.replace(args.status_file)
             if rec.error is not None:
