@@ -201,3 +201,26 @@ def test_lean_profile_records_its_topics_at_its_rates(tmp_path, ros_domain):
     assert m["messages_recorded"].get("/torque_command", 0) == 0 and "/sim/truth" not in run.counts
     assert m["bag_mb_per_sim_min"] is not None and m["bag_bytes"] > 0
     assert np.isfinite(m["joints"]["left_w1"]["rms_error_rad"])     # metrics come from the lean bag
+
+
+@pytest.mark.timeout(180)
+def test_recorded_bag_reads_with_a_second_reader(lockstep_run):
+    """The bag recorded over DDS decodes with mcap + mcap-ros2-support (the Foxglove / ros2 bag
+    libraries, not the writer's) on every topic to the same values as rosbags, and that reader
+    sees the sim-time axis too: log time = header stamp."""
+    pytest.importorskip("mcap")  # pip only, like rosbags
+    pytest.importorskip("mcap_ros2")
+    from mcap_check import compare_with_rosbags
+
+    res = lockstep_run
+    got = compare_with_rosbags(res.bag)
+    recorded = {k: v for k, v in res.metrics["messages_recorded"].items() if v}
+    assert {k: len(v) for k, v in got.items()} == recorded
+    assert len(got) == len(T.ALL_TOPICS) - 1          # every topic but the unused reference
+    stamped = 0
+    for topic, rows in got.items():
+        schema = rows[0][2][0]
+        if schema.name in ("sensor_msgs/msg/JointState", "geometry_msgs/msg/WrenchStamped"):
+            assert all(t == m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec for t, m, _ in rows), topic
+            stamped += 1
+    assert stamped == 4 + len(T.CONTROLLER_SIGNALS)   # joint_states, motor_states, wrench, the stamped command
