@@ -143,26 +143,34 @@ def _worker(args) -> tuple[str, float, str | None]:
 def run_jobs(keys: Iterable[str], out_root: Path | str, *, workers: int = 2, duration: float | None = None,
              figures_for: Iterable[str] = (), log=print) -> dict[str, dict]:
     """Run jobs on a pool of ``workers`` processes (fork; each job a separate in-process
-    harness, one line logged per job); ``figures_for``: the keys whose figures are drawn.
-    Returns key -> {wall_s, error} (error: None, or the exception text: a failed job does not
-    stop the others)."""
+    harness); ``figures_for``: the keys whose figures are drawn. Logs one line per finished job,
+    ``[k/N] KEY  wall s  (elapsed, ETA)`` (ETA: the mean elapsed time per finished job times the
+    jobs left, experiments/progress.py). Returns key -> {wall_s, error} (error: None, or the
+    exception text: a failed job does not stop the others)."""
     import multiprocessing as mp
+
+    from umvic_ros.experiments.progress import Progress, duration_text
 
     keys = list(keys)
     figs = set(figures_for)
     args = [(k, str(out_root), duration, k in figs) for k in keys]
     out: dict[str, dict] = {}
+    progress = Progress(len(keys), every_s=0.0)
+
+    def done(key: str, wall: float, err: str | None) -> None:
+        out[key] = {"wall_s": round(wall, 2), "error": err}
+        k = len(out)
+        log(f"  [{k}/{len(keys)}] {key}  {wall:.1f} s  (elapsed {duration_text(progress.now() - progress.t0)}, "
+            f"ETA {duration_text(progress.jobs_eta_s(k))})" + (f"  FAILED {err}" if err else ""))
+
     if workers <= 1:
-        results = map(_worker, args)
-        for key, wall, err in results:
-            out[key] = {"wall_s": round(wall, 2), "error": err}
-            log(f"  {key}: {wall:.1f} s" + (f"  FAILED {err}" if err else ""))
+        for key, wall, err in map(_worker, args):
+            done(key, wall, err)
         return out
     ctx = mp.get_context("fork" if os.name == "posix" else "spawn")
     with ctx.Pool(workers, maxtasksperchild=4) as pool:
         for key, wall, err in pool.imap_unordered(_worker, args):
-            out[key] = {"wall_s": round(wall, 2), "error": err}
-            log(f"  {key}: {wall:.1f} s" + (f"  FAILED {err}" if err else ""))
+            done(key, wall, err)
     return out
 
 
