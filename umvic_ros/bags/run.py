@@ -6,12 +6,20 @@ bag's ``custom_data`` (experiment, world, world_hash, controller, mode, joints, 
 controller_node, ...; JSON values). :class:`Run` reads them back in one pass so that metrics
 and plots address signals by spec (``topics.SIG_Q_D``) instead of by name.
 
+A bag recorded otherwise (``ros2 bag record`` on a robot: other topic names, no custom_data)
+is read with a topic map (``topics``: spec key -> recorded name, keys as :func:`spec_key`
+gives them, e.g. ``{"joint_states": "/robot/joint_states"}``); ``rebase`` puts the times of a
+wall-clock-stamped bag on an axis from its first state (sim-time bags are left as they are).
+
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from dataclasses import fields, replace
 from functools import cached_property
 from pathlib import Path
+from types import MappingProxyType
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -28,6 +36,43 @@ if TYPE_CHECKING:
     from .reader import ArraySeries, JointStateSeries, WrenchSeries
 
 
+#: stamps above this (s) are wall-clock time (a robot's), below it sim time (from 0)
+WALL_CLOCK_S = 1e8
+
+
+def spec_key(spec: TopicSpec) -> str:
+    """The key of ``spec`` in a topic map: its name without ``~/`` or a leading ``/``
+    (``joint_states``, ``q_d``, ``clock``, ``sim/truth``)."""
+    return spec.name[2:] if spec.private else spec.name.lstrip('/')
+
+
+def parse_topic_map(items: Sequence[str], specs: Sequence[TopicSpec] = T.ALL_TOPICS) -> dict[str, str]:
+    """``["joint_states=/robot/joint_states", ...]`` -> ``{spec key: recorded name}``.
+
+    Raises:
+        ValueError: an item without ``=``, a key that is no topic's (the message lists the
+            keys), or a recorded name that is not absolute.
+
+    """
+    keys = [spec_key(s) for s in specs]
+    out = {}
+    for item in items:
+        key, sep, name = item.partition('=')
+        key = key.strip()
+        key = key[2:] if key.startswith('~/') else key.lstrip('/')
+        if not sep or not name.strip():
+            msg = f'topic map {item!r}: expected KEY=/recorded/name'
+            raise ValueError(msg)
+        if key not in keys:
+            msg = f'topic map {item!r}: unknown key {key!r}; keys: {", ".join(keys)}'
+            raise ValueError(msg)
+        if not name.strip().startswith('/'):
+            msg = f'topic map {item!r}: the recorded name must be absolute (start with /)'
+            raise ValueError(msg)
+        out[key] = name.strip()
+    return out
+
+
 class Run:
     """The bag of one run, read once.
 
@@ -36,30 +81,54 @@ class Run:
         meta: ``custom_data``, JSON-decoded.
         counts: Messages recorded per resolved topic name.
         qos: Offered QoS (plain values) per resolved topic name.
+        t0: What ``rebase`` subtracted from every time (s; 0 for a sim-time bag).
 
     """
 
-    def __init__(self, path: Path | str, specs: Sequence[TopicSpec] = T.ALL_TOPICS) -> None:
+    #: defaults for subclasses that fill the series themselves (the harness's MemoryRun)
+    _map: Mapping[str, str] = MappingProxyType({})
+    t0 = 0.0
+
+    def __init__(self, path: Path | str, specs: Sequence[TopicSpec] = T.ALL_TOPICS,
+                 topics: Mapping[str, str] | None = None, rebase: bool = False) -> None:
         """Read the bag at ``path``.
 
         Args:
             path: Bag directory.
             specs: Topics to load (default: all the package's topics).
+            topics: Topic map, spec key (:func:`spec_key`) -> recorded name, for the topics
+                recorded under other names.
+            rebase: When the state stamps are wall-clock times (above ``WALL_CLOCK_S``),
+                subtract the first ``joint_states`` stamp from every stamp and log time.
+
+        Raises:
+            BagError: no bag at ``path``.
+            ValueError: a key of ``topics`` is no topic's.
 
         """
         self.path = Path(path)
+        self._map = dict(topics or {})
+        unknown = set(self._map) - {spec_key(s) for s in T.ALL_TOPICS}
+        if unknown:
+            msg = f'topic map: unknown keys {sorted(unknown)}'
+            raise ValueError(msg)
         with BagReader(self.path) as bag:
             self.meta = {k: bag.custom(k) for k in bag.custom_data}
             infos = bag.topics
             self.counts = {k: v.count for k, v in infos.items()}
             self.qos = {k: v.qos for k, v in infos.items()}
             self.node = str(self.meta.get('controller_node') or 'umvic_controller')
-            self._names = {spec.name: spec.resolved(self.node) for spec in specs}
+            self._names = {spec.name: self.topic(spec) for spec in specs}
             self._series = bag.series(self._names.values())
+        self.t0 = 0.0
+        js = self._series.get(self.topic(T.JOINT_STATES))
+        if rebase and js is not None and len(js) and float(js.stamp[0]) > WALL_CLOCK_S:  # type: ignore[attr-defined]
+            self.t0 = float(js.stamp[0])  # type: ignore[attr-defined]
+            self._series = {k: _shifted(v, self.t0) for k, v in self._series.items()}
 
     def topic(self, spec: TopicSpec) -> str:
-        """Return the recorded (resolved) name of ``spec``."""
-        return spec.resolved(self.node)
+        """Return the recorded name of ``spec`` (the topic map's, else the resolved name)."""
+        return self._map.get(spec_key(spec)) or spec.resolved(self.node)
 
     def get(self, spec: TopicSpec) -> object | None:
         """Return the series of ``spec``, None if the bag does not have it or it is empty."""
@@ -105,6 +174,17 @@ class Run:
         from umvic_ros.model.sea import SeaParameters
 
         return SeaParameters.from_yaml(joint_names=self.joints).tau_max.copy()
+
+
+def _shifted(series: object, t0: float) -> object:
+    """``series`` with ``t0`` (s) subtracted from its stamps and log times (series types of
+    the reader; other rows unchanged)."""
+    if isinstance(series, np.ndarray):  # a Clock topic: times
+        return series - t0
+    names = {f.name for f in fields(series)} if hasattr(series, '__dataclass_fields__') else set()
+    if not names:
+        return series
+    return replace(series, **{k: getattr(series, k) - t0 for k in ('stamp', 'log_time') if k in names})
 
 
 #: stamps closer than this (s) are the same control step

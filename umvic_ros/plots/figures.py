@@ -335,22 +335,40 @@ FIGURES: dict[str, Callable[[Run], Figure | None]] = {
 }
 
 
-def plot_run(bag: Path | str | Run, out: Path | str, names: list[str] | None = None) -> dict[str, Path | None]:
+#: the file formats of the figures (matplotlib's savefig, by the file suffix)
+FORMATS = ("png", "pdf", "svg")
+
+
+def check_format(fmt: str) -> str:
+    """``fmt`` if it is one of ``FORMATS``.
+
+    Raises:
+        ValueError: another format (the message lists them).
+    """
+    if fmt not in FORMATS:
+        raise ValueError(f"figure format {fmt!r}: must be one of {FORMATS}")
+    return fmt
+
+
+def plot_run(bag: Path | str | Run, out: Path | str, names: list[str] | None = None,
+             fmt: str = "png") -> dict[str, Path | None]:
     """Draw the figures of the run in ``bag`` into ``out`` (created).
 
     Args:
         bag: a bag directory, or a :class:`~umvic_ros.bags.run.Run` (e.g. the harness's
-            in-memory run).
-        out: directory for ``<name>.png``.
+            in-memory run, or one read with a topic map).
+        out: directory for ``<name>.<fmt>``.
         names: figures to draw (keys of :data:`FIGURES`; default all).
+        fmt: file format, one of ``FORMATS``.
 
     Returns:
-        figure name -> PNG path, or None when the bag lacks the figure's topics.
+        figure name -> file path, or None when the bag lacks the figure's topics.
 
     Raises:
-        ValueError: An unknown figure name, or ``bag`` is not a rosbag2 bag (BagError).
+        ValueError: An unknown figure name or format, or ``bag`` is not a rosbag2 bag (BagError).
 
     """
+    check_format(fmt)
     run = bag if isinstance(bag, Run) else Run(bag)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -365,7 +383,7 @@ def plot_run(bag: Path | str | Run, out: Path | str, names: list[str] | None = N
             if fig is None:
                 result[name] = None
                 continue
-            path = out / f"{name}.png"
+            path = out / f"{name}.{fmt}"
             fig.savefig(path)
             plt.close(fig)
             result[name] = path
