@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING, Callable, Mapping, Sequence
 import numpy as np
 
 from umvic_ros.bags.run import Run, match_stamps
-from umvic_ros.plots.figures import STYLE, check_format, plt
+from umvic_ros.plots.figures import check_format, plt, save_figures
 from umvic_ros.runtime import topics as T
 
 if TYPE_CHECKING:
@@ -213,15 +213,5 @@ def plot_compare(runs: Sequence[Path | str | Run], out: Path | str, *, labels: S
         raise ValueError("the runs have no joint in common")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    result: dict[str, Path | None] = {}
-    with plt.rc_context(STYLE):
-        for name in names:
-            fig = COMPARE_FIGURES[name](loaded, labels, joints)
-            if fig is None:
-                result[name] = None
-                continue
-            path = out / f"{name}.{fmt}"
-            fig.savefig(path)
-            plt.close(fig)
-            result[name] = path
-    return result
+    return save_figures({name: (lambda f=COMPARE_FIGURES[name]: f(loaded, labels, joints)) for name in names},
+                        out, fmt)

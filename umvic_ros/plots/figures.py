@@ -20,7 +20,7 @@ from __future__ import annotations
 
 
 from pathlib import Path
-from typing import TYPE_CHECKING, Callable
+from typing import TYPE_CHECKING, Callable, Mapping
 
 import matplotlib
 
@@ -376,10 +376,24 @@ def plot_run(bag: Path | str | Run, out: Path | str, names: list[str] | None = N
     unknown = [x for x in names if x not in FIGURES]
     if unknown:
         raise ValueError(f"unknown figures {unknown}; known: {list(FIGURES)}")
+    return save_figures({name: (lambda f=FIGURES[name]: f(run)) for name in names}, out, fmt)
+
+
+def save_figures(drawers: Mapping[str, Callable[[], Figure | None]], out: Path, fmt: str) -> dict[str, Path | None]:
+    """Draw each figure in the package style (``STYLE``) and save it as ``out/<name>.<fmt>``.
+
+    Args:
+        drawers: figure name -> function drawing it (None: nothing to draw, skipped).
+        out: an existing directory.
+        fmt: one of ``FORMATS`` (the file suffix chooses matplotlib's writer).
+
+    Returns:
+        figure name -> file path, or None when its drawer returned None.
+    """
     result: dict[str, Path | None] = {}
     with plt.rc_context(STYLE):
-        for name in names:
-            fig = FIGURES[name](run)
+        for name, draw in drawers.items():
+            fig = draw()
             if fig is None:
                 result[name] = None
                 continue
