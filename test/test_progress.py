@@ -8,7 +8,6 @@ import re
 
 import pytest
 
-from umvic_ros.experiments import robustness as R
 from umvic_ros.experiments.progress import Progress, duration_text
 
 
@@ -63,6 +62,9 @@ def fake_worker(args):
 
 @pytest.mark.parametrize("workers", [1, 2])
 def test_report_prints_k_of_n_and_eta_per_job(monkeypatch, tmp_path, workers):
+    pytest.importorskip("rosbags")  # robustness.py evaluates runs with umvic_ros.bags
+    from umvic_ros.experiments import robustness as R
+
     monkeypatch.setattr(R, "_worker", fake_worker)
     lines: list[str] = []
     keys = [f"job#{i}" for i in range(1, 6)]
