@@ -50,7 +50,9 @@ def test_every_console_script_resolves_to_a_main():
         try:
             mod = importlib.import_module(module)
         except ModuleNotFoundError as e:
-            if (e.name or "").split(".")[0] == "mujoco":  # sea_arm_sim on a robot PC without the simulator
+            # pip only (no rosdep key): sea_arm_sim needs mujoco; the recorder, experiments and
+            # plots need rosbags; a robot PC may have neither (README, colcon test on a robot PC)
+            if (e.name or "").split(".")[0] in ("mujoco", "rosbags"):
                 continue
             raise
         assert callable(getattr(mod, func)), name
