@@ -235,3 +235,13 @@ def test_the_rules_need_neither_rclpy_nor_the_simulator():
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stderr
     assert json.loads(r.stdout) == []
+
+
+def test_umvic_experiment_takes_the_recording_profile():
+    from umvic_ros.experiments.cli import parser
+
+    assert parser().parse_args(["smoke", "--out", "x"]).record_profile == "full"
+    assert parser().parse_args(["smoke", "--out", "x", "--record-profile", "lean"]).record_profile == "lean"
+    with pytest.raises(SystemExit) as e:
+        parser().parse_args(["smoke", "--out", "x", "--record-profile", "tiny"])
+    assert e.value.code == 2
