@@ -107,6 +107,30 @@ class _PerEntryOnly(GainSchedule):
         self._grouped = False
 
 
+class _CheckedTables(GainSchedule):
+    """After every rebuild, the compact tables equal their element-by-element construction."""
+
+    rebuilds = 0
+
+    def _compact(self):
+        super()._compact()
+        if self._ent is None:
+            return
+        f = lambda a, i: float(a.flat[i])  # noqa: E731
+        want = [[int(i), int(i % self.n), bool(i // self.n in (G.PM, G.PJ)), f(self._start, i), f(self._delta, i),
+                 f(self._s, i), True] for i in np.flatnonzero(self._active)]
+        assert self._ent == want
+        if self._grouped:
+            gmap, start, delta = np.zeros(self._K_flat.size, np.intp), self.gains.array.copy(), np.zeros((4, self.n))
+            for gi in range(1, len(self._g_s)):
+                for m in self._g_members[gi]:
+                    e = self._ent[m]
+                    gmap[e[0]], start.flat[e[0]], delta.flat[e[0]] = gi, e[3], e[4]
+            assert np.array_equal(self._gmap.reshape(-1), gmap)
+            assert self._gstart.tobytes() == start.tobytes() and self._gdelta.tobytes() == delta.tobytes()
+        type(self).rebuilds += 1
+
+
 @pytest.mark.parametrize("ramp_time", [0.2, 0.25])  # 1 / 0.25 = 4: the power-of-two rate form
 def test_grouped_ramp_bit_identical(model, ramp_time):
     """The grouped whole-array ramp equals the per-entry path bit for bit, through holds
@@ -114,7 +138,7 @@ def test_grouped_ramp_bit_identical(model, ramp_time):
     targets = {"K_PM": K_PM, "K_DM": K_DM, "K_PJ": K_PJ, "K_DJ": K_DJ}
     kw = dict(ramp_time=ramp_time, joint_names=model.joint_names, initial_scale=0.25, rest_velocity=0.01,
               rest_error=2e-3)
-    a, b = GainSchedule(targets, **kw), _PerEntryOnly(targets, **kw)
+    a, b = _CheckedTables(targets, **kw), _PerEntryOnly(targets, **kw)
     rng = np.random.default_rng(3)
     a.reset(0.0)
     b.reset(0.0)
@@ -141,7 +165,7 @@ def test_grouped_ramp_bit_identical(model, ramp_time):
     assert a.suspended_updates == b.suspended_updates
     assert n_grouped > 600 and n_held > 10 and max_groups >= 3  # holds split the groups
     assert np.array_equal(a.gains.array, a.targets.array)  # every ramp finished
-    assert G.FEW_RAMPS >= 28
+    assert G.FEW_RAMPS >= 28 and _CheckedTables.rebuilds >= 4  # reset, decrease, restore, ends
 
 
 def test_gravity_rates_preallocated_bit_identical(model):

@@ -328,13 +328,10 @@ class GainSchedule:
         self._g_held = False
         gmap = np.zeros(self._K_flat.size, dtype=np.intp)
         start = self.gains.array.copy()  # inactive entries: K + 0
-        delta = np.zeros_like(start)
-        for gi in range(1, len(self._g_s)):
-            for m in self._g_members[gi]:
-                e = self._ent[m]
-                gmap[e[0]] = gi
-                start.flat[e[0]] = e[3]
-                delta.flat[e[0]] = e[4]
+        delta = np.zeros_like(start)  # the entries (in _idx order): their group, start, delta at once
+        gmap[self._idx] = [self._g_s.index(e[5], 1) for e in self._ent] if len(by_s) > 1 else 1
+        start.reshape(-1)[self._idx] = self._start_a
+        delta.reshape(-1)[self._idx] = self._delta_a
         self._gmap = gmap.reshape(start.shape)
         self._gmap2 = None  # see _groups_moving
         self._gstart, self._gdelta, self._gd30 = start, delta, delta * 30.0
@@ -525,8 +522,8 @@ class GainSchedule:
         if self._grouped:
             self._group_sync()
         if self._ent is not None:
-            for e in self._ent:
-                self._s.flat[e[0]] = e[5]
+            if self._ent:
+                self._s.reshape(-1)[self._idx] = [e[5] for e in self._ent]  # _ent is in _idx order
         elif self._idx.size:
             self._s.flat[self._idx] = self._sa
 
@@ -534,20 +531,21 @@ class GainSchedule:
         """Rebuild the compact arrays of the active ramps (flat indices into the (4, n) arrays)."""
         idx = np.flatnonzero(self._active)
         self._idx = idx
-        self._sa = self._s.flat[idx].copy()
-        self._start_a = self._start.flat[idx].copy()
-        self._delta_a = self._delta.flat[idx].copy()
+        self._sa = self._s.reshape(-1)[idx]  # fancy indexing: copies
+        self._start_a = self._start.reshape(-1)[idx]
+        self._delta_a = self._delta.reshape(-1)[idx]
         self._col_a = idx % self.n
         self._stiff_a = (idx // self.n == PM) | (idx // self.n == PJ)
-        self._allowed_a = np.ones(idx.size)
-        self._allowed_bool = np.ones(idx.size, dtype=bool)
+        self._allowed_a, self._allowed_bool = np.ones(idx.size), np.ones(idx.size, dtype=bool)
         self._any_held = True  # force a refresh of ``suspended`` at the next decision
         self._rates_flat[:] = 0.0
         self.suspended[:] = False
         self.ramping = bool(idx.size)
         self._any_stiff = bool(self._stiff_a.any())
-        self._ent = ([[int(i), int(i % self.n), bool(st), float(self._start.flat[i]), float(self._delta.flat[i]),
-                       float(self._s.flat[i]), True] for i, st in zip(idx, self._stiff_a)]
+        # e = [flat index, joint, stiffness gain?, start, delta, s, allowed], built from the
+        # compact arrays as Python scalars (the same values as element-wise indexing)
+        self._ent = ([list(e) + [True] for e in zip(idx.tolist(), self._col_a.tolist(), self._stiff_a.tolist(),
+                                                    self._start_a.tolist(), self._delta_a.tolist(), self._sa.tolist())]
                      if idx.size <= FEW_RAMPS else None)
         self._group_init()
 
@@ -564,7 +562,8 @@ class GainSchedule:
             self.released_total += released
         # (re)start a ramp wherever the target is above the gain, unless one already heads there
         up = T > K
-        same = self._active & np.isclose(self._start + self._delta, T, rtol=0.0, atol=1e-12)
+        # np.isclose(start + delta, T, rtol=0, atol=1e-12) for finite gains (the targets are validated finite)
+        same = self._active & (np.abs(self._start + self._delta - T) <= 1e-12)
         retarget = up & ~same
         if retarget.any():
             self._start[retarget] = K[retarget]
