@@ -391,3 +391,20 @@ def test_umvic_bench_sim_subcommand_writes_json(tmp_path):
     rows = json.loads(out.read_text())
     assert [r["case"] for r in rows] == ["free_track"]
     assert rows[0]["steps"] == 40 and rows[0]["realtime_factor_cpu"] > 0 and "loadavg_1min" in rows[0]
+
+
+def test_truth_into_is_truth_vector_bit_for_bit(arm):
+    """SeaArmSim.truth_into (the harness's and the sim node's truth row) equals
+    truth_vector(truth()) byte for byte while the arm moves, clamps and the row is reused
+    (contact: test_sim_worlds.py)."""
+    from umvic_ros.sim.truth import TRUTH_SIZE, truth_vector
+
+    s = SeaArmSim("free", model=arm, seed=3)
+    s.reset()
+    rng = np.random.default_rng(4)
+    row = np.full(TRUTH_SIZE, np.nan)
+    for k in range(300):
+        s.step(s.sensors().tau_s + rng.normal(0, 30.0, s.n))  # large enough to clamp at times
+        if k % 7 == 0:
+            assert s.truth_into(row).tobytes() == truth_vector(s.truth()).tobytes(), k
+    assert s.clamp_count.sum() > 0

@@ -71,6 +71,12 @@ def test_joint_torque_wrench_estimate_matches_true_contact_force_at_rest(arm):
     assert np.linalg.norm(f_est - f_true) < 0.02 * np.linalg.norm(f_true) + 0.1
     np.testing.assert_allclose(sim.hand_wrench_true()[:3], f_true, atol=1e-9)
     assert sim.events()["contact_button"]
+    # in contact: truth_into is truth_vector(truth()) bit for bit (sim/truth.py)
+    from umvic_ros.sim.truth import TRUTH_SIZE, truth_offsets, truth_vector
+
+    row = sim.truth_into(np.full(TRUTH_SIZE, np.nan))
+    assert row.tobytes() == truth_vector(sim.truth()).tobytes()
+    assert np.linalg.norm(row[truth_offsets()["contact_force"]]) > 5.0
 
 
 def test_hand_ft_option_does_not_see_forearm_contact(arm):

@@ -37,6 +37,7 @@ from umvic_ros.bags.run import Run
 from umvic_ros.experiments.config import CONTROLLER_NODE, Experiment, controller_parameters, run_meta
 from umvic_ros.runtime import topics as T
 from umvic_ros.runtime.inputs import JointSample, WrenchSample
+from umvic_ros.sim.truth import TRUTH_SIZE
 
 #: files written per run besides metrics.json: the law's torque per step (for windowed
 #: comparisons between finished runs, robustness.py) and the run's parameters
@@ -56,30 +57,63 @@ class MemoryRun(Run):
         self.qos: dict = {}
 
 
-class _Rec:
-    """Preallocated per-step rows of one JointState-like topic."""
+def _series(stamp: np.ndarray, names, p: np.ndarray, v: np.ndarray, e: np.ndarray) -> JointStateSeries:
+    """A JointStateSeries of recorded rows (C-contiguous copies: the arrays a bag reader builds)."""
+    c = np.ascontiguousarray
+    st = c(stamp)
+    return JointStateSeries(st, st, tuple(names), c(p), c(v), c(e))
 
-    def __init__(self, n_rows: int, names, width: int | None = None):
-        self.names = tuple(names)
-        w = len(self.names) if width is None else width
-        self.stamp = np.zeros(n_rows)
-        self.p, self.v, self.e = np.zeros((n_rows, w)), np.zeros((n_rows, w)), np.zeros((n_rows, w))
-        self.k = 0
 
-    def add(self, stamp, p, v=None, e=None):
-        k = self.k
-        self.stamp[k] = stamp
-        self.p[k] = p
-        if v is not None:
-            self.v[k] = v
-        if e is not None:
-            self.e[k] = e
-        self.k = k + 1
+class _Signals:
+    """The controller's ``~/`` signals of every step, one preallocated row per signal (model
+    order, as ``Output.signals`` gives them), and which steps carried each; ``series`` puts
+    them in command order with the layouts the node publishes (``nodes/controller_node.py``)."""
 
-    def series(self) -> JointStateSeries:
-        k = self.k
-        st = self.stamp[:k].copy()
-        return JointStateSeries(st, st, self.names, self.p[:k], self.v[:k], self.e[:k])
+    JOINT = ("q_d", "theta_d", "tau_pss", "tau")
+    VECTORS = (("energy", T.ENERGY_NAMES), ("contact", T.CONTACT_NAMES), ("timing", T.TIMING_NAMES))
+
+    def __init__(self, n_steps: int, n: int):
+        self.n = n
+        w = {k: 3 * n for k in self.JOINT}
+        w["gains"] = 3 * len(T.GAIN_NAMES) * n  # gain-major: K_PM (p, v, e), K_DM (p, v, e), ...
+        w.update({k: len(labels) for k, labels in self.VECTORS})
+        self.rows = {k: np.zeros((n_steps, width)) for k, width in w.items()}
+        self.have = {k: np.zeros(n_steps, dtype=bool) for k in w}
+
+    def add(self, k: int, sg: dict) -> None:
+        """Record step ``k``'s signal dict (only the keys it has)."""
+        rows, have = self.rows, self.have
+        for key, v in sg.items():
+            if key == "gains":
+                np.concatenate([a for triple in v for a in triple], out=rows[key][k])
+            elif key in rows:
+                if type(v) is tuple:  # noqa: E721 - a joint signal's (position, velocity, effort)
+                    np.concatenate(v, out=rows[key][k])
+                else:
+                    rows[key][k] = v
+            else:
+                continue
+            have[key][k] = True
+
+    def series(self, t: np.ndarray, cmd_names, idx: np.ndarray) -> dict:
+        """{signal: JointStateSeries} in command order (``idx``: model -> command order)."""
+        n, out = self.n, {}
+        for key in self.JOINT:
+            h = self.have[key]
+            r = self.rows[key][h]
+            out[key] = _series(t[h], cmd_names, *(r[:, i * n:(i + 1) * n][:, idx] for i in range(3)))
+        h = self.have["gains"]
+        r = self.rows["gains"][h]
+        G = len(T.GAIN_NAMES)
+        fields = [np.concatenate([r[:, (3 * g + i) * n:(3 * g + i + 1) * n][:, idx] for g in range(G)], axis=1)
+                  for i in range(3)]
+        out["gains"] = _series(t[h], [f"{j}/{g}" for g in T.GAIN_NAMES for j in cmd_names], *fields)
+        for key, labels in self.VECTORS:
+            h = self.have[key]
+            r = self.rows[key][h]
+            z = np.zeros_like(r)
+            out[key] = _series(t[h], labels, r, z, z)
+        return out
 
 
 @dataclass
@@ -158,66 +192,77 @@ def run_harness(exp: Experiment, out: Path | str | None = None, *, figures: bool
     idx = loop.cmd_from_model  # model -> command order
     n_steps = int(round(exp.duration / dt))
 
-    js = _Rec(n_steps, names)
-    ms = _Rec(n_steps, names)
-    wr_t, wr = np.zeros(n_steps), np.zeros((n_steps, 6))
-    cmd = _Rec(n_steps, cmd_names)
-    sig = {k: _Rec(n_steps, cmd_names) for k in ("q_d", "theta_d", "tau_pss", "tau")}
-    gain_names = [f"{j}/{g}" for g in T.GAIN_NAMES for j in cmd_names]
-    sig["gains"] = _Rec(n_steps, gain_names)
-    for key, labels in (("energy", T.ENERGY_NAMES), ("contact", T.CONTACT_NAMES), ("timing", T.TIMING_NAMES)):
-        sig[key] = _Rec(n_steps, labels)
-    truth_rows, truth_t = [], []
+    n = len(names)
+    stamps = np.zeros(n_steps)
+    block = np.zeros((n_steps, 5 * n))  # the sensor block: q, theta, dq, dtheta, tau_s (sim/sensors.py)
+    tau_app = np.zeros((n_steps, n))
+    wr = np.zeros((n_steps, 6))
+    cmd = np.zeros((n_steps, 3, n))  # the stamped command: q, q' used (model order), tau (command order)
+    cmd_have = np.zeros(n_steps, dtype=bool)
+    sig = _Signals(n_steps, n)
+    n_truth = 0 if truth_dec <= 0 else (n_steps + truth_dec - 1) // truth_dec
+    truth = np.zeros((n_truth, TRUTH_SIZE))
+    truth_t = np.zeros(n_truth)
+    it = 0
     events: list[tuple[float, str]] = []
+    on_ms, on_wr, on_js, prepare = loop.on_motor_state, loop.on_wrench, loop.on_joint_state, loop.prepare_next
+    state, apply, truth_due = cycle.state, cycle.apply, cycle.truth_due
+    identity = bool(np.array_equal(model_from_cmd, np.arange(n)))
     t_loop, c_loop = time.perf_counter(), time.process_time()
     for k in range(n_steps):
-        st = cycle.state()  # the same samples; everything below copies what it keeps
+        st = state()  # the same samples; everything below copies what it keeps
         s, t, ns, tau_applied = st.sensors, st.time, st.stamp_ns, st.tau_applied
         if st.events is not None:
             events.append((t, st.events))
-        ms.add(t, s.theta, s.dtheta, tau_applied)
-        wr_t[k], wr[k] = t, s.wrench
-        js.add(t, s.q, s.dq, s.tau_s)
-        loop.on_motor_state(JointSample(ns, names, s.theta, s.dtheta, tau_applied), 0)
-        loop.on_wrench(WrenchSample(ns, s.wrench), 0)
-        o = loop.on_joint_state(JointSample(ns, names, s.q, s.dq, s.tau_s), 0)
-        if cycle.truth_due():
-            truth_t.append(t)
-            truth_rows.append(cycle.truth())
+        stamps[k] = t
+        block[k] = s.block
+        tau_app[k] = tau_applied
+        wr[k] = s.wrench
+        on_ms(JointSample(ns, names, s.theta, s.dtheta, tau_applied), 0)
+        on_wr(WrenchSample(ns, s.wrench), 0)
+        o = on_js(JointSample(ns, names, s.q, s.dq, s.tau_s), 0)
+        if truth_due():
+            truth_t[it] = t
+            cycle.truth_into(truth[it])
+            it += 1
         tau_model = None
-        if o is not None and o.publish:
-            tau_model = np.asarray(o.tau, dtype=float)[model_from_cmd]
-            if o.stamped:
-                cmd.add(t, o.q[idx] if o.q is not None else 0.0, o.dq[idx] if o.dq is not None else 0.0, o.tau)
-        if o is not None and o.signals:
-            sg = o.signals
-            for key in ("q_d", "theta_d", "tau_pss", "tau"):
-                if key in sg:
-                    p, v, e = sg[key]
-                    sig[key].add(t, p[idx], v[idx], e[idx])
-            if "gains" in sg:
-                sig["gains"].add(t, *[np.concatenate([x[i][idx] for x in sg["gains"]]) for i in range(3)])
-            for key in ("energy", "contact", "timing"):
-                if key in sg:
-                    sig[key].add(t, sg[key])
-        cycle.apply(tau_model)
+        if o is not None:
+            if o.publish:
+                tau_model = o.tau if identity else np.asarray(o.tau, dtype=float)[model_from_cmd]
+                if o.stamped:
+                    c = cmd[k]
+                    if o.q is not None:
+                        c[0] = o.q
+                    if o.dq is not None:
+                        c[1] = o.dq
+                    c[2] = o.tau
+                    cmd_have[k] = True
+                prepare(o.stamp_ns)  # the next state's reference part, as the node does after publishing
+            if o.signals:
+                sig.add(k, o.signals)
+        apply(tau_model)
     loop_wall, loop_cpu = time.perf_counter() - t_loop, time.process_time() - c_loop
+    c = cmd[cmd_have]
+    cmd_t = stamps[cmd_have]
+    sigs = sig.series(stamps, cmd_names, idx)
 
     tau_max = np.asarray(model.sea.tau_max, dtype=float)[[list(names).index(j) for j in joints]]
     meta = run_meta(exp, params, tau_max, controller_params=exp.controller_params)
     R = lambda spec: spec.resolved(CONTROLLER_NODE)  # noqa: E731
+    b = [block[:, i * n:(i + 1) * n] for i in range(5)]  # q, theta, dq, dtheta, tau_s
     series: dict[str, object] = {
-        R(T.JOINT_STATES): js.series(), R(T.MOTOR_STATES): ms.series(),
-        R(T.WRENCH): WrenchSeries(wr_t, wr_t, wr[:, :3], wr[:, 3:]),
-        R(T.CLOCK): js.stamp[: js.k].copy(),
-        R(T.TORQUE_COMMAND_STAMPED): cmd.series(),
-        R(T.TORQUE_COMMAND): ArraySeries(cmd.stamp[: cmd.k].copy(), cmd.e[: cmd.k]),
+        R(T.JOINT_STATES): _series(stamps, names, b[0], b[2], b[4]),
+        R(T.MOTOR_STATES): _series(stamps, names, b[1], b[3], tau_app),
+        R(T.WRENCH): WrenchSeries(stamps, stamps, wr[:, :3], wr[:, 3:]),
+        R(T.CLOCK): stamps.copy(),
+        R(T.TORQUE_COMMAND_STAMPED): _series(cmd_t, cmd_names, c[:, 0][:, idx], c[:, 1][:, idx], c[:, 2]),
+        R(T.TORQUE_COMMAND): ArraySeries(cmd_t.copy(), np.ascontiguousarray(c[:, 2])),
         R(T.SIM_EVENTS): events,
-        R(T.SIM_TRUTH): ArraySeries(np.asarray(truth_t), np.asarray(truth_rows).reshape(len(truth_rows), -1)),
-        R(T.SIG_Q_D): sig["q_d"].series(), R(T.SIG_THETA_D): sig["theta_d"].series(),
-        R(T.SIG_TAU_PSS): sig["tau_pss"].series(), R(T.SIG_TAU): sig["tau"].series(),
-        R(T.SIG_GAINS): sig["gains"].series(), R(T.SIG_ENERGY): sig["energy"].series(),
-        R(T.SIG_CONTACT): sig["contact"].series(), R(T.SIG_TIMING): sig["timing"].series(),
+        R(T.SIM_TRUTH): ArraySeries(truth_t[:it], truth[:it]),
+        R(T.SIG_Q_D): sigs["q_d"], R(T.SIG_THETA_D): sigs["theta_d"],
+        R(T.SIG_TAU_PSS): sigs["tau_pss"], R(T.SIG_TAU): sigs["tau"],
+        R(T.SIG_GAINS): sigs["gains"], R(T.SIG_ENERGY): sigs["energy"],
+        R(T.SIG_CONTACT): sigs["contact"], R(T.SIG_TIMING): sigs["timing"],
     }
     run = MemoryRun(meta, series)
     wall = time.monotonic() - t_wall

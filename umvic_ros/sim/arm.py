@@ -132,6 +132,10 @@ class SeaArmSim:
         self._wrench_solve = WrenchSolver(float(wd["sensors"]["wrench_dls_damping"]))
         self._cforce = np.zeros(6)
         self._cforce3 = self._cforce[:3]
+        self._truth_v, self._truth_Mv = np.zeros(self.m.nv), np.zeros(self.m.nv)  # _energies
+        arm = self.ix.arm_body_ids  # 0.5 K, 0.25 k3 as the formula's left-to-right products give them
+        self._energy_consts = (0.5 * self.params.K, 0.25 * self.params.spring_cubic, arm, self.m.body_mass[arm],
+                               self.m.opt.gravity.copy())
         self._init_fast_path()
         self.reset()
 
@@ -162,7 +166,7 @@ class SeaArmSim:
         self._tau_e = np.zeros(n)
         self._wq_key = None  # measured q of the cached g, J and factor (_raw_wrench_into)
         self._K = self.params.K
-        self._sens = Sensors(0.0, x[:n], x[2 * n: 3 * n], x[n: 2 * n], x[3 * n: 4 * n], x[4 * n:], self._sw)
+        self._sens = Sensors(0.0, x[:n], x[2 * n: 3 * n], x[n: 2 * n], x[3 * n: 4 * n], x[4 * n:], self._sw, x)
         # contact classification per geom (python lists: cheap scalar lookups)
         self._geom_body = [int(b) for b in m.geom_bodyid]
         self._geom_arm = [bool(self._arm_body[b]) for b in self._geom_body]
@@ -407,7 +411,7 @@ class SeaArmSim:
             self._sens.time = t
             return self._sens
         x, n = x.copy(), self.n
-        return Sensors(t, x[:n], x[2 * n: 3 * n], x[n: 2 * n], x[3 * n: 4 * n], x[4 * n:], w.copy())
+        return Sensors(t, x[:n], x[2 * n: 3 * n], x[n: 2 * n], x[3 * n: 4 * n], x[4 * n:], w.copy(), x)
 
     def tare_wrench(self) -> np.ndarray:
         """Zero the wrench at the present state (noise-free, i.e. as if averaged); returns it."""
@@ -422,11 +426,14 @@ class SeaArmSim:
             f += fc
         return f
 
-    def hand_wrench_true(self) -> np.ndarray:
-        """True contact wrench on the hand body (force, torque about its origin; base axes)."""
+    def hand_wrench_true(self, contacts: list | None = None) -> np.ndarray:
+        """True contact wrench on the hand body (force, torque about its origin; base axes);
+        ``contacts``: ``_contacts()`` of the present state when the caller has it."""
         o = self.d.xpos[self._hand_id]
         w = np.zeros(6)
-        for _, b, f, p in (self._contacts() if self.d.ncon else []):
+        if contacts is None:
+            contacts = self._contacts() if self.d.ncon else []
+        for _, b, f, p in contacts:
             if self._hand_body[b]:
                 w[:3] += f
                 w[3:] += np.cross(p - o, f)
@@ -440,7 +447,7 @@ class SeaArmSim:
         axes, its norm, contact_forces per object; hand_wrench (6,); peak_contact_force (N);
         button_position (m, None without a button); T_link, T_motor, V_spring, V_gravity and
         their sum energy (J)."""
-        m, d, ix = self.m, self.d, self.ix
+        d = self.d
         q, dq, th, dth = self._true_signals()
         cons = self._contacts() if d.ncon else []
         per_obj: dict[str, np.ndarray] = {}
@@ -448,23 +455,7 @@ class SeaArmSim:
         for obj, _, f, _ in cons:
             per_obj[obj] = per_obj.get(obj, np.zeros(3)) + f
             ftot += f
-        # energies at the CURRENT state: after mj_step, d's kinematics and mass matrix belong to
-        # the start of the last physics step, so evaluate them on a scratch copy
-        e = self._d_eval
-        e.qpos[:], e.qvel[:] = d.qpos, d.qvel
-        mujoco.mj_kinematics(m, e)
-        mujoco.mj_comPos(m, e)
-        mujoco.mj_crb(m, e)
-        v = np.zeros(m.nv)
-        v[ix.v_adr] = dq
-        Mv = np.zeros(m.nv)
-        mujoco.mj_mulM(m, e, Mv, v)
-        T_link = 0.5 * float(v @ Mv)
-        T_motor = 0.5 * float(self.params.J @ dth**2)
-        dl = th - q
-        V_spring = float(np.sum(0.5 * self.params.K * dl**2 + 0.25 * self.params.spring_cubic * dl**4))
-        arm = ix.arm_body_ids
-        V_grav = -float(np.sum(m.body_mass[arm] * (e.xipos[arm] @ m.opt.gravity)))
+        T_link, T_motor, V_spring, V_grav = self._energies(q, dq, th, dth)
         return {
             "time": self.time,
             "q": q, "dq": dq, "theta": th, "dtheta": dth,
@@ -475,12 +466,64 @@ class SeaArmSim:
             "contact_force": ftot,
             "contact_force_norm": float(np.linalg.norm(ftot)),
             "contact_forces": per_obj,
-            "hand_wrench": self.hand_wrench_true(),
+            "hand_wrench": self.hand_wrench_true(cons),
             "peak_contact_force": self.peak_contact_force,
             "button_position": (float(d.qpos[self._button_qadr]) if self._button_qadr is not None else None),
             "T_link": T_link, "T_motor": T_motor, "V_spring": V_spring, "V_gravity": V_grav,
             "energy": T_link + T_motor + V_spring + V_grav,
         }
+
+    def _energies(self, q, dq, th, dth) -> tuple[float, float, float, float]:
+        """(T_link, T_motor, V_spring, V_gravity) in J at the CURRENT state: after mj_step, d's
+        kinematics and mass matrix belong to the start of the last physics step, so they are
+        evaluated on a scratch copy (``_d_eval``). Sums are ``np.add.reduce``, the reduction
+        ``np.sum`` calls (the same bits, without its Python wrapper)."""
+        m, d, e = self.m, self.d, self._d_eval
+        e.qpos[:], e.qvel[:] = d.qpos, d.qvel
+        mujoco.mj_kinematics(m, e)
+        mujoco.mj_comPos(m, e)
+        mujoco.mj_crb(m, e)
+        v, Mv = self._truth_v, self._truth_Mv  # v: zero outside the link velocities
+        v[self.ix.v_adr] = dq
+        mujoco.mj_mulM(m, e, Mv, v)
+        T_link = 0.5 * float(v @ Mv)
+        T_motor = 0.5 * float(self.params.J @ dth**2)
+        dl = th - q
+        half_K, quarter_k3, arm, arm_mass, grav = self._energy_consts
+        V_spring = float(np.add.reduce(half_K * dl**2 + quarter_k3 * dl**4))
+        V_grav = -float(np.add.reduce(arm_mass * (e.xipos[arm] @ grav)))
+        return T_link, T_motor, V_spring, V_grav
+
+    def truth_into(self, out: np.ndarray) -> np.ndarray:
+        """``sim.truth.truth_vector(self.truth())`` written into ``out`` (a row of
+        ``sim.truth.TRUTH_SIZE`` values, ``TRUTH_LAYOUT`` order) without the dict and its copies:
+        the same expressions, bit for bit (test/test_sim.py). Returns ``out``."""
+        d, ix, n = self.d, self.ix, self.n
+        qpos, qvel = d.qpos, d.qvel
+        q, dq = qpos[ix.q_adr], qvel[ix.v_adr]
+        th, dth = qpos[ix.th_adr], qvel[ix.vth_adr]
+        out[0] = d.time
+        if d.ncon:
+            cons = self._contacts()
+            ftot = np.zeros(3)
+            for _, _, f, _ in cons:
+                ftot += f
+            out[1:4] = ftot
+            out[4] = float(np.linalg.norm(ftot))
+            out[5:11] = self.hand_wrench_true(cons)
+        else:
+            out[1:11] = 0.0
+        out[11:11 + n] = self.tau_requested
+        out[11 + n:11 + 2 * n] = self.tau_applied
+        out[11 + 2 * n:11 + 3 * n] = self.clamp_count
+        o = 11 + 3 * n
+        out[o:o + n], out[o + n:o + 2 * n], out[o + 2 * n:o + 3 * n], out[o + 3 * n:o + 4 * n] = q, dq, th, dth
+        out[o + 4 * n:o + 5 * n] = self._deflection_torque(q, th) + self.params.D * (dth - dq)
+        T_link, T_motor, V_spring, V_grav = self._energies(q, dq, th, dth)
+        o += 5 * n
+        out[o:o + 6] = (T_link + T_motor + V_spring + V_grav, T_link, T_motor, V_spring, V_grav,
+                        self.peak_contact_force)
+        return out
 
     def describe(self) -> dict:
         """World geometry as resolved by the placement rules (for reports), plus plant facts."""

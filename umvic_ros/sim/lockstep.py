@@ -82,6 +82,10 @@ class SimCycle:
         """The evaluation vector of the present state (``sim/truth.py``)."""
         return truth_vector(self.sim.truth())
 
+    def truth_into(self, row: np.ndarray) -> np.ndarray:
+        """``truth()`` written into ``row`` (``TRUTH_SIZE`` values; ``SeaArmSim.truth_into``)."""
+        return self.sim.truth_into(row)
+
     def apply(self, tau_model: np.ndarray | None, missing: bool = False) -> None:
         """One physics step with the command (model order). A command that is None or not finite
         is not applied (zero torque, ``bad_commands``); ``missing``: none came (a dropout, or a

@@ -45,6 +45,9 @@ class Sensors:
     dtheta: np.ndarray
     tau_s: np.ndarray  # K (th - q), as Baxter's SEA deflection sensors measure
     wrench: np.ndarray  # (6,) force (N), torque (Nm) at the hand, base axes, tared
+    #: the five state signals as one (5 n,) buffer in ``STATE_BLOCKS`` order (q, theta, dq,
+    #: dtheta, tau_s), of which q ... tau_s are views (None: built from separate arrays)
+    block: np.ndarray | None = None
 
     def measured_state(self):
         """As ``umvic_ros.control.interface.MeasuredState`` (imported lazily)."""

@@ -1,7 +1,8 @@
 """The simulator's evaluation-only signals as one vector (the ``sim/truth`` topic's layout).
 
 ``TRUTH_LAYOUT``: (name, size) in order; n = 7 joints, model order. ``truth_vector`` packs
-``SeaArmSim.truth()``; ``truth_offsets`` gives each name's slice.
+``SeaArmSim.truth()`` (``SeaArmSim.truth_into`` writes the same vector into a given row);
+``truth_offsets`` gives each name's slice.
 """
 
 from __future__ import annotations
@@ -28,6 +29,8 @@ def truth_offsets() -> dict[str, slice]:
 
 _TRUTH_SLICES = tuple((name, sl.start, sl.stop) for name, sl in truth_offsets().items())
 _TRUTH_SIZE = _TRUTH_SLICES[-1][2]
+#: values in one truth vector (94 for 7 joints)
+TRUTH_SIZE = _TRUTH_SIZE
 
 
 def truth_vector(tr: dict) -> np.ndarray:
