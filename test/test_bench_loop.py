@@ -112,6 +112,62 @@ def test_bench_loop_and_lockstep_json(tmp_path, ros_domain):
     assert ls["dds"]["sim_time_s"] == pytest.approx(0.5)
 
 
+def _same_content(a, b) -> None:
+    """Two messages of one type field by field; float64 values bit for bit (NaN payloads too)."""
+    for f in a.get_fields_and_field_types():
+        x, y = getattr(a, f), getattr(b, f)
+        if hasattr(x, "get_fields_and_field_types"):
+            _same_content(x, y)
+        elif isinstance(x, float):
+            assert np.float64(x).tobytes() == np.float64(y).tobytes(), f
+        elif hasattr(x, "typecode") or isinstance(x, np.ndarray):
+            assert np.asarray(x, float).tobytes() == np.asarray(y, float).tobytes(), f
+        else:
+            assert x == y, f
+
+
+def test_cdr_templates_are_what_rclpy_serialises():
+    """msgs.CdrJointState / CdrWrenchStamped / CdrFloat64Array / CdrClock (the per-step
+    publications as bytes): rclpy reads them back as the message the setters fill with the same
+    content (every field, float64 bit for bit: NaN, -0.0, inf, subnormals), and they are as long
+    as serialize_message's bytes of that message (only alignment padding, which Fast-CDR leaves
+    uninitialised, can differ), over random values, stamps and joint counts."""
+    from geometry_msgs.msg import WrenchStamped
+    from rclpy.serialization import deserialize_message, serialize_message
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+
+    from umvic_ros.nodes.msgs import (CdrClock, CdrFloat64Array, CdrJointState, CdrWrenchStamped, fill_float64_array,
+                                      fill_joint_state, set_joint_arrays, set_stamp_ns, wrench_fill)
+
+    def check(data, msg):
+        assert isinstance(data, bytes) and len(data) == len(serialize_message(msg))
+        _same_content(deserialize_message(data, type(msg)), msg)
+
+    rng = np.random.default_rng(1)
+    special = np.array([np.nan, -0.0, np.inf, -np.inf, 0.0, 5e-324])
+    for n in (1, 2, 7, 9):
+        names = [f"left_j{i}" * (1 + i % 3) for i in range(n)]
+        cj, cw, cc = CdrJointState(JointState, names), CdrWrenchStamped(WrenchStamped), CdrClock(Clock)
+        cf = CdrFloat64Array(Float64MultiArray, 3 * n + 1, label="TRUTH_LAYOUT")
+        js, ws, ck = fill_joint_state(JointState(), names), WrenchStamped(), Clock()
+        for trial in range(40):
+            ns = int(rng.integers(0, 10**13)) if trial else 0
+            p, v, e, w = (rng.standard_normal(k) for k in (n, n, n, 6))
+            p[trial % n], w[trial % 6] = special[trial % 6], special[(trial + 1) % 6]
+            set_stamp_ns(js.header.stamp, ns)
+            check(cj.fill(ns, p, v, e), set_joint_arrays(js, p, v, e))
+            set_stamp_ns(ws.header.stamp, ns)
+            check(cw.fill(ns, w), wrench_fill(ws, w))
+            set_stamp_ns(ck.clock, ns)
+            check(cc.fill(ns), ck)
+            d = np.r_[p, v, e, trial]
+            cf.data[:] = d
+            assert cf.bytes() == cf.fill(d)
+            check(cf.bytes(), fill_float64_array(Float64MultiArray(), d, label="TRUTH_LAYOUT"))
+
+
 def test_raw_reader_reads_what_rclpy_serialises():
     """msgs.RawReader (the nodes' raw state inputs): the same stamps, names and float64 values, bit
     for bit, as the samples of the message rclpy serialised; anything else goes to rclpy's
@@ -145,6 +201,21 @@ def test_raw_reader_reads_what_rclpy_serialises():
         assert y.wrench.tolist() == v == wrench_sample(w).wrench.tolist()
         assert y.stamp_ns == trial * 1_000_000_000
     assert r.fallbacks == 0
+    # a robot's stream (same names, same sizes): read through the kept layout, the same values;
+    # the same length with the counts split otherwise (8 + 6) is not mistaken for that layout
+    names = [f"left_j{i}" for i in range(7)]
+    for trial in range(50):
+        m = JointState()
+        m.header.stamp.sec, m.header.stamp.nanosec = trial, 7 * trial
+        m.name = names
+        sizes = (7, 8, 6) if trial % 10 == 9 else (7, 7, 7)
+        vals = [rng.standard_normal(k) for k in sizes]
+        m.position, m.velocity, m.effort = (v.tolist() for v in vals)
+        x = r.joint_state(serialize_message(m))
+        assert x.stamp_ns == trial * 1_000_000_000 + 7 * trial and list(x.name) == names
+        for got, want in zip((x.position, x.velocity, x.effort), vals):
+            assert np.asarray(got).tobytes() == want.tobytes()
+    assert r._layout is not None and r._layout[3] == tuple(names) and r.fallbacks == 0
     # bytes that do not add up (cut short) are not read as a message: the fallback (rclpy's
     # deserializer) refuses them too
     data = serialize_message(m)

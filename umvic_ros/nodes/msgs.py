@@ -7,7 +7,9 @@ WrenchStamped straight from their CDR bytes (a raw subscription) into the same s
 
 Outputs: messages are built once and refilled (``set_joint_arrays``, ``set_stamp_ns``); float
 arrays are never left empty (rclpy's serialisation of an empty float64 sequence carries padding
-that the rosbags reader rejects).
+that the rosbags reader rejects). Per-step publications of a fixed layout go out as CDR bytes
+refilled in place (``CdrJointState``, ``CdrWrenchStamped``, ``CdrFloat64Array``, ``CdrClock``;
+``Publisher.publish(bytes)``): no message setters, no conversion, no serialisation per message.
 
 Also ``msg_class`` (the Python message class of a topic) and ``qos_profile`` (the rclpy QoS of a
 ``runtime.topics.TopicSpec`` in a mode).
@@ -174,11 +176,15 @@ class RawReader:
     """Reads JointState / WrenchStamped CDR bytes into the samples ``joint_sample`` /
     ``wrench_sample`` give; falls back to rclpy's deserializer for anything it does not
     recognise (counted in ``fallbacks``). The name list of a JointState is decoded once per
-    distinct byte pattern (a robot sends the same names every time; at most 65 cached)."""
+    distinct byte pattern (a robot sends the same names every time; at most 65 cached), and the
+    layout of the last one is kept: a message of the same length whose bytes before the stamp
+    and from the frame_id to the position count are the same, with the same velocity and effort
+    counts, has its arrays where that one had them (one slice comparison instead of the walk)."""
 
     def __init__(self):
         """An empty name cache."""
         self._names: dict[bytes, tuple[str, ...]] = {}
+        self._layout = None  # (size, sig_end, signature, names, ((offset, count) x 3), (count field, bytes) x 2)
         self.fallbacks = 0
 
     def _fallback(self, data, type_name: str):
@@ -191,6 +197,13 @@ class RawReader:
         """A sensor_msgs/JointState's CDR bytes (with the encapsulation header) as a
         ``JointSample``; the arrays are read-only float64 views into ``data`` (an empty one is
         a shared read-only empty array)."""
+        L = self._layout
+        if L is not None and len(data) == L[0] and data[12:L[1]] == L[2] and data[:4] == L[6]:
+            (a, ab), (c, cb) = L[5]
+            if data[a:a + 4] == ab and data[c:c + 4] == cb:
+                sec, nanosec = _STAMP.unpack_from(data, 4)
+                arrays = [np.frombuffer(data, dtype="<f8", count=k, offset=o) if k else _EMPTY for o, k in L[4]]
+                return JointSample(sec * 1_000_000_000 + nanosec, L[3], arrays[0], arrays[1], arrays[2])
         try:
             if data[:2] not in _CDR_LE:
                 raise ValueError("encoding")
@@ -216,10 +229,11 @@ class RawReader:
                 if len(self._names) > 64:
                     self._names.clear()
                 self._names[key] = names
-            arrays = []
+            arrays, where, counts = [], [], []
             for _ in range(3):
                 o = (o + 3) & ~3
                 (n,) = _U32.unpack_from(b, o)
+                counts.append(4 + o)  # in data: after the encapsulation header
                 o += 4
                 if n:
                     o = (o + 7) & ~7
@@ -229,8 +243,13 @@ class RawReader:
                     o += 8 * n
                 else:
                     arrays.append(_EMPTY)
+                where.append((4 + o - 8 * n, n))
         except (ValueError, struct.error, UnicodeDecodeError):
             return joint_sample(self._fallback(data, "sensor_msgs/msg/JointState"))
+        if o == size:  # exactly this message: keep its layout
+            end = counts[0] + 4
+            self._layout = (len(data), end, bytes(data[12:end]), names, tuple(where),
+                            tuple((c, bytes(data[c:c + 4])) for c in counts[1:]), bytes(data[:4]))
         return JointSample(stamp, names, arrays[0], arrays[1], arrays[2])
 
     def wrench_stamped(self, data: bytes) -> WrenchSample:
@@ -252,3 +271,119 @@ class RawReader:
 
 _EMPTY = np.zeros(0)
 _EMPTY.flags.writeable = False
+
+
+# ------------------------------------------------------------------ raw (serialised) output
+# A template is rclpy's own serialisation of a message filled with marker values; the markers
+# locate the stamp and the float64 fields once, numpy views into the bytes refill them per
+# message. So rclpy reads the bytes back as the message with the same content, float64 values bit
+# for bit, and they are as long as serialize_message's (only alignment padding, which Fast-CDR
+# leaves uninitialised, can differ; test/test_bench_loop.py). A layout the markers cannot be
+# found in (another encoding) raises ValueError: the caller publishes messages then.
+
+_MARKS = (1.0625, 2.0625, 3.0625)
+_MARK_SEC, _MARK_NSEC = 0x5A5A5A5A, 0x3C3C3C3C
+
+
+class _Template:
+    """CDR bytes of ``msg`` (a message filled with markers) with a view on its header stamp."""
+
+    def __init__(self, msg, stamp):
+        from rclpy.serialization import serialize_message
+
+        stamp.sec, stamp.nanosec = _MARK_SEC, _MARK_NSEC
+        self._b = b = bytearray(serialize_message(msg))
+        if bytes(b[:2]) not in _CDR_LE or b[4:12] != _STAMP.pack(_MARK_SEC, _MARK_NSEC):
+            raise ValueError(f"{type(msg).__name__}: not a plain little-endian CDR layout with the stamp first")
+        self._stamp = np.frombuffer(b, dtype="<u4", count=2, offset=4)
+
+    def _view(self, values: np.ndarray) -> np.ndarray:
+        o = self._b.find(values.astype("<f8").tobytes())
+        if o < 0:
+            raise ValueError("template: marker values not found")
+        return np.frombuffer(self._b, dtype="<f8", count=values.size, offset=o)
+
+    def _set_stamp(self, ns: int) -> None:
+        self._stamp[:] = divmod(int(ns), 1_000_000_000)
+
+
+class CdrJointState(_Template):
+    """A sensor_msgs/JointState with fixed ``names`` as CDR bytes: ``fill(stamp_ns, p, v, e)``."""
+
+    def __init__(self, msg_class, names: Sequence[str]):
+        """Args: msg_class: the JointState class; names: the joint names (not empty). Raises
+        ValueError when the layout is not plain CDR."""
+        n = len(names)
+        if not n:
+            raise ValueError("CdrJointState: no joints")
+        marks = [np.full(n, m) for m in _MARKS]
+        msg = fill_joint_state(msg_class(), names, *marks)
+        super().__init__(msg, msg.header.stamp)
+        self._p, self._v, self._e = (self._view(m) for m in marks)
+
+    def fill(self, stamp_ns: int, position, velocity, effort) -> bytes:
+        """The message with this stamp (ns) and arrays (len(names) values each), as bytes."""
+        self._set_stamp(stamp_ns)
+        self._p[:] = position
+        self._v[:] = velocity
+        self._e[:] = effort
+        return bytes(self._b)
+
+
+class CdrWrenchStamped(_Template):
+    """A geometry_msgs/WrenchStamped in ``frame_id`` as CDR bytes: ``fill(stamp_ns, w)``."""
+
+    def __init__(self, msg_class, frame_id: str = "base"):
+        """Args: msg_class: the WrenchStamped class; frame_id. Raises ValueError when the layout
+        is not plain CDR."""
+        marks = np.array(_MARKS + (4.0625, 5.0625, 6.0625))
+        msg = wrench_fill(msg_class(), marks, frame_id)
+        super().__init__(msg, msg.header.stamp)
+        self._w = self._view(marks)
+
+    def fill(self, stamp_ns: int, w) -> bytes:
+        """The message with this stamp (ns) and ``w`` (6,) [force; torque], as bytes."""
+        self._set_stamp(stamp_ns)
+        self._w[:] = w[:6]
+        return bytes(self._b)
+
+
+class CdrFloat64Array(_Template):
+    """A std_msgs/Float64MultiArray of ``size`` values (one layout dimension ``label``, as
+    ``fill_float64_array`` writes it) as CDR bytes: ``data`` is the writable view of its values,
+    ``bytes()`` the message."""
+
+    def __init__(self, msg_class, size: int, label: str = ""):
+        """Args: msg_class: the Float64MultiArray class; size (>= 1); label (none: no layout
+        dimension). Raises ValueError when the layout is not plain CDR."""
+        from rclpy.serialization import serialize_message
+
+        marks = np.full(int(size), _MARKS[0])
+        msg = fill_float64_array(msg_class(), marks, label=label)
+        self._b = bytearray(serialize_message(msg))
+        if bytes(self._b[:2]) not in _CDR_LE or size < 1 or not self._b.endswith(marks.tobytes()):
+            raise ValueError("Float64MultiArray template: not a plain little-endian CDR layout")
+        self.data = np.frombuffer(self._b, dtype="<f8", count=marks.size, offset=len(self._b) - 8 * marks.size)
+
+    def fill(self, data) -> bytes:
+        """The message with these values (``size`` of them), as bytes."""
+        self.data[:] = data
+        return bytes(self._b)
+
+    def bytes(self) -> bytes:
+        """The message as it is now (after writing into ``data``)."""
+        return bytes(self._b)
+
+
+class CdrClock(_Template):
+    """A rosgraph_msgs/Clock as CDR bytes: ``fill(ns)``."""
+
+    def __init__(self, msg_class):
+        """Args: msg_class: the Clock class. Raises ValueError when the layout is not plain CDR."""
+        msg = msg_class()
+        super().__init__(msg, msg.clock)
+
+    def fill(self, ns: int) -> bytes:
+        """The clock at ``ns``, as bytes."""
+        self._set_stamp(ns)
+        return bytes(self._b)

@@ -77,8 +77,9 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from umvic_ros.nodes.msgs import (RawReader, fill_float64_array, fill_joint_state, msg_class, qos_profile,
-                                  set_joint_arrays, set_stamp_ns, wrench_fill)
+from umvic_ros.nodes.msgs import (CdrClock, CdrFloat64Array, CdrJointState, CdrWrenchStamped, RawReader,
+                                  fill_float64_array, fill_joint_state, msg_class, qos_profile, set_joint_arrays,
+                                  set_stamp_ns, wrench_fill)
 from umvic_ros.nodes.spin import run_node, set_realtime, spin_until_shutdown
 from umvic_ros.runtime import topics as T
 from umvic_ros.runtime.inputs import InputError, JointMatcher, sec_to_ns
@@ -86,6 +87,7 @@ from umvic_ros.sim import SeaArmSim
 from umvic_ros.sim.faults import FaultInjector, FaultSpecError
 from umvic_ros.sim.lockstep import SimCycle
 from umvic_ros.sim.telemetry import StepTelemetry
+from umvic_ros.sim.truth import TRUTH_SIZE
 
 NODE_NAME = "sea_arm_sim"
 
@@ -161,6 +163,13 @@ class SimNode(Node):
         # has the rest)
         self._state_out = ((self.pub_ms, self._msg_ms, T.MOTOR_STATES), (self.pub_wr, self._msg_ws, T.WRENCH),
                            (self.pub_js, self._msg_js, T.JOINT_STATES))
+        try:  # the per-step publications as CDR bytes refilled in place (nodes/msgs.py), else messages
+            self._cdr = (CdrJointState(self.JS, self.names), CdrJointState(self.JS, self.names),
+                         CdrWrenchStamped(self.WS), CdrClock(self.Clock),
+                         CdrFloat64Array(self.F64, TRUTH_SIZE, label="TRUTH_LAYOUT"))
+        except ValueError:
+            self._cdr = None
+        self._state_sent = tuple(m for _, m, _ in self._state_out)  # what the resend repeats
         self.lock = threading.Lock()
         self.counts = {"unmatched_stamps": 0, "missed_deadlines": 0, "commands": 0}
         self.published = {spec.name: 0 for spec in (T.JOINT_STATES, T.MOTOR_STATES, T.WRENCH, T.CLOCK,
@@ -208,19 +217,24 @@ class SimNode(Node):
         realtime the state topics first."""
         st = self.cycle.state()
         s, ns, dropped = st.sensors, st.stamp_ns, st.dropped
-        js, ms, ws = self._msg_js, self._msg_ms, self._msg_ws
-        for m in (js, ms, ws):
-            set_stamp_ns(m.header.stamp, ns)
-        set_joint_arrays(js, s.q, s.dq, s.tau_s)
-        set_joint_arrays(ms, s.theta, s.dtheta, st.tau_applied)
-        wrench_fill(ws, s.wrench)
+        if self._cdr is not None:
+            cj, cm, cw = self._cdr[:3]
+            self._state_sent = (cm.fill(ns, s.theta, s.dtheta, st.tau_applied), cw.fill(ns, s.wrench),
+                                cj.fill(ns, s.q, s.dq, s.tau_s))
+        else:
+            js, ms, ws = self._msg_js, self._msg_ms, self._msg_ws
+            for m in (js, ms, ws):
+                set_stamp_ns(m.header.stamp, ns)
+            set_joint_arrays(js, s.q, s.dq, s.tau_s)
+            set_joint_arrays(ms, s.theta, s.dtheta, st.tau_applied)
+            wrench_fill(ws, s.wrench)
         realtime = self.mode == T.REALTIME
         if not realtime:  # the controller's ROS time (/clock) before the state it steps on
             self._publish_clock_events(ns, st.events)
         self.pending_stamp = None if dropped else ns  # before publishing: the answer may come at once
         self.pending_since = time.monotonic()
         tel, k = self.tel, self.sim.steps
-        for pub, m, topic in self._state_out:
+        for (pub, _, topic), m in zip(self._state_out, self._state_sent):
             if topic.name not in dropped:
                 if tel is not None and topic is T.JOINT_STATES and k < tel.capacity:
                     tel.pub[k] = time.monotonic_ns()
@@ -233,16 +247,23 @@ class SimNode(Node):
 
     def _publish_truth(self) -> None:
         if self.cycle.truth_due():
-            tv = self.F64()
-            fill_float64_array(tv, self.cycle.truth(), label="TRUTH_LAYOUT")
+            if self._cdr is not None:
+                tv = self._cdr[4]
+                self.cycle.truth_into(tv.data)
+                tv = tv.bytes()
+            else:
+                tv = fill_float64_array(self.F64(), self.cycle.truth(), label="TRUTH_LAYOUT")
             self.pub_truth.publish(tv)
             self.published[T.SIM_TRUTH.name] += 1
 
     def _publish_clock_events(self, ns: int, events: str | None) -> None:
         """/clock (every clock_decimation-th step) and the events (when they changed)."""
         if self.clock_decimation == 1 or self.cycle.steps % self.clock_decimation == 0:
-            c = self._msg_clock
-            set_stamp_ns(c.clock, ns)
+            if self._cdr is not None:
+                c = self._cdr[3].fill(ns)
+            else:
+                c = self._msg_clock
+                set_stamp_ns(c.clock, ns)
             self.pub_clock.publish(c)
             self.published[T.CLOCK.name] += 1
         if events is not None:
@@ -324,7 +345,7 @@ class SimNode(Node):
             if self.stopped or self.pending_stamp is None or self.done.is_set() \
                     or time.monotonic() - self.pending_since < self.resend_after:
                 return
-            for pub, m, _ in self._state_out:
+            for (pub, _, _), m in zip(self._state_out, self._state_sent):
                 pub.publish(m)  # not in ``published`` (distinct states): counted as resends
             self.pending_since = time.monotonic()
             self.counts["resends"] += 1
