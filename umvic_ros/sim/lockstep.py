@@ -90,7 +90,7 @@ class SimCycle:
         """One physics step with the command (model order). A command that is None or not finite
         is not applied (zero torque, ``bad_commands``); ``missing``: none came (a dropout, or a
         command the faults dropped): the faults' missing-command torque."""
-        if not missing and (tau_model is None or not np.all(np.isfinite(tau_model))):
+        if not missing and (tau_model is None or not np.isfinite(tau_model).all()):
             self.bad_commands += 1
             tau_model = self._zeros
         if self.faults is not None:
