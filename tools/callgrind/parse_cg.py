@@ -5,7 +5,7 @@ meta = json.loads(next(l for l in open(log) if l.startswith("CGLABELS ")).split(
 txt = subprocess.run(["callgrind_annotate", "--inclusive=yes", "--threshold=100", cg], capture_output=True, text=True).stdout
 ir = {}
 for line in txt.splitlines():
-    m = re.match(r"\s*([\d,]+)\s+\([\s\d.]+%\)\s+\S*cgx\.c:(cgpart_\d+)(?:\s+\[.*\])?\s*$", line)
+    m = re.match(r"\s*([\d,]+)\s+\([\s\d.]+%\)\s+\S*:(cgpart_\d+)(?:\s+\[.*\])?\s*$", line)
     if m:
         ir[m.group(2)] = int(m.group(1).replace(",", ""))
 calls = {}
