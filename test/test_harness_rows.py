@@ -11,15 +11,18 @@ import json
 import numpy as np
 import pytest
 
-from umvic_ros.bags.reader import JointStateSeries
-from umvic_ros.experiments.config import controller_parameters, load_experiment
-from umvic_ros.experiments.harness import run_harness
-from umvic_ros.model import ArmModel
-from umvic_ros.runtime import topics as T
-from umvic_ros.runtime.inputs import JointSample, WrenchSample
-from umvic_ros.runtime.loop import ControlLoop
-from umvic_ros.sim import SeaArmSim
-from umvic_ros.sim.lockstep import SimCycle
+pytest.importorskip("mujoco")  # the simulator
+pytest.importorskip("rosbags")  # the run's series types
+
+from umvic_ros.bags.reader import JointStateSeries  # noqa: E402
+from umvic_ros.experiments.config import controller_parameters, load_experiment  # noqa: E402
+from umvic_ros.experiments.harness import run_harness  # noqa: E402
+from umvic_ros.model import ArmModel  # noqa: E402
+from umvic_ros.runtime import topics as T  # noqa: E402
+from umvic_ros.runtime.inputs import JointSample, WrenchSample  # noqa: E402
+from umvic_ros.runtime.loop import ControlLoop  # noqa: E402
+from umvic_ros.sim import SeaArmSim  # noqa: E402
+from umvic_ros.sim.lockstep import SimCycle  # noqa: E402
 
 
 @pytest.fixture(scope="module")
