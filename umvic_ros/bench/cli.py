@@ -7,6 +7,8 @@
                                                    umvic_controller, end to end (bench/loop.py)
     umvic_bench lockstep [--duration S] --json FILE  lockstep steps per second through DDS and
                                                    in process (bench/lockstep.py)
+    umvic_bench torque_rate [--rate-max R]         how fast the law's torque changes in the
+                                                   shipped experiments (bench/torque_rate.py)
 
 Subcommands are modules with ``add_parser(subparsers)`` listed in ``SUBCOMMANDS``.
 """
@@ -22,6 +24,7 @@ SUBCOMMANDS = (
     "umvic_ros.bench.step",
     "umvic_ros.bench.loop",
     "umvic_ros.bench.lockstep",
+    "umvic_ros.bench.torque_rate",
 )
 
 

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import Sequence
 
 import numpy as np
 import pinocchio as pin
@@ -46,6 +47,7 @@ class ArmModel:
         *,
         urdf_string: str | None = None,
         tip_frame: str = "left_hand",
+        joints: Sequence[str] | None = None,
     ) -> None:
         """Args:
             urdf: URDF file (default ``urdf/baxter_left_arm.urdf``); ignored with ``urdf_string``.
@@ -53,9 +55,13 @@ class ArmModel:
                 ``config/sea_arm.yaml``).
             urdf_string: the URDF as text instead of a file.
             tip_frame: the default frame of ``frame_pose`` / ``frame_jacobian`` ("" or None: none).
+            joints: the arm's joints (any order); every other movable joint of the URDF (the
+                other arm, head, grippers of a whole-robot description) is locked at its
+                neutral position (0) and leaves the model. None: every joint of the URDF.
         Raises:
-            DescriptionError: joints other than revolute/prismatic, SEA parameters missing for a
-                joint, URDF effort limits that differ from the SEA tau_max, or no such tip frame.
+            DescriptionError: a requested joint that the URDF lacks, joints other than
+                revolute/prismatic, SEA parameters missing for a joint, URDF effort limits that
+                differ from the SEA tau_max, or no such tip frame.
         """
         if urdf_string is not None:
             self.model = pin.buildModelFromXML(urdf_string)
@@ -63,6 +69,8 @@ class ArmModel:
         else:
             self.urdf_path = Path(urdf) if urdf is not None else urdf_path()
             self.model = pin.buildModelFromUrdf(str(self.urdf_path))
+        if joints is not None:
+            self.model = _reduced(self.model, tuple(joints))
         self.data = self.model.createData()
         self._dg_data = self.model.createData()
         self.n = self.model.nv
@@ -165,6 +173,19 @@ class ArmModel:
     def kinetic_energy(self, q: np.ndarray, dq: np.ndarray) -> float:
         """Kinetic energy 0.5 q'^T M(q) q' (J) of the links."""
         return float(pin.computeKineticEnergy(self.model, self.data, q, dq))
+
+
+def _reduced(model, joints: tuple[str, ...]):
+    """``model`` with every joint but ``joints`` locked at the neutral configuration; raises
+    ``DescriptionError`` for a joint the model lacks."""
+    names = [model.names[i] for i in range(1, model.njoints)]
+    missing = [j for j in joints if j not in names]
+    if missing:
+        raise DescriptionError(f"joints {missing} are not in the URDF (its movable joints: {names})")
+    lock = [i for i in range(1, model.njoints) if model.names[i] not in joints]
+    if not lock:
+        return model
+    return pin.buildReducedModel(model, lock, pin.neutral(model))
 
 
 def _reorder(sea: SeaParameters, names: tuple[str, ...]) -> SeaParameters:

@@ -14,10 +14,17 @@ mapping ``{"umvic_controller": {"ros__parameters": {...}}}`` is unwrapped. Per-j
 given in the order of the ``joints`` key (the order of torque_command) and come out in the
 model's order (``model.joint_names``); ``cfg.to_param_order`` maps back.
 
+Keys under ``schema.RESERVED_PREFIXES`` (``qos_overrides.``: rclpy's QoS overrides) are left
+out: they are not the schema's, rclpy validates them.
+
 Refused (``ConfigError``, message = dotted key + reason): unknown keys or sections, wrong types
 (a bool is not a number; an int is accepted for a float), wrong lengths, NaN/inf, values out of
 range or not among the choices, ``joints`` not a permutation of the model's joints, and what the
 cross-section checks refuse (``sections.CHECKS``: the gain conditions, the reference, limits).
+
+A section none of whose keys is given and whose per-joint defaults are for another number of
+joints (``esp``: the Baxter tuning) is left out as a ``MissingSection``: a controller that uses it
+raises the ``ArmDefaultError`` naming the key to give.
 
 ``partial=True`` (tests, benchmarks, one controller built from a few sections): ``joints``
 defaults to the model's order, a section absent from the mapping that cannot stand on its
@@ -33,7 +40,7 @@ from typing import Any, Mapping
 import numpy as np
 import yaml
 
-from umvic_ros.params.schema import NODE, PARAMS, REQUIRED, ROOT_KEYS, SECTIONS, section_params
+from umvic_ros.params.schema import NODE, PARAMS, REQUIRED, RESERVED_PREFIXES, ROOT_KEYS, SECTIONS, section_params
 from umvic_ros.params.sections import BUILDERS, CHECKS
 from umvic_ros.params.values import ConfigError, Context, Values, convert, default_for
 
@@ -190,7 +197,7 @@ def load_config(mapping: Mapping, model, *, partial: bool = False) -> Config:
     there; a ValueError of a check is re-raised as ConfigError)."""
     if not isinstance(mapping, Mapping):
         raise ConfigError(f"parameters: expected a mapping, got {type(mapping).__name__}")
-    flat = flatten(unwrap(mapping))
+    flat = {k: v for k, v in flatten(unwrap(mapping)).items() if not k.startswith(RESERVED_PREFIXES)}
     names = tuple(model.joint_names)
     ctx = _joints(flat, names, partial)
     ctx.model = model
@@ -232,6 +239,27 @@ def load_config(mapping: Mapping, model, *, partial: bool = False) -> Config:
     return cfg
 
 
+class ArmDefaultError(ConfigError):
+    """A per-joint default written for another number of joints (the package's Baxter arm) was
+    needed: the key must be given for this arm."""
+
+
+class MissingSection:
+    """A section left out because its defaults are for another arm and none of its keys was
+    given: any use of it raises the ``ConfigError`` that says which key to give (a controller
+    that does not use it never notices)."""
+
+    def __init__(self, error: ArmDefaultError):
+        """Args: error: why the section could not be built."""
+        self._error = error
+
+    def __getattr__(self, k: str) -> Any:
+        """Raise the stored ``ArmDefaultError``."""
+        if k.startswith("__"):
+            raise AttributeError(k)
+        raise ArmDefaultError(str(self._error))
+
+
 def _load_section(name: str, given: Mapping[str, Any], ctx: Context, partial: bool, build, built: dict) -> Any:
     specs = section_params(name)
     unknown = sorted(k for k in given if k not in specs)
@@ -242,7 +270,12 @@ def _load_section(name: str, given: Mapping[str, Any], ctx: Context, partial: bo
             return _section_value(name, specs, given, ctx, build, built)
         except ConfigError:
             return None
-    return _section_value(name, specs, given, ctx, build, built)
+    try:
+        return _section_value(name, specs, given, ctx, build, built)
+    except ArmDefaultError as e:
+        if given:
+            raise
+        return MissingSection(e)
 
 
 def _section_value(name: str, specs: dict, given: Mapping[str, Any], ctx: Context, build, built: dict) -> Any:
@@ -255,6 +288,9 @@ def _section_value(name: str, specs: dict, given: Mapping[str, Any], ctx: Contex
             raise ConfigError(f"{full}: required ({p.description})")
         else:
             v = default_for(p, ctx)
+            if p.kind == "per_joint" and isinstance(p.default, tuple) and len(p.default) not in (0, ctx.n):
+                raise ArmDefaultError(f"{full}: its default has {len(p.default)} values (the package's "
+                                      f"{len(p.default)}-joint arm); give {ctx.n}, one per joint of {list(ctx.param_joints)}")
         vals[key] = convert(full, v, p, ctx)
     values = Values(vals)
     if build is None:

@@ -12,16 +12,21 @@ joints (distinct model joint names). Bounds apply element-wise to arrays.
 
 from __future__ import annotations
 
+import textwrap
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
-from typing import Any
+from typing import Any, Sequence
 
 import yaml
 
 SCHEMA_FILE = Path(__file__).with_name("schema.yaml")
 #: the node whose parameters the schema declares (its top-level key)
 NODE = "umvic_controller"
+#: parameter names that belong to rclpy, not to the schema: ``qos_overrides.<topic>.publisher.*``
+#: are declared by rclpy's QoSOverridingOptions when the node creates its publishers and
+#: subscriptions (the loader leaves them out, no schema key may start with them)
+RESERVED_PREFIXES = ("qos_overrides.",)
 
 #: ROS 2 parameter type of each kind (rclpy ``Parameter.Type`` names, lower case)
 ROS_TYPES = {"float": "double", "int": "integer", "bool": "bool", "str": "string", "floats": "double_array",
@@ -159,6 +164,8 @@ def _walk(prefix: str, tree: dict, params: dict, sections: dict) -> None:
             sections[prefix.rstrip(".")] = str(spec)
             continue
         key = prefix + name
+        if key.startswith(RESERVED_PREFIXES) or (key + ".").startswith(RESERVED_PREFIXES):
+            raise SchemaError(f"{key}: the prefixes {RESERVED_PREFIXES} are rclpy's")
         if _is_leaf(spec):
             params[key] = _param(key, spec)
         elif isinstance(spec, dict):
@@ -233,6 +240,25 @@ def descriptors(n_joints: int | None = None) -> list[ParamDescriptor]:
             d = [d] * n_joints
         out.append(ParamDescriptor(key, p.ros_type, d, p.text(), p.lo, p.hi, p.choices, p.read_only, p.unit))
     return out
+
+
+def help_text(prog: str, intro: str, params: Sequence[ParamDescriptor], width: int = 100) -> str:
+    """``--help`` of a node's console script: the usage line, ``intro`` and one entry per
+    parameter (name, ROS type, default, whether it may change at runtime, description with unit
+    and range), wrapped to ``width`` columns."""
+    out = [f"usage: {prog} [-h] [--ros-args [-p NAME:=VALUE ...] [--params-file FILE] [-r FROM:=TO ...]]", "",
+           intro.strip().replace("``", ""), "", "parameters (-p NAME:=VALUE, or a --params-file):"]
+    for d in params:
+        if d.default is None:
+            dflt = "none"
+        elif isinstance(d.default, str):
+            dflt = repr(d.default) if d.default == "" or len(d.default) < 40 else f"{d.default[:37]!r}..."
+        else:
+            dflt = str(d.default)
+        head = f"  {d.name} ({d.ros_type}, default {dflt}{', runtime' if not d.read_only else ''})"
+        out.append(head)
+        out += textwrap.wrap(d.description, width, initial_indent="      ", subsequent_indent="      ")
+    return "\n".join(out) + "\n"
 
 
 def markdown() -> str:

@@ -50,6 +50,26 @@ umvic_controller:
     read_only: true
     validation:
       one_of<>: [[motor_states, spring_torque]]
+  autostart:
+    type: bool
+    default_value: false
+    description: "configure and activate the managed node at start; false: it waits, unconfigured, for ros2 lifecycle set <node> configure / activate"
+    read_only: true
+  robot_description:
+    type: string
+    default_value: ""
+    description: "the arm's URDF as text (as robot_state_publisher takes it); a whole-robot URDF is reduced to the joints of `joints`; empty: urdf_file"
+    read_only: true
+  urdf_file:
+    type: string
+    default_value: ""
+    description: "the arm's URDF file (absolute, or relative to the working directory, else to the package share); empty with robot_description empty: urdf/baxter_left_arm.urdf"
+    read_only: true
+  sea_params_file:
+    type: string
+    default_value: ""
+    description: "SEA parameter file (K, D, J, tau_max per joint, format of config/sea_arm.yaml); empty: config/sea_arm.yaml"
+    read_only: true
   gains:
     __description: "UMVIC gains per joint and the gain rules (V.A-V.C)"
     K_PM:
@@ -577,10 +597,10 @@ umvic_controller:
     qos:
       type: string
       default_value: auto
-      description: "topic QoS profile (runtime/topics.py): auto = lockstep for state_triggered, realtime (best effort streams) for timer"
+      description: "topic QoS profile (runtime/topics.py): auto = lockstep for state_triggered, realtime (best effort streams) for timer; ros2_control = state inputs best effort (accept any publisher), torque_command reliable keep-last 1 (what an effort forward-command controller subscribes)"
       read_only: true
       validation:
-        one_of<>: [[auto, lockstep, realtime]]
+        one_of<>: [[auto, lockstep, realtime, ros2_control]]
     stale_timeout:
       type: double
       default_value: 0.0

@@ -365,7 +365,7 @@ class ControlLoop:
         self.ext_traj = None  # a restart starts from the measured pose with the parameter trajectory
         if self.state != START:
             self.count("safety.recoveries")
-        self.safety.run()
+        self.safety.run(t)
         if self.trigger.active:  # the trigger's current K_PJ (contact) applies from the start
             self.controller.set_gain_targets({"K_PJ": self.trigger.targets()}, t)
 
@@ -376,7 +376,7 @@ class ControlLoop:
             self.valid_run = 0
         js = self.inputs.js
         sf = self.cfg.safety
-        state = self.safety.enter_hold(t, wall_ns, (js or {}).get("recv"), sf.hold_time)
+        state = self.safety.enter_hold(t, wall_ns, (js or {}).get("recv"), sf.hold_time, err or self.last_error)
         if state == HOLD and self.q_last is not None:
             target = np.asarray(self.model.gravity(self.q_last), dtype=float) * self.cfg.torque_scale
         else:  # TERMINAL or START without a valid pose
@@ -386,7 +386,9 @@ class ControlLoop:
         tau = self.limiter.limit(target, dt)  # the rate limit applies on the way to g(q) and to zero
         if dt > 0:
             self.t_prev = t
-        publish = not self.cfg.shadow and not (state == TERMINAL and sf.terminal_action == "stop")
+        # START: no valid state yet, nothing to command (the robot keeps what it does before the
+        # controller takes over)
+        publish = not self.cfg.shadow and state != START and not (state == TERMINAL and sf.terminal_action == "stop")
         q = js["q"] if (js and js.get("q") is not None) else None
         dq = js["dq"] if (js and js.get("dq") is not None) else None
         sig = {"timing": self._timing_vector()} if self._want_signals() else None

@@ -15,6 +15,9 @@ at most ``torque_rate_max * dt`` from the previous command (Nm, Nm/s), then clam
 
 from __future__ import annotations
 
+from collections import deque
+from dataclasses import dataclass
+
 import numpy as np
 
 RUN, HOLD, TERMINAL, START = "run", "hold", "terminal", "start"
@@ -62,39 +65,88 @@ class TorqueLimiter:
         return c
 
 
+@dataclass(frozen=True)
+class Transition:
+    """One change of the safety state: ``old`` -> ``new`` at loop time ``t`` (s; None when not
+    known), with the ``reason`` the loop gave ("" when none)."""
+
+    old: str
+    new: str
+    t: float | None
+    reason: str
+
+
 class SafetyStates:
     """The RUN / HOLD / TERMINAL machine (module docstring). The hold time runs on the state
     stamps when driven by messages (deterministic in lockstep) and on the wall clock when driven
-    by the watchdog or the timer."""
+    by the watchdog or the timer. Every change of ``state`` is kept in ``transitions`` (the
+    last ``TRANSITIONS_KEPT``) and counted in ``transition_count``, for the node's log."""
+
+    TRANSITIONS_KEPT = 100
 
     def __init__(self, count):
         """Args: count: ``count(kind)`` of the loop's counters (safety.holds, safety.terminal)."""
         self.count = count
-        self.state = START
+        self._state = START
+        self.transitions: deque[Transition] = deque(maxlen=self.TRANSITIONS_KEPT)
+        self.transition_count = 0
         self.hold_start_t: float | None = None
         self.hold_start_wall: int | None = None
 
-    def enter_hold(self, t: float, wall_ns: int | None, recv_ns: int | None, hold_time: float) -> str:
+    @property
+    def state(self) -> str:
+        """START, RUN, HOLD or TERMINAL; setting it records the transition (no reason)."""
+        return self._state
+
+    @state.setter
+    def state(self, new: str) -> None:
+        self._set(new, None, "")
+
+    def _set(self, new: str, t: float | None, reason: str) -> None:
+        if new != self._state:
+            self.transitions.append(Transition(self._state, new, t, reason))
+            self.transition_count += 1
+            self._state = new
+
+    def enter_hold(self, t: float, wall_ns: int | None, recv_ns: int | None, hold_time: float,
+                   reason: str = "") -> str:
         """An invalid or stale step at time t (s): RUN -> HOLD, HOLD -> TERMINAL after
         ``hold_time``. ``wall_ns``: the wall time when driven by the watchdog or the timer (None
-        when driven by a message, received at ``recv_ns``). Returns the state."""
-        if self.state == RUN:
-            self.state = HOLD
+        when driven by a message, received at ``recv_ns``); ``reason``: why (for the
+        transition record). Returns the state."""
+        if self._state == RUN:
+            self._set(HOLD, t, reason)
             self.hold_start_t = t
             self.hold_start_wall = wall_ns if wall_ns is not None else recv_ns
             self.count("safety.holds")
-        if self.state == HOLD:
+        if self._state == HOLD:
             if wall_ns is not None and self.hold_start_wall is not None:
                 elapsed = (wall_ns - self.hold_start_wall) * 1e-9
             else:
                 elapsed = t - self.hold_start_t if self.hold_start_t is not None else 0.0
             if elapsed >= hold_time - 1e-12:
-                self.state = TERMINAL
+                self._set(TERMINAL, t, f"{elapsed:.3f} s in HOLD (safety.hold_time {hold_time:g} s)"
+                          + (f"; {reason}" if reason else ""))
                 self.count("safety.terminal")
-        return self.state
+        return self._state
 
-    def run(self) -> None:
-        """The law (re)starts: RUN, hold timers cleared."""
-        self.state = RUN
+    def run(self, t: float | None = None) -> None:
+        """The law (re)starts at loop time ``t`` (s): RUN, hold timers cleared."""
+        self._set(RUN, t, "")
         self.hold_start_t = None
         self.hold_start_wall = None
+
+
+def ramp_to_zero(limiter: TorqueLimiter, dt: float) -> list[np.ndarray]:
+    """The commands (model order, Nm) that take the last command ``limiter.tau_prev`` to zero as
+    fast as the rate limit allows, one per ``dt`` s (the last one all zero); [] before any
+    command. Each goes through ``limiter.limit``, so ``tau_prev`` ends at zero."""
+    if limiter.tau_prev is None:
+        return []
+    zero = np.zeros_like(limiter.tau_prev)
+    out = []
+    while True:
+        tau = limiter.limit(zero, dt)
+        out.append(tau.copy())
+        if not tau.any():
+            return out

@@ -17,6 +17,12 @@ Modes (the ``mode`` argument, the sim node's ``mode`` parameter and the controll
 * ``realtime``: the 2 kHz streams (states, wrench, commands, signals) BEST_EFFORT with a short
   queue (a late sample is worth less than the next one: the control path's own subscriptions
   keep only the newest, ``CONTROL_DEPTH``); low-rate topics stay RELIABLE.
+* ``ros2_control`` (the controller's ``loop.qos`` only, no simulator mode): as ``realtime``,
+  except the command topics (``TopicSpec.command``), RELIABLE KEEP_LAST 1 VOLATILE: what an
+  effort forward-command controller (ros2_controllers' ``~/commands``, SystemDefaultsQoS, which
+  is RELIABLE on Cyclone DDS) and a ros1_bridge accept. The state subscriptions stay
+  BEST_EFFORT, which matches any publisher (joint_state_broadcaster's reliable transient-local
+  one included).
 
 Signal messages (``~/...``, published by the controller once per control step, stamped with
 the stamp of the state the step used) use standard messages only:
@@ -49,7 +55,11 @@ from umvic_ros.control.gains.schedule import GAIN_NAMES  # noqa: F401  (the ~/ga
 
 LOCKSTEP = "lockstep"
 REALTIME = "realtime"
+ROS2_CONTROL = "ros2_control"
+#: the simulator's modes (and the recorder's)
 MODES = (LOCKSTEP, REALTIME)
+#: the QoS profiles of ``qos_fields`` (the controller's ``loop.qos`` besides ``auto``)
+QOS_MODES = MODES + (ROS2_CONTROL,)
 
 #: queue depth of every topic in lockstep (far more than can be in flight)
 LOCKSTEP_DEPTH = 1000
@@ -67,7 +77,8 @@ class TopicSpec:
     """One topic. ``type_name`` is the ROS interface name ("pkg/msg/Type", as rosbags wants).
 
     ``stream``: a per-step (2 kHz) stream, best effort in realtime. ``latched``: transient-local
-    durability (late joiners get the last ``depth`` samples), used for events.
+    durability (late joiners get the last ``depth`` samples), used for events. ``command``: a
+    torque command topic (reliable, depth 1 in ``ros2_control``).
     """
 
     name: str
@@ -77,6 +88,7 @@ class TopicSpec:
     latched: bool = False
     depth: int = REALTIME_DEPTH
     doc: str = ""
+    command: bool = False
 
     @property
     def private(self) -> bool:
@@ -115,10 +127,10 @@ REFERENCE = TopicSpec("reference", "trajectory_msgs/msg/JointTrajectory", "user"
 
 # ------------------------------------------------------------------ controller -> robot
 TORQUE_COMMAND = TopicSpec("torque_command", FLOAT64_ARRAY, "controller",
-                           doc="motor torques (Nm) in the order of the `joints` parameter")
+                           doc="motor torques (Nm) in the order of the `joints` parameter", command=True)
 TORQUE_COMMAND_STAMPED = TopicSpec("torque_command_stamped", JOINT_STATE, "controller",
                                    doc="effort = the same torques; header.stamp = stamp of the state used; "
-                                       "position = q, velocity = q' of that state")
+                                       "position = q, velocity = q' of that state", command=True)
 
 # ------------------------------------------------------------------ controller signals
 SIG_Q_D = TopicSpec("~/q_d", JOINT_STATE, "controller", doc="q_d, q_d', q_d''")
@@ -164,13 +176,15 @@ SERVICES = {  # std_srvs/srv/Trigger, private to the controller node
 
 
 def qos_fields(spec: TopicSpec, mode: str) -> dict:
-    """The QoS of ``spec`` in ``mode`` (``LOCKSTEP`` | ``REALTIME``) as plain values: history,
-    depth, reliability, durability (for rosbags' offered_qos_profiles). Raises ValueError for
-    another mode."""
-    if mode not in MODES:
-        raise ValueError(f"mode {mode!r}: must be one of {MODES}")
+    """The QoS of ``spec`` in ``mode`` (one of ``QOS_MODES``) as plain values: history, depth,
+    reliability, durability (for rosbags' offered_qos_profiles). Raises ValueError for another
+    mode."""
+    if mode not in QOS_MODES:
+        raise ValueError(f"mode {mode!r}: must be one of {QOS_MODES}")
     if mode == LOCKSTEP:
         reliable, depth = True, max(LOCKSTEP_DEPTH, spec.depth)
+    elif mode == ROS2_CONTROL and spec.command:
+        reliable, depth = True, 1
     else:
         reliable, depth = (not spec.stream), spec.depth
     return {
