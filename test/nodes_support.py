@@ -105,3 +105,53 @@ class NodeSpinner:
         self.ex.remove_node(self.node)
         self.ex.shutdown(timeout_sec=1.0)
         self.node.destroy_node()
+
+
+class FakeDriver:
+    """A robot driver stand-in in the test process: publishes the state ``x`` (a PlantState, model
+    order, names ``names``) at ``rate_hz`` of wall time, stamped with the wall clock, from its own
+    thread: joint_states always, motor_states and wrench unless ``joint_states_only``.
+    ``wrench_offset_ns`` shifts the wrench stamp (a driver that stamps its topics separately);
+    ``qos``: the publishers' rclpy QoS. Every published state is kept in ``sent`` (stamp_ns -> x)."""
+
+    def __init__(self, node, x, K, names=JOINTS, rate_hz=500.0, qos=None, joint_states_only=False,
+                 wrench_offset_ns=0, prefix=""):
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+        qos = qos or QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        self.node, self.x, self.K, self.names = node, x, np.asarray(K), tuple(names)
+        self.period = 1.0 / rate_hz
+        self.only_js, self.offset = joint_states_only, int(wrench_offset_ns)
+        self.pub_js = node.create_publisher(JointState, prefix + "joint_states", qos)
+        self.pub_ms = None if joint_states_only else node.create_publisher(JointState, prefix + "motor_states", qos)
+        self.pub_wr = None if joint_states_only else node.create_publisher(WrenchStamped, prefix + "wrench", qos)
+        self.sent: dict[int, object] = {}
+        self.lock = threading.Lock()
+        self._stop = threading.Event()
+        self.thread = threading.Thread(target=self._run, name="fake_driver", daemon=True)
+
+    def start(self) -> "FakeDriver":
+        self.thread.start()
+        return self
+
+    def _run(self):
+        import time
+
+        nxt = time.monotonic()
+        while not self._stop.is_set():
+            stamp = time.time_ns()
+            with self.lock:
+                x = self.x
+                self.sent[stamp] = x
+            js, ms, ws = state_msgs(stamp, x, self.K, names=self.names, order=np.arange(len(self.names)))
+            if not self.only_js:
+                set_stamp_ns(ws.header.stamp, stamp + self.offset)
+                self.pub_ms.publish(ms)
+                self.pub_wr.publish(ws)
+            self.pub_js.publish(js)
+            nxt += self.period
+            time.sleep(max(nxt - time.monotonic(), 0.0))
+
+    def stop(self):
+        self._stop.set()
+        self.thread.join(timeout=5.0)

@@ -197,7 +197,8 @@ def run(ctx, tmp: Path, permute: bool, duration: float, with_params: bool):
     tmp.mkdir(parents=True, exist_ok=True)
     h = Harness(ctx, permute)
     logs = {k: open(tmp / f"{k}.log", "w") for k in ("controller", "sim")}
-    ctl = start([PY, "-m", "umvic_ros.nodes.controller_node", "--ros-args", "--params-file", str(params_file(tmp)),
+    ctl = start([PY, "-m", "umvic_ros.nodes.controller_node", "--ros-args",
+                 "--params-file", str(params_file(tmp)), "-p", "autostart:=true",
                  "-p", "use_sim_time:=true", "-r", "joint_states:=test/joint_states", "-r", "wrench:=test/wrench",
                  "-r", "motor_states:=test/motor_states"],
                 logs["controller"])
@@ -410,7 +411,8 @@ def test_permuted_and_extra_joint_names_give_the_same_torques(runs):
 def test_controller_refuses_to_start_on_an_invalid_file(tmp_path, ros_domain, section, reason):
     f = tmp_path / "bad.yaml"
     f.write_text(yaml.safe_dump({"umvic_controller": {"ros__parameters": section}}))
-    r = subprocess.run([PY, "-m", "umvic_ros.nodes.controller_node", "--ros-args", "--params-file", str(f)],
+    r = subprocess.run([PY, "-m", "umvic_ros.nodes.controller_node", "--ros-args", "--params-file", str(f),
+                        "-p", "autostart:=true"],
                        cwd=ROOT, capture_output=True, text=True, timeout=100)
     assert r.returncode == 2, (r.returncode, r.stderr[-2000:])
     assert "not starting" in r.stderr and reason in r.stderr, r.stderr[-2000:]

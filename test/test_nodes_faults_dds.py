@@ -90,7 +90,8 @@ def _record(ctx, tmp: Path) -> dict:
         "duration": DURATION, "truth_decimation": 5, "faults": FAULTS, "min_subscribers": 2}}}))
     logs = {k: open(tmp / f"{k}.log", "w") for k in ("controller", "sim")}
     env = dict(os.environ)
-    ctl = subprocess.Popen([PY, "-m", "umvic_ros.nodes.controller_node", "--ros-args", "--params-file", str(ctl_file),
+    ctl = subprocess.Popen([PY, "-m", "umvic_ros.nodes.controller_node", "--ros-args",
+                            "--params-file", str(ctl_file), "-p", "autostart:=true",
                             "-p", "use_sim_time:=true", "-p", "loop.diagnostics_rate:=5.0"],
                            cwd=ROOT, env=env, stdout=logs["controller"], stderr=subprocess.STDOUT)
     t0 = time.monotonic()  # the sim only once this process has matched the controller's commands

@@ -234,7 +234,7 @@ def run(args) -> dict:
     ctl_fifo = (args.controller_fifo if args.controller_fifo is not None else max(fifo - 10, 1)) if fifo else 0
     sim_cpu = args.sim_cpu if args.rt != "none" else -1
     ctl_cpu = args.controller_cpu if args.rt != "none" else -1
-    ctl_params = {"controller": args.controller,
+    ctl_params = {"controller": args.controller, "autostart": True,
                   "loop": {"mode": "state_triggered", "qos": T.REALTIME, "sync": args.sync,
                            "fifo_priority": ctl_fifo if rt_thread else 0, "cpu": ctl_cpu if rt_thread else -1}}
     if args.inputs == "spring_torque":  # th, th' from joint_states' effort: no motor_states subscription

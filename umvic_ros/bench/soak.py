@@ -116,7 +116,7 @@ def run(args) -> dict:
     (out / "params" / "faults.yaml").write_text(faults)
     ctl_file = out / "params" / f"{CONTROLLER}.yaml"
     ctl_file.write_text(yaml.safe_dump({CONTROLLER: {"ros__parameters": {
-        "loop": {"signal_decimation": args.signal_decimation}}}}))
+        "autostart": True, "loop": {"signal_decimation": args.signal_decimation}}}}))
     sim_file = out / "params" / f"{SIM}.yaml"
     sim_file.write_text(yaml.safe_dump({SIM: {"ros__parameters": {
         "world": args.world, "mode": T.LOCKSTEP, "duration": 0.0, "seed": args.seed,

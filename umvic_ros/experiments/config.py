@@ -181,8 +181,9 @@ def merge(base: Mapping, over: Mapping) -> dict:
 
 def controller_parameters(exp: Experiment, base_file: Path | None = None) -> dict:
     """The controller's ``ros__parameters`` for ``exp``: config/umvic.yaml + overrides + the
-    controller name and the loop mode that matches the experiment's mode (``state_triggered``
-    in lockstep, ``timer`` in realtime: the QoS of the two sides must match)."""
+    controller name, the loop mode that matches the experiment's mode (``state_triggered``
+    in lockstep, ``timer`` in realtime: the QoS of the two sides must match) and
+    ``autostart: true``."""
     base_file = base_file or config_path("umvic.yaml")
     data = yaml.safe_load(base_file.read_text()) or {}
     try:
@@ -194,6 +195,7 @@ def controller_parameters(exp: Experiment, base_file: Path | None = None) -> dic
         params["controller"] = exp.controller
     loop_mode = "state_triggered" if exp.mode == "lockstep" else "timer"
     params = merge(params, {"loop": {"mode": loop_mode}})
+    params["autostart"] = True  # the managed node configures and activates itself (an unattended run)
     return params
 
 

@@ -26,7 +26,7 @@ import numpy as np
 
 from umvic_ros.runtime.inputs import JointSample, WrenchSample
 from umvic_ros.runtime.reference import ReferencePoint, ReferenceSample
-from umvic_ros.runtime.topics import CONTROL_DEPTH, REALTIME, TopicSpec, qos_fields
+from umvic_ros.runtime.topics import CONTROL_DEPTH, REALTIME, ROS2_CONTROL, TopicSpec, qos_fields
 
 def stamp_to_ns(stamp) -> int:
     """builtin_interfaces/Time -> integer ns (sec * 1e9 + nanosec)."""
@@ -74,9 +74,10 @@ def msg_class(spec_or_type: TopicSpec | str):
 
 
 def qos_profile(spec: TopicSpec, mode: str, control: bool = False):
-    """The rclpy QoSProfile (KEEP_LAST) of ``spec`` in ``mode`` (``lockstep`` | ``realtime``,
-    the values of ``topics.qos_fields``); ``control``: a control-path subscription, whose depth
-    is ``CONTROL_DEPTH`` for a per-step stream in realtime (the newest sample only).
+    """The rclpy QoSProfile (KEEP_LAST) of ``spec`` in ``mode`` (``lockstep`` | ``realtime`` |
+    ``ros2_control``, the values of ``topics.qos_fields``); ``control``: a control-path
+    subscription, whose depth is ``CONTROL_DEPTH`` for a per-step stream outside lockstep (the
+    newest sample only). A new profile object each call (rclpy's QoS overrides modify it).
 
     Raises:
         ValueError: an unknown mode.
@@ -84,7 +85,7 @@ def qos_profile(spec: TopicSpec, mode: str, control: bool = False):
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
     f = qos_fields(spec, mode)
-    depth = CONTROL_DEPTH if (control and mode == REALTIME and spec.stream) else f["depth"]
+    depth = CONTROL_DEPTH if (control and mode in (REALTIME, ROS2_CONTROL) and spec.stream) else f["depth"]
     return QoSProfile(
         history=HistoryPolicy.KEEP_LAST,
         depth=depth,

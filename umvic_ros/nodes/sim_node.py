@@ -75,21 +75,26 @@ import numpy as np
 import yaml
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 
+from umvic_ros.nodes.declare import ros_parameter
 from umvic_ros.nodes.msgs import (CdrClock, CdrFloat64Array, CdrJointState, CdrWrenchStamped, RawReader,
                                   fill_float64_array, fill_joint_state, msg_class, qos_profile, set_joint_arrays,
                                   set_stamp_ns, wrench_fill)
-from umvic_ros.nodes.spin import run_node, set_realtime, spin_until_shutdown
+from umvic_ros.nodes.spin import run_node, set_realtime, spin_until_shutdown, wants_help
+from umvic_ros.params.schema import help_text
 from umvic_ros.runtime import topics as T
 from umvic_ros.runtime.inputs import InputError, JointMatcher, sec_to_ns
 from umvic_ros.sim import SeaArmSim
 from umvic_ros.sim.faults import FaultInjector, FaultSpecError
 from umvic_ros.sim.lockstep import SimCycle
+from umvic_ros.sim.parameters import SIM_PARAMETERS
 from umvic_ros.sim.telemetry import StepTelemetry
 from umvic_ros.sim.truth import TRUTH_SIZE
 
 NODE_NAME = "sea_arm_sim"
+HELP_USAGE = """\
+  sea_arm_sim --ros-args -p world:=phri -p mode:=lockstep -p duration:=10.0
+  sea_arm_sim --export-mjcf PATH [--world NAME]      (no ROS: a self-contained MJCF)"""
 
 
 class SimNode(Node):
@@ -98,31 +103,24 @@ class SimNode(Node):
     def __init__(self):
         """Declare the parameters, build the simulator, the publishers and subscriptions."""
         super().__init__(NODE_NAME)
-        p = self.declare_parameter
-        self.world = p("world", "free").value
-        self.seed = p("seed", 0).value
-        self.control_dt = p("control_dt", 5e-4).value
-        self.mode = p("mode", T.LOCKSTEP).value
-        self.rate_hz = p("rate_hz", 2000.0).value
-        self.duration = p("duration", 0.0).value
-        q0 = p("q0", Parameter.Type.DOUBLE_ARRAY).value
-        overrides = p("world_overrides", "").value  # YAML text merged into the world file
-        self.truth_decimation = p("truth_decimation", 1).value
-        self.cmd_joints = p("joints", Parameter.Type.STRING_ARRAY).value
-        faults_text = p("faults", "").value  # YAML text (umvic_ros.sim.faults)
-        faults_file = p("faults_file", "").value
-        self.wall_duration = p("wall_duration", 0.0).value
+        v = {d.name: self.declare_parameter(d.name, *ros_parameter(d, d.default)).value for d in SIM_PARAMETERS}
+        self.world, self.seed, self.control_dt = v["world"], v["seed"], v["control_dt"]
+        self.mode, self.rate_hz, self.duration = v["mode"], v["rate_hz"], v["duration"]
+        q0 = v["q0"]
+        overrides = v["world_overrides"]  # YAML text merged into the world file
+        self.truth_decimation = v["truth_decimation"]
+        self.cmd_joints = v["joints"]
+        faults_text, faults_file = v["faults"], v["faults_file"]  # YAML text / file (umvic_ros.sim.faults)
+        self.wall_duration = v["wall_duration"]
         # lockstep starts once each state topic has this many subscriptions (a test or a
         # recorder next to the controller gets the first state too)
-        self.min_subscribers = max(int(p("min_subscribers", 1).value), 1)
-        self.resend_after = float(p("resend_after", 1.0).value)  # s of wall time; 0: never
+        self.min_subscribers = max(int(v["min_subscribers"]), 1)
+        self.resend_after = float(v["resend_after"])  # s of wall time; 0: never
         # realtime loop set-up and telemetry (module docstring)
-        self.cpu = int(p("cpu", -1).value)
-        self.fifo_priority = int(p("fifo_priority", 0).value)
-        self.spin_us = float(p("spin_us", 0.0).value)
-        self.clock_decimation = max(int(p("clock_decimation", 1).value), 1)
-        self.command_source = p("command_source", "any").value
-        self.telemetry_file = p("telemetry_file", "").value
+        self.cpu, self.fifo_priority = int(v["cpu"]), int(v["fifo_priority"])
+        self.spin_us = float(v["spin_us"])
+        self.clock_decimation = max(int(v["clock_decimation"]), 1)
+        self.command_source, self.telemetry_file = v["command_source"], v["telemetry_file"]
         if self.command_source not in ("any", "stamped", "array"):
             raise SystemExit(f"{NODE_NAME}: command_source {self.command_source!r} is not any, stamped or array")
         if self.mode not in T.MODES:
@@ -521,8 +519,12 @@ def _finish(node: SimNode) -> None:
 
 
 def main(args=None) -> int:
-    """The ``sea_arm_sim`` console script (``--export-mjcf PATH [--world NAME]`` needs no ROS)."""
+    """The ``sea_arm_sim`` console script (``--export-mjcf PATH [--world NAME]`` needs no ROS;
+    ``-h`` / ``--help``: the parameters, from ``sim/parameters.py``)."""
     argv = list(sys.argv[1:] if args is None else args)
+    if wants_help(argv):
+        print(help_text(NODE_NAME, __doc__.split("\n\n")[0] + "\n\n" + HELP_USAGE, SIM_PARAMETERS), end="")
+        return 0
     if "--export-mjcf" in argv or "--describe" in argv:  # no ROS: umvic_ros.sim.export
         from umvic_ros.sim import export
 

@@ -41,6 +41,15 @@ def set_realtime(priority: int, cpu: int) -> str:
     return ", ".join(done) or "not requested"
 
 
+def wants_help(argv) -> bool:
+    """Whether a node's command line asks for its help (``-h`` or ``--help`` before any
+    ``--ros-args``)."""
+    argv = list(argv)
+    if "--ros-args" in argv:
+        argv = argv[: argv.index("--ros-args")]
+    return "-h" in argv or "--help" in argv
+
+
 def make_executor():
     """A new executor: rclpy's EventsExecutor (``rclpy.experimental``) where it exists, else a
     SingleThreadedExecutor."""

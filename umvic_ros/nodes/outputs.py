@@ -1,0 +1,116 @@
+"""The controller node's outputs: the command and signal publishers and their messages, built
+once and refilled every step (rclpy copies on publish).
+
+    out = Outputs(node, loop, qos_opts, on_incompatible)   # lifecycle publishers of the node
+    out.publish(step_output)                                # torque_command_stamped, torque_command, signals
+    out.command(tau)                                        # torque_command only (unstamped)
+    out.entities                                            # what to destroy at cleanup
+
+Layouts of the signals: ``runtime/topics.py``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.event_handler import PublisherEventCallbacks
+from rclpy.qos_overriding_options import QoSOverridingOptions, QoSPolicyKind
+
+from umvic_ros.nodes import msgs
+from umvic_ros.runtime import topics as T
+from umvic_ros.runtime.loop import Output
+
+
+def qos_overriding() -> QoSOverridingOptions:
+    """rclpy's QoS overrides for the command publishers and the state subscriptions:
+    reliability, history, depth, durability, as parameters ``qos_overrides.<topic after
+    remapping>.publisher.<policy>`` (``.subscription.`` for subscriptions); a depth below 1 is
+    refused."""
+    def check(qos) -> SetParametersResult:
+        ok = qos.depth >= 1
+        return SetParametersResult(successful=ok, reason="" if ok else "depth must be >= 1")
+
+    return QoSOverridingOptions([QoSPolicyKind.RELIABILITY, QoSPolicyKind.HISTORY, QoSPolicyKind.DEPTH,
+                                 QoSPolicyKind.DURABILITY], callback=check)
+
+
+class Outputs:
+    """Lifecycle publishers of ``torque_command``, ``torque_command_stamped`` (both taking the
+    QoS overrides ``qos_opts``) and the ``~/`` signals, in the loop's QoS mode;
+    ``on_incompatible(topic, side)`` makes the incompatible-QoS callback of each."""
+
+    def __init__(self, node, loop, qos_opts, on_incompatible):
+        """Create the publishers on ``node`` (a LifecycleNode) for ``loop`` (a ControlLoop)."""
+        self.loop = loop
+        mode = loop.qos_mode
+
+        def pub(spec, overridable=False):
+            kw = {"qos_overriding_options": qos_opts} if overridable else {}
+            return node.create_lifecycle_publisher(
+                msgs.msg_class(spec), spec.name, msgs.qos_profile(spec, mode),
+                event_callbacks=PublisherEventCallbacks(incompatible_qos=on_incompatible(spec.name, "publisher")),
+                **kw)
+
+        self.pub_cmd = pub(T.TORQUE_COMMAND, True)
+        self.pub_cmd_stamped = pub(T.TORQUE_COMMAND_STAMPED, True)
+        self.pub_sig = {s.name[2:]: pub(s) for s in T.CONTROLLER_SIGNALS}
+        self.entities = [self.pub_cmd, self.pub_cmd_stamped, *self.pub_sig.values()]
+        self.JointState = msgs.msg_class(T.JOINT_STATE)
+        self._zeros = np.zeros(len(loop.joints))
+        self._msg_cmd = msgs.msg_class(T.FLOAT64_ARRAY)()
+        self._msg_stamped = msgs.fill_joint_state(self.JointState(), loop.joints)
+        self._sig_msgs: dict = {}
+        self._gain_names: dict = {}
+
+    def command(self, tau) -> None:
+        """Publish ``tau`` (command order, Nm) on torque_command only."""
+        m = self._msg_cmd
+        m.data = msgs.f64_array(tau)
+        self.pub_cmd.publish(m)
+
+    def publish(self, out: Output | None) -> None:
+        """Publish one step's output: the stamped command first (the simulator steps on it),
+        the command, then the signals; after the command, the loop prepares the next state's
+        reference part (``ControlLoop.prepare_next``)."""
+        if out is None:
+            return
+        if out.publish:
+            if out.stamped:
+                js = self._msg_stamped
+                msgs.set_stamp_ns(js.header.stamp, out.stamp_ns)
+                idx = self.loop.cmd_from_model
+                msgs.set_joint_arrays(js, self._zeros if out.q is None else out.q[idx],
+                                      self._zeros if out.dq is None else out.dq[idx], out.tau)
+                self.pub_cmd_stamped.publish(js)
+            self.command(out.tau)
+            self.loop.prepare_next(out.stamp_ns)  # the next state's reference part, while the sim steps
+        if out.signals:
+            self._signals(out)
+
+    def _send(self, key: str, names, stamp_ns: int, p, v, e) -> None:
+        m = self._sig_msgs.get(key)
+        if m is None or m[0] != names:
+            m = self._sig_msgs[key] = (names, msgs.fill_joint_state(self.JointState(), names))
+        m = m[1]
+        msgs.set_stamp_ns(m.header.stamp, stamp_ns)
+        msgs.set_joint_arrays(m, p, v, e)
+        self.pub_sig[key].publish(m)
+
+    def _signals(self, out: Output) -> None:
+        s, idx, names, st = out.signals, self.loop.cmd_from_model, self.loop.joints, out.stamp_ns
+        for key in ("q_d", "theta_d", "tau_pss", "tau"):
+            if key in s:
+                p, v, e = s[key]
+                self._send(key, names, st, p[idx], v[idx], e[idx])
+        if "gains" in s:
+            gn = self._gain_names.get(names)
+            if gn is None:
+                gn = self._gain_names[names] = [f"{j}/{g}" for g in T.GAIN_NAMES for j in names]
+            self._send("gains", gn, st, *[np.concatenate([x[i][idx] for x in s["gains"]]) for i in range(3)])
+        for key, labels in (("energy", T.ENERGY_NAMES), ("contact", T.CONTACT_NAMES), ("timing", T.TIMING_NAMES)):
+            if key in s:
+                z = np.zeros(len(labels))
+                self._send(key, list(labels), st, s[key], z, z)
+
+
+__all__ = ["Outputs", "qos_overriding"]
