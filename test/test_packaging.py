@@ -11,7 +11,8 @@ import pytest
 from catkin_pkg.package import parse_package
 
 ROOT = Path(__file__).resolve().parent.parent
-PACKAGE_FILES = ("package.xml", "setup.py", "setup.cfg", "pyproject.toml", "resource", "umvic_ros", "config", "urdf")
+PACKAGE_FILES = ("package.xml", "setup.py", "setup.cfg", "pyproject.toml", "resource", "umvic_ros", "config", "urdf",
+                 "launch", "rviz")
 REQUIRED_EXEC_DEPENDS = {
     "rclpy", "std_msgs", "std_srvs", "sensor_msgs", "geometry_msgs", "trajectory_msgs",
     "diagnostic_msgs", "python3-numpy", "python3-yaml", "pinocchio",
@@ -83,6 +84,9 @@ def test_colcon_build_installs_the_ros2_run_layout(tmp_path):
     share = inst / "share" / "umvic_ros"
     assert (share / "config" / "sea_arm.yaml").is_file()
     assert (share / "urdf" / "baxter_left_arm.urdf").is_file()
+    for f in ("launch/sim.launch.py", "launch/robot.launch.py", "rviz/umvic.rviz", "config/ros2_control.yaml",
+              "config/baxter_hardware.yaml"):
+        assert (share / f).is_file(), f
     assert (inst / "share" / "ament_index" / "resource_index" / "packages" / "umvic_ros").is_file()
     site = next(inst.glob("lib/python3*/site-packages"))
     env = dict(os.environ, PYTHONPATH=str(site), AMENT_PREFIX_PATH=str(inst))

@@ -154,10 +154,12 @@ def test_parameter_docs_are_generated_from_the_schema():
     assert path.read_text() == S.markdown(), "regenerate: python -m umvic_ros.params.schema > docs/parameters.md"
 
 
-def test_config_file_comments_agree_with_the_schema():
-    """Every key of config/umvic.yaml is commented (inline or on the lines above it), and an inline
-    comment that starts with a unit states the schema's unit."""
-    lines = config_path("umvic.yaml").read_text().splitlines()
+@pytest.mark.parametrize("name, min_units", [("umvic.yaml", 10), ("ros2_control.yaml", 1),
+                                             ("baxter_hardware.yaml", 1)])
+def test_config_file_comments_agree_with_the_schema(name, min_units):
+    """Every key of the shipped parameter files is commented (inline or on the lines above it),
+    and an inline comment that starts with a unit states the schema's unit."""
+    lines = config_path(name).read_text().splitlines()
     stack: list[tuple[int, str]] = []
     unit_re = re.compile(r"^#\s*([A-Za-z][A-Za-z0-9/^*]*)(?:[ ,]|$)")
     checked = 0
@@ -176,12 +178,38 @@ def test_config_file_comments_agree_with_the_schema():
         dotted = ".".join(path)
         p = S.PARAMS[dotted]
         above = lines[i - 1].strip().startswith("#") if i else False
-        assert comment.strip() or above, f"config/umvic.yaml: {dotted} has no comment"
+        assert comment.strip() or above, f"config/{name}: {dotted} has no comment"
         um = unit_re.match("#" + comment) if comment.strip() else None
         if um and p.unit and um.group(1) in UNITS:
             assert um.group(1) == p.unit, f"{dotted}: comment says {um.group(1)!r}, the schema {p.unit!r}"
             checked += 1
-    assert checked >= 10
+    assert checked >= min_units
+
+
+@pytest.mark.parametrize("name", ["ros2_control.yaml", "baxter_hardware.yaml"])
+def test_the_profiles_load_over_the_shipped_values(model, name):
+    """A profile is what the node validates: config/umvic.yaml under the profile's keys."""
+    from umvic_ros.params.robot import over_base
+
+    profile = L.load_params_file(config_path(name))
+    flat, note = over_base(L.load_params_file(config_path("umvic.yaml")), profile)
+    assert note == ""
+    cfg = load_config(L.nest(flat), model)
+    assert cfg.motor_state_source == "spring_torque" and cfg.loop.sync == "latest"
+    assert cfg.loop.qos == "ros2_control" and not cfg.loop.require_wrench
+    if name == "baxter_hardware.yaml":
+        assert cfg.shadow and cfg.safety.terminal_action == "stop" and cfg.torque_scale < 1.0
+        assert cfg.safety.torque_rate_max * 5e-4 < 15.0  # binds within a wrist's range in one step
+
+
+def test_qos_overrides_belong_to_rclpy(model, shipped):
+    flat = dict(shipped.flat)
+    flat["qos_overrides./effort_controller/commands.publisher.reliability"] = "reliable"
+    cfg = load_config(L.nest(flat), model)
+    assert not any(k.startswith("qos_overrides") for k in cfg.flat)
+    assert not any(k.startswith(S.RESERVED_PREFIXES) for k in S.PARAMS)
+    with pytest.raises(ConfigError, match=r"qos_overide\.x: unknown key"):
+        load_config(L.nest({**shipped.flat, "qos_overide.x": 1}), model)
 
 
 #: the unit words an inline comment may start with

@@ -18,6 +18,10 @@
     <!-- read by MuJoCo's URDF importer only: keep fixed bodies (left_hand) and URDF inertias as given -->
     <compiler fusestatic="false" discardvisual="true" balanceinertia="false" strippath="false"/>
   </mujoco>
+  <!-- visual elements for RViz / robot_state_publisher: the collision cylinders again (MuJoCo
+       drops every visual element at parse time, discardvisual above; pinocchio ignores them;
+       test/test_urdf_visual.py checks the simulated arm is unchanged) -->
+  <material name="umvic_grey"><color rgba="0.55 0.57 0.60 1.0"/></material>
   <link name="base"/>
   <link name="torso">
     <inertial>
@@ -53,6 +57,11 @@
       <origin xyz="0.0 0.0 0.135" rpy="0.0 0.0 0.0"/>
       <geometry><cylinder radius="0.06" length="0.27"/></geometry>
     </collision>
+    <visual>
+      <origin xyz="0.0 0.0 0.135" rpy="0.0 0.0 0.0"/>
+      <geometry><cylinder radius="0.06" length="0.27"/></geometry>
+      <material name="umvic_grey"/>
+    </visual>
   </link>
   <joint name="left_s0" type="revolute">
     <parent link="left_arm_mount"/>
@@ -71,6 +80,11 @@
       <origin xyz="0.05 0.0 0.0" rpy="0.0 1.5707963267948966 0.0"/>
       <geometry><cylinder radius="0.06" length="0.1"/></geometry>
     </collision>
+    <visual>
+      <origin xyz="0.05 0.0 0.0" rpy="0.0 1.5707963267948966 0.0"/>
+      <geometry><cylinder radius="0.06" length="0.1"/></geometry>
+      <material name="umvic_grey"/>
+    </visual>
   </link>
   <joint name="left_s1" type="revolute">
     <parent link="left_upper_shoulder"/>
@@ -89,6 +103,11 @@
       <origin xyz="0.0 0.0 0.13" rpy="0.0 0.0 0.0"/>
       <geometry><cylinder radius="0.06" length="0.26"/></geometry>
     </collision>
+    <visual>
+      <origin xyz="0.0 0.0 0.13" rpy="0.0 0.0 0.0"/>
+      <geometry><cylinder radius="0.06" length="0.26"/></geometry>
+      <material name="umvic_grey"/>
+    </visual>
   </link>
   <joint name="left_e0" type="revolute">
     <parent link="left_lower_shoulder"/>
@@ -107,6 +126,11 @@
       <origin xyz="0.05 0.0 0.0" rpy="0.0 1.5707963267948966 0.0"/>
       <geometry><cylinder radius="0.06" length="0.1"/></geometry>
     </collision>
+    <visual>
+      <origin xyz="0.05 0.0 0.0" rpy="0.0 1.5707963267948966 0.0"/>
+      <geometry><cylinder radius="0.06" length="0.1"/></geometry>
+      <material name="umvic_grey"/>
+    </visual>
   </link>
   <joint name="left_e1" type="revolute">
     <parent link="left_upper_elbow"/>
@@ -125,6 +149,11 @@
       <origin xyz="0.0 0.0 0.135" rpy="0.0 0.0 0.0"/>
       <geometry><cylinder radius="0.05" length="0.27"/></geometry>
     </collision>
+    <visual>
+      <origin xyz="0.0 0.0 0.135" rpy="0.0 0.0 0.0"/>
+      <geometry><cylinder radius="0.05" length="0.27"/></geometry>
+      <material name="umvic_grey"/>
+    </visual>
   </link>
   <joint name="left_w0" type="revolute">
     <parent link="left_lower_elbow"/>
@@ -143,6 +172,11 @@
       <origin xyz="0.0575 0.0 0.0" rpy="0.0 1.5707963267948966 0.0"/>
       <geometry><cylinder radius="0.05" length="0.115"/></geometry>
     </collision>
+    <visual>
+      <origin xyz="0.0575 0.0 0.0" rpy="0.0 1.5707963267948966 0.0"/>
+      <geometry><cylinder radius="0.05" length="0.115"/></geometry>
+      <material name="umvic_grey"/>
+    </visual>
   </link>
   <joint name="left_w1" type="revolute">
     <parent link="left_upper_forearm"/>
@@ -161,6 +195,11 @@
       <origin xyz="0.0 0.0 0.055" rpy="0.0 0.0 0.0"/>
       <geometry><cylinder radius="0.04" length="0.11"/></geometry>
     </collision>
+    <visual>
+      <origin xyz="0.0 0.0 0.055" rpy="0.0 0.0 0.0"/>
+      <geometry><cylinder radius="0.04" length="0.11"/></geometry>
+      <material name="umvic_grey"/>
+    </visual>
   </link>
   <joint name="left_w2" type="revolute">
     <parent link="left_lower_forearm"/>
@@ -179,6 +218,11 @@
       <origin xyz="0.0 0.0 0.02" rpy="0.0 0.0 0.0"/>
       <geometry><cylinder radius="0.04" length="0.04"/></geometry>
     </collision>
+    <visual>
+      <origin xyz="0.0 0.0 0.02" rpy="0.0 0.0 0.0"/>
+      <geometry><cylinder radius="0.04" length="0.04"/></geometry>
+      <material name="umvic_grey"/>
+    </visual>
   </link>
   <joint name="left_hand" type="fixed">
     <parent link="left_wrist"/>

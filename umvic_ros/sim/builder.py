@@ -121,9 +121,13 @@ def build_arm_spec(params: PlantParams, *, timestep: float, integrator: str = "i
     (m/s^2, world frame). World objects are added by ``umvic_ros.sim.worlds``.
 
     Raises:
-        ValueError: a joint of ``params`` or a perturbed body is not in the URDF.
+        ValueError: a joint of ``params`` or a perturbed body is not in the URDF, or the URDF
+            does not tell MuJoCo to discard its visual elements.
     """
     spec = mujoco.MjSpec.from_file(str(urdf_path()))
+    if not spec.compiler.discardvisual:  # every geom below becomes a colliding one
+        raise ValueError(f"{urdf_path()}: <mujoco><compiler discardvisual=\"true\"/></mujoco> is needed: its "
+                         "visual elements would become collision geoms")
     spec.modelname = "sea_arm"
     spec.option.timestep = float(timestep)
     spec.option.integrator = getattr(mujoco.mjtIntegrator, f"mjINT_{integrator.upper()}")
