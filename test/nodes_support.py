@@ -1,4 +1,5 @@
-"""Helpers for the node tests: messages from a plant state, a per-process ROS domain, processes."""
+"""Helpers for the node tests: messages from a plant state, a per-process ROS domain, processes,
+a test-side node and driver, the console scripts of setup.py."""
 
 from __future__ import annotations
 
@@ -99,6 +100,23 @@ class NodeSpinner:
         while not self._stop.is_set() and self.ctx.ok():
             self.ex.spin_once(timeout_sec=0.05)
 
+    def call(self, srv_type, name: str, request, timeout: float = 20.0):
+        """Call service ``name`` from this node (spun by its thread) and return the response;
+        fails the test when the service is not there or does not answer within ``timeout`` s."""
+        import time
+
+        cli = self.node.create_client(srv_type, name)
+        try:
+            assert cli.wait_for_service(timeout_sec=timeout), f"service {name} not available"
+            fut = cli.call_async(request)
+            t0 = time.monotonic()
+            while not fut.done() and time.monotonic() - t0 < timeout:
+                time.sleep(0.01)
+            assert fut.done(), f"service {name}: no answer in {timeout} s"
+            return fut.result()
+        finally:
+            self.node.destroy_client(cli)
+
     def close(self) -> None:
         self._stop.set()
         self.thread.join(timeout=5.0)
@@ -155,3 +173,17 @@ class FakeDriver:
     def stop(self):
         self._stop.set()
         self.thread.join(timeout=5.0)
+
+
+def console_scripts() -> dict[str, str]:
+    """setup.py's console scripts, name -> 'module:function', read without running setuptools."""
+    import ast
+    from pathlib import Path
+
+    tree = ast.parse((Path(__file__).resolve().parents[1] / "setup.py").read_text())
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Dict):
+            for k, v in zip(node.keys, node.values):
+                if isinstance(k, ast.Constant) and k.value == "console_scripts":
+                    return dict((s.split("=")[0].strip(), s.split("=")[1].strip()) for s in ast.literal_eval(v))
+    raise AssertionError("no console_scripts in setup.py")

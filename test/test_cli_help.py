@@ -4,13 +4,13 @@ sea_arm_sim every parameter it declares."""
 
 from __future__ import annotations
 
-import ast
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 
+from nodes_support import console_scripts
 from umvic_ros.params.schema import PARAMS
 from umvic_ros.sim.parameters import SIM_PARAMETERS
 
@@ -19,13 +19,7 @@ BIN = Path(sys.prefix) / "bin"
 
 
 def scripts() -> list[str]:
-    tree = ast.parse((ROOT / "setup.py").read_text())
-    for node in ast.walk(tree):
-        if isinstance(node, ast.Dict):
-            for k, v in zip(node.keys, node.values):
-                if isinstance(k, ast.Constant) and k.value == "console_scripts":
-                    return [s.split("=")[0].strip() for s in ast.literal_eval(v)]
-    raise AssertionError("no console_scripts in setup.py")
+    return sorted(console_scripts())
 
 
 def help_of(script: str, flag: str = "--help") -> str:

@@ -19,6 +19,7 @@ from pathlib import Path
 import pytest
 from catkin_pkg.package import parse_package
 
+from nodes_support import console_scripts as all_scripts
 from umvic_ros.experiments import runner
 from umvic_ros.experiments.config import CONTROLLER_NODE, controller_parameters, load_experiment
 from umvic_ros.runtime import topics as T
@@ -105,14 +106,7 @@ def runner_commands() -> dict:
 
 def console_scripts() -> dict[str, str]:
     """setup.py's console_scripts: name -> module."""
-    tree = ast.parse((ROOT / "setup.py").read_text())
-    for node in ast.walk(tree):
-        if isinstance(node, ast.Dict):
-            for k, v in zip(node.keys, node.values):
-                if isinstance(k, ast.Constant) and k.value == "console_scripts":
-                    return {s.split("=")[0].strip(): s.split("=")[1].split(":")[0].strip()
-                            for s in ast.literal_eval(v)}
-    raise AssertionError("setup.py: no console_scripts")
+    return {name: target.split(":")[0] for name, target in all_scripts().items()}
 
 
 def by_name(nodes):

@@ -93,15 +93,7 @@ class Operator:
             self.events.append((m.start_state.label, m.goal_state.label))
 
     def call(self, srv_type, name, request, timeout=30.0):
-        cli = self.node.create_client(srv_type, name)
-        assert cli.wait_for_service(timeout_sec=timeout), f"service {name} not available"
-        fut = cli.call_async(request)
-        t0 = time.monotonic()
-        while not fut.done() and time.monotonic() - t0 < timeout:
-            time.sleep(0.01)
-        assert fut.done(), f"service {name}: no answer in {timeout} s"
-        self.node.destroy_client(cli)
-        return fut.result()
+        return self.spinner.call(srv_type, name, request, timeout)
 
     def change(self, label: str) -> bool:
         req = ChangeState.Request()

@@ -169,14 +169,7 @@ class Harness:
         self._send(self.pub_wr, m)
 
     def call(self, srv_type, name, request, timeout=20.0):
-        cli = self.node.create_client(srv_type, name)
-        assert cli.wait_for_service(timeout_sec=timeout), f"service {name} not available"
-        fut = cli.call_async(request)
-        t0 = time.monotonic()
-        while not fut.done() and time.monotonic() - t0 < timeout:
-            time.sleep(0.01)
-        assert fut.done(), f"service {name}: no answer in {timeout} s"
-        return fut.result()
+        return self.spinner.call(srv_type, name, request, timeout)
 
     def close(self):
         self.spinner.close()

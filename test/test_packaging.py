@@ -10,6 +10,8 @@ from pathlib import Path
 import pytest
 from catkin_pkg.package import parse_package
 
+from nodes_support import console_scripts
+
 ROOT = Path(__file__).resolve().parent.parent
 PACKAGE_FILES = ("package.xml", "setup.py", "setup.cfg", "pyproject.toml", "resource", "umvic_ros", "config", "urdf",
                  "launch", "rviz")
@@ -17,21 +19,6 @@ REQUIRED_EXEC_DEPENDS = {
     "rclpy", "std_msgs", "std_srvs", "sensor_msgs", "geometry_msgs", "trajectory_msgs",
     "diagnostic_msgs", "python3-numpy", "python3-yaml", "pinocchio",
 }
-
-
-def console_scripts() -> dict[str, str]:
-    """name -> 'module:function', read from setup.py without running setuptools."""
-    import ast
-
-    tree = ast.parse((ROOT / "setup.py").read_text())
-    for node in ast.walk(tree):
-        if isinstance(node, ast.Dict):
-            for k, v in zip(node.keys, node.values):
-                if isinstance(k, ast.Constant) and k.value == "console_scripts":
-                    return dict(
-                        (s.split("=")[0].strip(), s.split("=")[1].strip()) for s in ast.literal_eval(v)
-                    )
-    raise AssertionError("no console_scripts in setup.py")
 
 
 def test_package_xml_declares_the_ros_dependencies():
