@@ -89,6 +89,7 @@ class NodeSpinner:
         self.node = rclpy.create_node(name, context=ctx)
         self.ex = rclpy.executors.SingleThreadedExecutor(context=ctx)
         self.ex.add_node(self.node)
+        self._clients: dict = {}
         self._stop = threading.Event()
         self.thread = threading.Thread(target=self._spin, name=f"{name}_spin", daemon=True)
 
@@ -100,22 +101,29 @@ class NodeSpinner:
         while not self._stop.is_set() and self.ctx.ok():
             self.ex.spin_once(timeout_sec=0.05)
 
-    def call(self, srv_type, name: str, request, timeout: float = 20.0):
+    def call(self, srv_type, name: str, request, timeout: float = 20.0, resend: float | None = 5.0):
         """Call service ``name`` from this node (spun by its thread) and return the response;
-        fails the test when the service is not there or does not answer within ``timeout`` s."""
+        fails the test when the service is not there or does not answer within ``timeout`` s.
+        The client is kept for later calls. ``resend``: send the request again after this many
+        s without an answer (None: never; only for requests that may be repeated): a server
+        that has not yet matched a new client's reply reader drops the reply (seen under load)."""
         import time
 
-        cli = self.node.create_client(srv_type, name)
-        try:
-            assert cli.wait_for_service(timeout_sec=timeout), f"service {name} not available"
-            fut = cli.call_async(request)
-            t0 = time.monotonic()
-            while not fut.done() and time.monotonic() - t0 < timeout:
+        key = (srv_type, name)
+        cli = self._clients.get(key)
+        if cli is None:
+            cli = self._clients[key] = self.node.create_client(srv_type, name)
+        assert cli.wait_for_service(timeout_sec=timeout), f"service {name} not available"
+        t0 = time.monotonic()
+        while True:
+            fut, sent = cli.call_async(request), time.monotonic()
+            while not fut.done() and time.monotonic() - t0 < timeout and \
+                    (resend is None or time.monotonic() - sent < resend):
                 time.sleep(0.01)
-            assert fut.done(), f"service {name}: no answer in {timeout} s"
-            return fut.result()
-        finally:
-            self.node.destroy_client(cli)
+            if fut.done():
+                return fut.result()
+            cli.remove_pending_request(fut)
+            assert time.monotonic() - t0 < timeout, f"service {name}: no answer in {timeout} s"
 
     def close(self) -> None:
         self._stop.set()

@@ -47,6 +47,9 @@ ROOT = Path(__file__).resolve().parent.parent
 PY = sys.executable
 NODE = "/umvic_controller"
 RATE_MAX = 2000.0  # Nm/s: 1 Nm per 0.5 ms step, so the ramp to zero takes tens of commands
+#: the state each transition ends in when it succeeds
+GOAL = {"configure": "inactive", "activate": "active", "deactivate": "inactive", "cleanup": "unconfigured",
+        "shutdown": "finalized"}
 BAD_K_PJ = [300.0, 300.0, 300.0, -1.0, 80.0, 80.0, 80.0]
 OVERRIDES = {"trajectory": {"home": HOME.tolist(), "pattern": ["hold"] * 7},
              "safety": {"torque_rate_max": RATE_MAX}, "gains": {"K_PJ": BAD_K_PJ}}
@@ -96,9 +99,14 @@ class Operator:
         return self.spinner.call(srv_type, name, request, timeout)
 
     def change(self, label: str) -> bool:
+        """Request a transition (sent once: a transition is not repeatable). If its answer is
+        lost, its outcome is read back from ~/get_state."""
         req = ChangeState.Request()
         req.transition.label = label
-        return self.call(ChangeState, f"{NODE}/change_state", req).success
+        try:
+            return self.spinner.call(ChangeState, f"{NODE}/change_state", req, timeout=15.0, resend=None).success
+        except AssertionError:
+            return self.state() == GOAL[label]
 
     def state(self) -> str:
         return self.call(GetState, f"{NODE}/get_state", GetState.Request()).current_state.label

@@ -68,7 +68,7 @@ def _states(model, x, stamp_ns):
 
 def run_in_process(model, steps: int):
     """The loop on the plant in lockstep: (stamps, states, commands)."""
-    plant = SpongPlant(model)
+    plant = SpongPlant(model, substeps=2)  # h = 0.25 ms against sqrt(K / J) = 115 rad/s on a3
     x = plant.at_rest(Q0)
     loop = ControlLoop.from_params(model, PARAMS, use_sim_time=True)
     rec = []
@@ -179,7 +179,7 @@ def test_the_node_runs_the_3_joint_arm_over_dds_as_in_process(arm, ros_context, 
     ctl = subprocess.Popen([sys.executable, "-m", "umvic_ros.nodes.controller_node", "--ros-args", "--params-file",
                             str(f), "-p", "autostart:=true", "-p", "use_sim_time:=false"],
                            cwd=ROOT, env=dict(os.environ), stdout=log, stderr=subprocess.STDOUT)
-    plant = SpongPlant(arm)
+    plant = SpongPlant(arm, substeps=2)
     x = plant.at_rest(Q0)
     sent = []
     try:
