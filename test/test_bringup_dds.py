@@ -47,10 +47,11 @@ JSB_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability
 
 
 def controller(args, log_path: Path) -> subprocess.Popen:
-    # a params file given before a -p would override it (rcl): the file first
-    return subprocess.Popen([PY, "-m", "umvic_ros.nodes.controller_node", "--ros-args", *args, "-p", "autostart:=true"],
-                            cwd=ROOT, env=dict(os.environ), stdout=open(log_path, "w"),
-                            stderr=subprocess.STDOUT)
+    # a params file given before a -p would override it (rcl): the file first. The stale timeout
+    # is far above any pause of the test's driver thread under load (no HOLD from the test itself)
+    return subprocess.Popen([PY, "-m", "umvic_ros.nodes.controller_node", "--ros-args", *args, "-p", "autostart:=true",
+                             "-p", "loop.stale_timeout:=5.0"], cwd=ROOT, env=dict(os.environ),
+                            stdout=open(log_path, "w"), stderr=subprocess.STDOUT)
 
 
 def wait_for(cond, timeout: float, what: str, proc=None, log: Path | None = None):

@@ -51,8 +51,9 @@ RATE_MAX = 2000.0  # Nm/s: 1 Nm per 0.5 ms step, so the ramp to zero takes tens 
 GOAL = {"configure": "inactive", "activate": "active", "deactivate": "inactive", "cleanup": "unconfigured",
         "shutdown": "finalized"}
 BAD_K_PJ = [300.0, 300.0, 300.0, -1.0, 80.0, 80.0, 80.0]
+# a stale timeout far above any pause of the test's driver thread under load: no watchdog output
 OVERRIDES = {"trajectory": {"home": HOME.tolist(), "pattern": ["hold"] * 7},
-             "safety": {"torque_rate_max": RATE_MAX}, "gains": {"K_PJ": BAD_K_PJ}}
+             "safety": {"torque_rate_max": RATE_MAX}, "gains": {"K_PJ": BAD_K_PJ}, "loop": {"stale_timeout": 5.0}}
 
 
 def double_array(name, values):
@@ -190,8 +191,9 @@ def test_lifecycle_transitions_through_the_services(ros_context, tmp_path):
                 cmd = [c for _, c in op.cmd]
                 last_active = np.array(op.stamped[-1].effort)
                 r = len(cmd) - len(op.stamped) - ramps
-            ramps += r
+            ramps += r  # every command of a step has its stamped twin: the others are the ramp
             ramp = np.array(cmd[len(cmd) - r:])
+            assert np.array_equal(cmd[len(cmd) - r - 1], last_active)  # it follows the last step's command
             assert np.all(ramp[-1] == 0.0), ramp[-1]  # terminal_action zero
             steps = np.abs(np.diff(np.vstack([last_active, ramp]), axis=0)).max(axis=1)
             assert steps.max() <= RATE_MAX * 5e-4 + 1e-9, steps.max()  # rate limited all the way down

@@ -274,7 +274,7 @@ class ControllerNode(LifecycleNode):
         return cb
 
     def _watchdog(self):
-        if self.active:
+        if self.active and self.context.ok():  # (a timer may still fire while SIGINT shuts rclpy down)
             self.out.publish(self.loop.watchdog(self.get_clock().now().nanoseconds, time.monotonic_ns()))
 
     def _timer_loop(self):
@@ -300,6 +300,8 @@ class ControllerNode(LifecycleNode):
         step runs (throttled WARN)."""
         lp = self.loop
         self._ticks += 1
+        if not self.context.ok():
+            return
         if lp is None or not self.active:
             if lp is None and self._ticks % round(1.0 / STATUS_PERIOD) == 0:  # 1 Hz while unconfigured
                 self._publish_diagnostics()
