@@ -1,5 +1,8 @@
 """launch/*.launch.py start what umvic_experiment starts (umvic_ros/experiments/runner.py).
 
+The comparisons with the runner import it, which needs rosbags (pip only): without it they skip;
+the parse of robot.launch.py, package.xml and the loading of the files do not need it.
+
 Where launch_ros imports (a robot PC), each file's LaunchDescription is loaded and its Node
 actions compared with the parsed ones. Everywhere, the files are parsed (ast, nothing imported)
 and compared with the runner's source and setup.py: the executables are the console scripts of
@@ -20,11 +23,10 @@ import pytest
 from catkin_pkg.package import parse_package
 
 from nodes_support import console_scripts as all_scripts
-from umvic_ros.experiments import runner
-from umvic_ros.experiments.config import CONTROLLER_NODE, controller_parameters, load_experiment
 from umvic_ros.runtime import topics as T
 
 ROOT = Path(__file__).resolve().parents[1]
+CONTROLLER_NODE = "umvic_controller"  # umvic_ros.experiments.config.CONTROLLER_NODE (checked below)
 SIM, ROBOT = ROOT / "launch" / "sim.launch.py", ROOT / "launch" / "robot.launch.py"
 #: simulator parameters the runner sets that the launch leaves at the node's default, and why
 SIM_DEFAULTED = {"joints": "the simulator's default is the model's joint order, the controller's too",
@@ -87,21 +89,28 @@ def launch_nodes(path: Path) -> list[dict]:
     return nodes
 
 
-def runner_commands() -> dict:
-    """From runner.py's source: the node_command(script, module) pairs, the recorder's module and
-    its --flags."""
+@pytest.fixture(scope="module")
+def runner():
+    return pytest.importorskip("umvic_ros.experiments.runner", reason="the runner needs rosbags (pip only)")
+
+
+def runner_commands(runner) -> dict[str, dict]:
+    """From runner.py's source: per ``node_command(script, module)`` call, the module and the
+    ``--flags`` of the argument list added to it (``node_command(...) + [...]``)."""
     tree = ast.parse(Path(runner.__file__).read_text())
-    scripts, rec_flags, rec_module = {}, set(), None
-    for call in ast.walk(tree):
-        if isinstance(call, ast.Call) and _name(call.func) == "node_command":
-            scripts[ast.literal_eval(call.args[0])] = ast.literal_eval(call.args[1])
-        if isinstance(call, ast.Call) and _name(call.func) == "Proc" and len(call.args) >= 2 \
-                and isinstance(call.args[1], ast.List):
-            elts = [e.value for e in call.args[1].elts if isinstance(e, ast.Constant)]
-            if "-m" in elts:
-                rec_module = elts[elts.index("-m") + 1]
-                rec_flags = {e for e in elts if isinstance(e, str) and e.startswith("--")}
-    return {"scripts": scripts, "recorder_module": rec_module, "recorder_flags": rec_flags}
+    out: dict[str, dict] = {}
+    for node in ast.walk(tree):
+        call, extra = node, None
+        if isinstance(node, ast.BinOp) and isinstance(node.op, ast.Add) and isinstance(node.left, ast.Call):
+            call, extra = node.left, node.right
+        if not (isinstance(call, ast.Call) and _name(call.func) == "node_command"):
+            continue
+        script, module = ast.literal_eval(call.args[0]), ast.literal_eval(call.args[1])
+        entry = out.setdefault(script, {"module": module, "flags": set()})
+        if isinstance(extra, ast.List):
+            entry["flags"] |= {e.value for e in extra.elts if isinstance(e, ast.Constant) and
+                               isinstance(e.value, str) and e.value.startswith("--")}
+    return out
 
 
 def console_scripts() -> dict[str, str]:
@@ -113,16 +122,20 @@ def by_name(nodes):
     return {n["name"]: n for n in nodes}
 
 
-def test_sim_launch_starts_what_the_runner_starts():
+def test_sim_launch_starts_what_the_runner_starts(runner):
+    from umvic_ros.experiments.config import CONTROLLER_NODE as RUNNERS_NODE
+    from umvic_ros.experiments.config import controller_parameters, load_experiment
+
+    assert RUNNERS_NODE == CONTROLLER_NODE
     nodes = by_name(launch_nodes(SIM))
-    rc, scripts = runner_commands(), console_scripts()
+    rc, scripts = runner_commands(runner), console_scripts()
     sim, ctl = nodes[runner.SIM_NODE], nodes[CONTROLLER_NODE]
-    for node in (sim, ctl):
-        assert node["package"] == "umvic_ros"
+    ours = [n for n in nodes.values() if n["package"] == "umvic_ros"]
+    for node in ours:
         assert node["executable"] in scripts, f"{node['executable']} is not a console script of setup.py"
-    for script, module in rc["scripts"].items():  # the same console scripts, for the runner's modules
-        assert scripts[script] == module
-    assert {sim["executable"], ctl["executable"]} == set(rc["scripts"])
+    for script, entry in rc.items():  # the same console scripts, for the runner's modules
+        assert scripts[script] == entry["module"], script
+    assert {n["executable"] for n in ours} == set(rc)
     exp = load_experiment("smoke")
     sim_keys = set(runner._sim_parameters(exp, ["j"]))
     missing = sim_keys - sim["params"] - set(SIM_DEFAULTED)
@@ -135,15 +148,12 @@ def test_sim_launch_starts_what_the_runner_starts():
     assert rsp["params"] == {"robot_description", "use_sim_time"}
 
 
-def test_sim_launch_records_with_the_runners_recorder():
+def test_sim_launch_records_with_the_runners_recorder(runner):
     rec = by_name(launch_nodes(SIM))["umvic_recorder"]
-    rc = runner_commands()
+    rc = runner_commands(runner)
     assert rec["package"] == "umvic_ros" and rec["executable"] == "umvic_recorder" and rec["conditional"]
-    assert RECORDER_FLAGS <= rc["recorder_flags"] and RECORDER_FLAGS <= rec["flags"]
-    scripts = console_scripts()
-    if "umvic_recorder" not in scripts:
-        pytest.skip("setup.py has no umvic_recorder console script yet")
-    assert scripts["umvic_recorder"] == rc["recorder_module"]
+    assert RECORDER_FLAGS <= rc["umvic_recorder"]["flags"] and RECORDER_FLAGS <= rec["flags"]
+    assert console_scripts()["umvic_recorder"] == rc["umvic_recorder"]["module"]
 
 
 def test_robot_launch_is_the_managed_controller_with_remaps():

@@ -32,7 +32,8 @@ ROSDEP_KEYS = {
     "ament_index_python": "ament_index_python", "rclpy": "rclpy", "rcl_interfaces": "rcl_interfaces",
     "builtin_interfaces": "builtin_interfaces", "std_msgs": "std_msgs", "std_srvs": "std_srvs",
     "sensor_msgs": "sensor_msgs", "geometry_msgs": "geometry_msgs", "trajectory_msgs": "trajectory_msgs",
-    "diagnostic_msgs": "diagnostic_msgs", "rosgraph_msgs": "rosgraph_msgs",
+    "diagnostic_msgs": "diagnostic_msgs", "rosgraph_msgs": "rosgraph_msgs", "lifecycle_msgs": "lifecycle_msgs",
+    "launch": "launch", "launch_ros": "launch_ros",
 }
 #: comes with colcon itself (the build tool), which runs `colcon test`
 BUILD_TOOL = ("catkin_pkg",)
