@@ -15,9 +15,11 @@ umvic_controller:
       # Motor position gain K_PM (eq. 5). The design note's example is 100 relative to K = 843;
       # 200 / 40 stiffen the motor loop (motor-side resonance sqrt((K + K_PM)/J): 15.5 / 19.2 Hz).
       K_PM: [200.0, 200.0, 200.0, 200.0, 40.0, 40.0, 40.0]
-      # Motor damping gain K_DM: damping ratio (D + K_DM) / (2 sqrt((K + K_PM) J)) ~ 0.5 (shoulder/elbow)
-      # and ~ 0.46 (wrist).
-      K_DM: [10.0, 10.0, 10.0, 10.0, 2.0, 2.0, 2.0]
+      # Motor damping gain K_DM: damping ratio (D + K_DM) / (2 sqrt((K + K_PM) J)) ~ 0.75 (shoulder/elbow)
+      # and ~ 0.67 (wrist). 10 / 2 (ratios 0.5 / 0.46) left a 5 Nm e1 + 1 Nm w1 load at home settling
+      # only after 3.24 s (max |q'| 1.7e-4 rad/s over 3-5 s, test/test_umvic_tank.py); 15 / 3: 2.55 s.
+      # Free motion (track_slow / track_fast): RMS error within 1 % (docs/decisions/energy-tank.md).
+      K_DM: [15.0, 15.0, 15.0, 15.0, 3.0, 3.0, 3.0]
       # Link position gain K_PJ: inside the paper's sufficient band (29), 4 K K_PM > (K_PJ - K)^2,
       # i.e. 22 < K_PJ < 1664 (K = 843, K_PM = 200) and 50 < K_PJ < 450 (K = 250, K_PM = 40).
       # Measured on the simulator (world free, the slow trajectory below, umvic, 10 s of tracking):
@@ -34,9 +36,21 @@ umvic_controller:
       rest_error: 0.002       # rad, a joint with |th_E|, |q_ES| below this may ramp at rest (V.C)
     umvic:
       conversion: simplified  # simplified (9, 32, 33; a_v1 always, a_vs = 1) | switching | linear_c0 | full_model
-      pss_distribution: sign_l1   # paper (16) | min_norm | sign_l1 (max-norm optimal, design note)
+      # min_norm_reg: th_e' p / (|th_e'|^2 + reg^2), Lipschitz in th_e' so the loop has a rest state (the
+      # shortfall is the tank's) | the exact forms paper (16), min_norm, sign_l1 (bang-bang under p_d)
+      pss_distribution: min_norm_reg
+      pss_reg: 1.0            # rad/s; 0.03 / 0.1 / 0.3 leave the PSS at its bound (docs/decisions/pss-distribution.md)
       p_d: [10.0, 10.0, 10.0, 10.0, 3.0, 3.0, 3.0]   # Nm, bound on |tau_PSS_i| (0.2 x the torque limits)
-      E_psi0: 0.0             # J, initial virtual energy store E_psi (part of the guarantee)
+      # The energy tank (control/umvic/tank.py, docs/decisions/energy-tank.md): filled by the power the
+      # law's damping dissipates, it pays what the bounded PSS does not deliver, so that V + E_psi never
+      # rises beyond the port work; the budget is what the law may put into the arm beyond that.
+      E_psi0: 1.0             # J, the budget: free motion and pHRI need 0.14-0.64 J (docs/decisions/energy-budget.md);
+                              # an experiment that needs more states its own (bar_button_ic*, hbi*)
+      E_psi_max: 1.0          # J, upper bound of the tank (inflow beyond it is spilled, counted)
+      tank_inflow: true       # credit the dissipation sigma Psi_c = sigma (q'^T D_c q' + th_e'^T (D_c + K_DM) th_e')
+      tank_D_c_fraction: 1.0  # D_c = 1.0 x the model's D (config/sea_arm.yaml): the plant must dissipate at least that
+      tank_floor: gamma_pss   # tank about to go below 0: link terms x gamma, then the sign_l1 PSS (counted: floor_steps)
+      tank_ledger: held_command   # the power of the command actually held (the node hands back what it sent)
     trajectory:
       # The paper's Fig. 3 ("slow"): after homing, s1 and e1 track sinusoids and w1 ramps to a
       # constant. |g_s1(q_d)| stays <= 40 Nm (checked at load and by the tests).

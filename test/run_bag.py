@@ -29,6 +29,8 @@ class Synthetic:
     contact: tuple[float, float]   # contact interval (s)
     force: float                   # contact force (N)
     threshold: float               # trigger threshold (N)
+    chatter: float                 # +- amplitude of the sample-to-sample alternation on w2's command (Nm)
+    drop_step: float               # step of e1's command at the K_PJ drop (Nm)
 
 
 def write_run_bag(path, *, rate_hz=400.0, duration_s=3.0, drop_every=0) -> Synthetic:
@@ -48,6 +50,12 @@ def write_run_bag(path, *, rate_hz=400.0, duration_s=3.0, drop_every=0) -> Synth
     k_pj = np.tile(np.full(n, 400.0), (steps, 1))
     k_pj[in_contact, 3] = 50.0
     k_pj[in_contact, 5] = 20.0
+    # the command sent: the clamped law torque, w2 alternating +-chatter from sample to sample, e1
+    # stepping by drop_step where K_PJ drops (the abrupt decrease of contact, reported apart) and keeping it
+    chatter, drop_step = 0.25, 4.0
+    cmd = tau.copy()
+    cmd[:, 6] += chatter * np.where(np.arange(steps) % 2 == 0, 1.0, -1.0)
+    cmd[t >= contact[0], 3] += drop_step
     meta = {
         "experiment": "synthetic", "world": "free", "world_hash": "0" * 64, "controller": "umvic",
         "mode": "lockstep", "joints": list(JOINTS), "tau_max": TAU_MAX.tolist(),
@@ -69,7 +77,7 @@ def write_run_bag(path, *, rate_hz=400.0, duration_s=3.0, drop_every=0) -> Synth
             bag.write("/wrench", ns, bm.wrench(tk, f))
             if not (drop_every and k % drop_every == 0):
                 bag.write("/torque_command", ns, bm.float_array(tau[k]))
-            bag.write("/torque_command_stamped", ns, bm.joint_state(tk, JOINTS, q[k], np.zeros(n), tau[k]))
+            bag.write("/torque_command_stamped", ns, bm.joint_state(tk, JOINTS, q[k], np.zeros(n), cmd[k]))
             flags = (np.abs(tau_law[k]) > TAU_MAX).astype(float)
             bag.write("/umvic_controller/tau", ns, bm.joint_state(tk, JOINTS, tau[k], flags, tau_law[k]))
             bag.write("/umvic_controller/q_d", ns, bm.joint_state(tk, JOINTS, q_d[k]))
@@ -78,7 +86,11 @@ def write_run_bag(path, *, rate_hz=400.0, duration_s=3.0, drop_every=0) -> Synth
             bag.write("/umvic_controller/tau_pss", ns, bm.joint_state(tk, JOINTS, P_D, np.zeros(n), tau_pss))
             gains = np.array([[1000.0, 10.0, k_pj[k, i], 5.0] for i in range(n)]).reshape(-1)
             bag.write("/umvic_controller/gains", ns, bm.joint_state(tk, gain_names, gains))
-            energy = [0.5, 1.0 - 0.1 * tk, 0.0, 0.1, 0.0, 0.97, 2.0 if tk > 2 else 0.0]
+            ev = {"tank_on": 1.0, "V": 0.5 + 0.1 * np.sin(tk), "E_psi": 1.0 - 0.1 * tk, "p_sse": 0.1, "gamma": 1.0,
+                  "pss_delivered_frac": 0.97, "store_empty_steps": 2.0 if tk > 2 else 0.0,
+                  "floor_steps": 3.0 if tk > 2 else 0.0, "E_psi_min": 1.0 - 0.1 * tk, "E_in_diss": 0.2 * tk,
+                  "E_in_shaping": 0.05 * tk, "E_out_shaping": 0.35 * tk, "E_released": 0.01 if tk >= 1.0 else 0.0}
+            energy = [ev.get(name, 0.0) for name in T.ENERGY_NAMES]
             bag.write("/umvic_controller/energy", ns, bm.joint_state(tk, T.ENERGY_NAMES, energy))
             fn = force if in_contact[k] else 0.0
             contact_v = [float(in_contact[k]), fn, threshold, 0.8 * threshold, 60, 60 / rate_hz,
@@ -90,5 +102,5 @@ def write_run_bag(path, *, rate_hz=400.0, duration_s=3.0, drop_every=0) -> Synth
     return Synthetic(
         rate_hz=rate_hz, duration_s=duration_s, steps=steps, err_amp=err_amp,
         saturated=(np.abs(tau_law) > TAU_MAX).sum(axis=0), max_tau_law=np.abs(tau_law).max(axis=0),
-        contact=contact, force=force, threshold=threshold,
+        contact=contact, force=force, threshold=threshold, chatter=chatter, drop_step=drop_step,
     )

@@ -424,3 +424,16 @@ def test_prepare_ahead_gives_the_same_torques_and_is_used(model, base):
     # every step in RUN but the first and the one after the skipped state used the prepared part
     assert conv.n_prepared_hits == 999 - 2, conv.n_prepared_hits
     assert ahead.counts["prepare.ahead"] == 999 and "prepare.failed" not in ahead.counts
+
+
+@pytest.mark.parametrize("shadow", [False, True])
+def test_the_command_sent_goes_back_to_the_law(model, base, shadow):
+    """torque_scale 0.9: every command sent differs from the law's torque, and the loop hands each
+    one back to the law (``applied``: UMVIC's tank charges what was sent, control/umvic/tank.py);
+    in shadow mode nothing is sent and nothing is handed back."""
+    params = short_params(base, torque_scale=0.9, shadow=shadow)
+    lp, outs, _ = closed_loop(model, params, 200)
+    tank = lp.controller.tank  # the record lags by one: it is written in the step, before its command goes back
+    run_steps = sum(1 for o in outs if o is not None and o.signals and "tau" in o.signals)
+    assert run_steps > 150
+    assert tank.applied_changed_steps == (0 if shadow else run_steps)

@@ -65,7 +65,7 @@ def test_loader_defaults_are_the_schema_defaults(model, shipped):
         checked += 1
     assert checked > 20
     # the typed sections keep their defaults too (spot checks: one per section)
-    assert shipped.umvic.E_psi_max == S.PARAMS["umvic.E_psi_max"].default
+    assert shipped.umvic.eps_dtheta == S.PARAMS["umvic.eps_dtheta"].default
     assert shipped.trigger.window == S.PARAMS["trigger.window"].default
     assert np.array_equal(shipped.esp.K_P, S.PARAMS["esp.K_P"].default)
     assert shipped.task.blend_time == S.PARAMS["task.then.blend_time"].default

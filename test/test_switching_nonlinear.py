@@ -146,7 +146,9 @@ def _identity(model, branch, variant="switching", spring=True, seed=0, n_states=
     rng = np.random.default_rng(seed)
     sp = CubicSpring(model.sea.K, K3) if spring else None
     gains = AnalyticGains(True)
-    umvic = {"p_d": [math.inf] * 7, "log_energy": False, "conversion": variant}
+    # the options the identity was made with: the exact (unbounded) PSS and the law itself (no floor)
+    umvic = {"p_d": [math.inf] * 7, "log_energy": False, "conversion": variant, "pss_distribution": "sign_l1",
+             "tank_floor": "none"}
     if spring:
         umvic["spring"] = SPRING
     law = make_law(model, umvic, gains=gains)

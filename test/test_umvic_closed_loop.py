@@ -38,10 +38,15 @@ def reference(model, period: float):
                              ramp_duration=np.full(7, 3.0), joint_names=model.joint_names)
 
 
+#: the options these tests were made with: the sign_l1 PSS and the pre-tank store (from 0 J, its
+#: bound inf then, never reached at 1e9 J). The energy tank: test/test_umvic_tank.py
+LEGACY = {"pss_distribution": "sign_l1", "tank_ledger": "legacy", "E_psi0": 0.0, "E_psi_max": 1e9}
+
+
 def params(initial_scale=1.0, **umvic):
     return {"gains": {"K_PM": K_PM.tolist(), "K_DM": K_DM.tolist(), "K_PJ": K_PJ.tolist(), "K_DJ": K_DJ.tolist(),
                       "ramp_time": 1.0, "initial_scale": initial_scale, "rest_error": 1e-3},
-            "umvic": umvic}
+            "umvic": {**LEGACY, **umvic}}
 
 
 def run(model, name, period, T_end, **kw):
@@ -80,7 +85,7 @@ def test_umvic_tracks_slow_sinusoid_bounded(model):
     assert rms[1] < 4e-3 and rms[3] < 4e-3, rms
     assert np.abs(e).max() < 25e-3, np.abs(e).max(axis=0)
     assert n_sat == 0
-    assert 0.5 < last["pss_fraction_cum"] <= 1.0
+    assert 0.5 < last["pss_delivered_frac"] <= 1.0
     assert last["n_pss_clamp_steps"] > 0  # the bound is active: the ledger below is not vacuous
 
 

@@ -207,15 +207,23 @@ EXPECTED = Path(__file__).parent / "data" / "umvic_step_expected.npz"
 _EXP_KEYS = ("V", "p_ss", "p_sse", "p_sl", "E_psi", "E_deficit", "tau_pss")
 
 
+#: the umvic options the stored expectation was written with (the defaults of that code): the
+#: sign_l1 PSS (reg unused) and the pre-tank store (``tank_ledger: legacy``, from 0 J; its bound
+#: was inf, which the loader now refuses: 1e9 J is never reached, the same outputs)
+EXPECTATION_OPTIONS = {"pss_distribution": "sign_l1", "tank_ledger": "legacy", "E_psi0": 0.0, "E_psi_max": 1e9}
+
+
 def _expectation_run(model) -> dict:
     """tau and record signals of umvic, motor_pd, umvic_full_model over 120 seeded states (gains
-    ramping for the first 60), prepare() before every second step."""
+    ramping for the first 60), prepare() before every second step; the options pinned to
+    ``EXPECTATION_OPTIONS``."""
     rng = np.random.default_rng(2026)
     samples = _random_samples(model, rng, 120)
     out = {}
     for name in ("umvic", "motor_pd", "umvic_full_model"):
         p = _params(0.25)
         p["gains"]["ramp_time"] = 0.03
+        p["umvic"] = dict(EXPECTATION_OPTIONS)
         ctrl = build_controller(name, model, p)
         ctrl.reset(0.0, samples[0][0])
         rows = {k: [] for k in ("tau",) + _EXP_KEYS}
@@ -232,8 +240,9 @@ def _expectation_run(model) -> dict:
 
 
 def test_outputs_match_stored_expectation(model):
-    """The fast step against the pre-optimisation code's outputs (bit-identical when written on
-    this machine; 1e-12 relative per signal allows other BLAS builds)."""
+    """The fast step against the pre-optimisation code's outputs, with the options they were made
+    with (``EXPECTATION_OPTIONS``): 1e-12 relative per signal (other BLAS builds; the code before
+    the energy tank gives the same bits as this one with these options)."""
     expected = np.load(EXPECTED)
     got = _expectation_run(model)
     assert set(got) == set(expected.files)

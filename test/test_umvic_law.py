@@ -179,7 +179,9 @@ def check_identity(model, vary_gains, spring=None, distribution="sign_l1", seed=
                    conversion=None):
     rng = np.random.default_rng(seed)
     gains = RampingSchedule(rng) if vary_gains == "schedule" else AnalyticGains(vary_gains)
-    umvic = {"p_d": [math.inf] * 7, "pss_distribution": distribution, "log_energy": False}
+    # tank_floor none: the identity is the law's own (the floor changes the law for a step when the
+    # tank would go below 0, which random states far apart in time can make it do)
+    umvic = {"p_d": [math.inf] * 7, "pss_distribution": distribution, "log_energy": False, "tank_floor": "none"}
     if spring is not None:
         umvic["spring"] = {"type": "cubic", "K3": spring.K3.tolist()}
     law = make_law(model, umvic, gains=None if vary_gains == "schedule" else gains, conversion=conversion)

@@ -150,8 +150,8 @@ umvic_controller:
         one_of<>: [[simplified, full_model, switching, linear_c0]]
     pss_distribution:
       type: string
-      default_value: sign_l1
-      description: "how p_sse is spread over the joints: paper (16) | min_norm | sign_l1 (max-norm optimal, weighted by p_d) | min_norm_reg (Lipschitz, partial)"
+      default_value: min_norm_reg
+      description: "how p_sse is spread over the joints: min_norm_reg (th_e' p / (|th_e'|^2 + reg^2): Lipschitz in th_e', so the loop has a rest state; the shortfall is the tank's) | the exact forms paper (16) | min_norm | sign_l1 (max-norm optimal, weighted by p_d; bang-bang under the bound)"
       read_only: true
       validation:
         one_of<>: [[paper, min_norm, sign_l1, min_norm_reg]]
@@ -167,20 +167,46 @@ umvic_controller:
         element_gt<>: [0.0]
     E_psi0:
       type: double
-      default_value: 0.0
-      description: "initial virtual energy store E_psi (restored at reset)"
+      default_value: 1.0
+      description: "initial energy tank E_psi, the stated budget: what the law may put into the arm beyond the port work before the floor acts (restored at reset; a task needs its measured reserve, docs/decisions/energy-budget.md)"
       unit: "J"
       read_only: true
       validation:
         gt_eq<>: [0.0]
     E_psi_max:
       type: double
-      default_value: .inf
-      description: "upper bound of E_psi (power beyond it is dropped)"
+      default_value: 1.0
+      description: "upper bound of the tank E_psi: inflow beyond it is spilled (counted, E_spilled); >= E_psi0"
       unit: "J"
       read_only: true
       validation:
         gt_eq<>: [0.0]
+    tank_inflow:
+      type: bool
+      default_value: true
+      description: "fill the tank with the power the law's damping dissipates, sigma Psi_c = sigma (q'^T D_c q' + th_e'^T (D_c + K_DM) th_e') (control/umvic/tank.py); false: the tank only pays"
+      read_only: true
+    tank_D_c_fraction:
+      type: double
+      default_value: 1.0
+      description: "D_c = this fraction x the model's joint damping D (config/sea_arm.yaml) in Psi_c; the guarantee needs the plant's damping >= D_c"
+      read_only: true
+      validation:
+        bounds<>: [0.0, 1.0]
+    tank_floor:
+      type: string
+      default_value: gamma_pss
+      description: "when the tank would go below 0 over the coming step: gamma_pss (scale the link terms K_PJ q_ES + K_DJ q_E' by gamma in [0, 1], then the sign_l1 PSS up to p_d; counted as floor_steps, floor_unmet_steps) | none (the law is not changed; E_psi may go below 0, counted)"
+      read_only: true
+      validation:
+        one_of<>: [[gamma_pss, none]]
+    tank_ledger:
+      type: string
+      default_value: held_command
+      description: "how E_psi is integrated: held_command (the power of the command actually held over each sample, both ends: charges the zero-order hold and the runtime's clamp to the tank) | sampled (the held shaping torque's power at the samples: leaves the ZOH error) | legacy (the pre-tank store: no inflow, no floor, E_psi held at 0 and the shortfall in E_deficit)"
+      read_only: true
+      validation:
+        one_of<>: [[held_command, sampled, legacy]]
     eps_dtheta:
       type: double
       default_value: 1.0e-9
@@ -191,8 +217,8 @@ umvic_controller:
         gt_eq<>: [0.0]
     pss_reg:
       type: double
-      default_value: 0.1
-      description: "regularisation of min_norm_reg: th_e' p / (|th_e'|^2 + reg^2)"
+      default_value: 1.0
+      description: "regularisation of min_norm_reg: th_e' p / (|th_e'|^2 + reg^2); below ~0.3 the PSS sits at its bound p_d (bang-bang, docs/decisions/pss-distribution.md)"
       unit: "rad/s"
       read_only: true
       validation:

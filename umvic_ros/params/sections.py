@@ -46,7 +46,9 @@ def build_umvic(v, ctx, built) -> law.UmvicOptions:
     K3 = v.spring.K3
     spring = LinearSpring(model.sea.K) if K3 is None else CubicSpring(model.sea.K, np.array(K3))
     return law.UmvicOptions(v.conversion, v.pss_distribution, p_d, v.E_psi0, v.E_psi_max, v.eps_dtheta, v.pss_reg,
-                            v.log_energy, v.a_vs, v.eps_switch, v.filter_cutoff_hz, spring)
+                            v.log_energy, v.a_vs, v.eps_switch, v.filter_cutoff_hz, spring, tank_inflow=v.tank_inflow,
+                            tank_D_c_fraction=v.tank_D_c_fraction, tank_floor=v.tank_floor,
+                            tank_ledger=v.tank_ledger)
 
 
 def build_trigger(v, ctx, built) -> TriggerConfig:

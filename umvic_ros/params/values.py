@@ -98,7 +98,7 @@ def _num(key: str, v, p: Param, integer: bool = False) -> float:
     if integer and not float(v).is_integer():
         raise ConfigError(f"{key}: {v!r} is not an integer")
     x = float(v)
-    # a float whose default is +inf ("no bound", e.g. umvic.E_psi_max) may be given as +inf
+    # a float whose default is +inf ("no bound") may be given as +inf
     if not math.isfinite(x) and not (p.kind == "float" and x == math.inf and p.default == math.inf):
         raise ConfigError(f"{key}: {x} is not finite")
     if (p.lo is not None and (x < p.lo or (p.lo_open and x == p.lo))) or (

@@ -21,7 +21,9 @@ Safe behaviour (``runtime/safety.py``). Invalid or stale state -> HOLD g(q_last)
 samples restarts the law from the measured pose (gains ramp in). A non-finite law output is
 invalid state. The first valid state starts the law there, with the parameter trajectory from
 that pose; the rate limit starts from the measured spring torque. ``torque_scale`` multiplies
-the command; ``shadow`` publishes nothing but the signals.
+the command; ``shadow`` publishes nothing but the signals. The command after scale, clamp and
+rate limit goes back to the law (``applied``, where it has one: UMVIC's energy tank charges what
+was sent, not what it asked for); not in shadow mode, where nothing is sent.
 
 Torques of an ``Output`` are in command (``joints``) order; everything inside is model order.
 """
@@ -327,6 +329,10 @@ class ControlLoop:
             return self._unsafe(stamp_ns, t, dt, "law output non-finite")
         scale = self.cfg.torque_scale
         tau = lim.limit(tau_law * scale, dt)
+        if not self.cfg.shadow:  # the law's energy tank charges the command actually sent (control/umvic/tank.py)
+            applied = getattr(self.controller, "applied", None)
+            if applied is not None:
+                applied(tau)
         self.t_prev = t
         sig = None
         if self._want_signals():

@@ -85,12 +85,12 @@ def pack_signals(record: dict, ref, tau_law: np.ndarray, tau: np.ndarray, gain_t
         v = record.get(key)
         return default if v is None else np.array(v, dtype=float).reshape(-1)
 
-    def num(key):
+    def num(key, absent=0.0):
         v = record.get(key)
         try:
             f = float(v)
         except (TypeError, ValueError):
-            return 0.0
+            return absent
         return f if math.isfinite(f) else 0.0
 
     gains = []
@@ -104,8 +104,7 @@ def pack_signals(record: dict, ref, tau_law: np.ndarray, tau: np.ndarray, gain_t
         "theta_d": (arr("theta_d"), arr("dtheta_d"), arr("ddtheta_d")),
         "tau_pss": (pd, -arr("dtheta_E"), arr("tau_pss")),
         "gains": gains,
-        "energy": [num("V"), num("E_psi"), num("p_ss"), num("p_sse"), num("p_sl"), num("pss_fraction_cum"),
-                   num("store_empty_steps")],
+        "energy": [num(k, T.ENERGY_ABSENT.get(k, 0.0)) for k in T.ENERGY_NAMES],
         "contact": [float(trigger.active), trigger.force_norm, tc.force_threshold, trigger.restore_threshold,
                     float(tc.window), _nan0(trigger.window_seconds()), float(trigger.events)],
         "timing": timing,

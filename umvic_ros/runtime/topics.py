@@ -148,10 +148,23 @@ SIG_TAU = TopicSpec("~/tau", JOINT_STATE, "controller",
 DIAGNOSTICS = TopicSpec("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", "controller, sim", stream=False,
                         depth=10, doc="a few Hz; counts of rejected inputs, trigger window, loop stats")
 
-#: ~/energy: V (eq. 13, when the law provides it; 0 if not), E_psi (the virtual store),
-#: p_ss (17), p_sse (38), p_sl (41), pss_delivered_frac = cumulative fraction of p_sse delivered
-#: by tau_PSS, store_empty_steps = steps on which the store would have gone negative
-ENERGY_NAMES = ("V", "E_psi", "p_ss", "p_sse", "p_sl", "pss_delivered_frac", "store_empty_steps")
+#: ~/energy (the law's record keys of the same names; 0 where a law has none, gamma 1):
+#: tank_on (1: the law runs the energy tank, control/umvic/tank.py; 0: motor_pd, esp, the legacy
+#: store); V (eq. 13, J), V_pot (its stiffness part 0.5 th_E^T K_PM th_E + 0.5 q_ES^T K_PJ q_ES: what
+#: a gain decrease can release, J), E_psi (the tank, J), V_plus_E_psi (the ledger without the port
+#: work, J); powers of the step (W): p_ss (17), p_sse (38), p_sl (what tau_PSS delivers), p_tank
+#: (the shaping power into the tank over the last interval), psi_c (sigma Psi_c, the dissipation
+#: credit); gamma (the floor's link-term scale, 1 = unchanged); pss_delivered_frac (int |p_sl| /
+#: int |p_sse| since reset); cumulative since reset (J): E_in_diss (dissipation credit),
+#: E_in_shaping, E_out_shaping (shaping energy into / out of the tank), E_released (abrupt gain
+#: decreases), E_spilled (above E_psi_max), E_deficit (legacy store only); E_psi_min (J); counts:
+#: floor_steps (the floor changed the law), floor_unmet_steps (it did not suffice),
+#: store_empty_steps (steps that ended with E_psi < 0; legacy: at 0)
+ENERGY_NAMES = ("tank_on", "V", "V_pot", "E_psi", "V_plus_E_psi", "p_ss", "p_sse", "p_sl", "p_tank", "psi_c",
+                "gamma", "pss_delivered_frac", "E_in_diss", "E_in_shaping", "E_out_shaping", "E_released",
+                "E_spilled", "E_deficit", "E_psi_min", "floor_steps", "floor_unmet_steps", "store_empty_steps")
+#: the value of an ~/energy entry the law's record does not have
+ENERGY_ABSENT = {"gamma": 1.0}
 #: ~/contact: active (0/1), force_norm = |mean force over the window| (N), force_threshold (N),
 #: restore_threshold (N), window_samples, window_s (at the measured wrench rate), events (count)
 CONTACT_NAMES = ("active", "force_norm", "force_threshold", "restore_threshold", "window_samples",

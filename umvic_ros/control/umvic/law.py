@@ -17,12 +17,12 @@ With the unbounded PSS and a_v1 = 1 the closed loop of plant (1)-(2) obeys
 
 The law uses only J, D, K and g; M enters V, evaluated for the record only (``log_energy``).
 
-Saturation prevention (V.D, eqs. 41-42) as a virtual energy store E_psi >= 0 with
-E_psi' = p_sse - p_sl, integrated over each sample interval by the trapezoid rule with the power
-the held tau_PSS delivered at both ends of the interval. When E_psi would go negative the torque
-is not changed: E_psi is held at 0, the unfunded energy accumulates in ``E_deficit`` (J) and the
-step is counted (``store_empty_steps``). Energy above ``E_psi_max`` is dropped (``E_spilled``).
-Energy released by abrupt gain decreases is logged as ``E_released``.
+Saturation prevention (V.D, eqs. 41-42) as an energy tank E_psi (``tank.py``: the tank's rules,
+its discrete ledger and the floor): filled by the power the law's damping dissipates and by the
+energy of abrupt gain decreases, it pays the shortfall p_sse - p_sl of the bounded PSS, so that
+(V + E_psi)' <= q'^T tau_e; when it would go below 0 the law scales its link terms and boosts the
+PSS for that step (counted: ``floor_steps``). ``applied(tau)`` tells the tank the command actually
+sent. ``umvic.tank_ledger: legacy`` is the pre-tank store (bit-identical; test/test_umvic_fast.py).
 
 ``motor_pd``: the same class with link terms and PSS off, tau_m = tau_MD + K_PM th_E + K_DM th_E'.
 ``umvic_full_model``: the ``full_model`` conversion (``reference.FullModelConversion``).
@@ -45,6 +45,7 @@ from umvic_ros.control.interface import ControlOutput, Controller, MeasuredState
 from umvic_ros.control.umvic.pss import PssDistribution
 from umvic_ros.control.umvic.reference import CONVERSIONS, ConversionError, FullModelConversion, SimplifiedConversion
 from umvic_ros.control.umvic.switching import SwitchingConversion
+from umvic_ros.control.umvic.tank import EnergyTank
 from umvic_ros.model.springs import CubicSpring, LinearSpring
 
 #: why ``umvic.a_vs: appendix_b`` is refused (docs/decisions/a_vs-appendix-b.md has the measurement)
@@ -54,13 +55,17 @@ A_VS_REFUSED = ("umvic.a_vs: 'appendix_b' is refused: when a_vs drops to 0 the l
 ALLOW_A_VS_DROP = False
 
 # rows of UmvicController._B: X = [th, th', q, q'] 0-3, E = [th_E, th_E', q_ES, q_E'] 4-7,
-# P = [C_E * E; K * E; C_X * X] 8-19, R = W P 20-22, w = g - R_2 23, tau_PSS 24, K' * E 25-28
-_B_W, _B_TAU_PSS, _B_ROWS = 23, 24, 29
+# P = [C_E * E; K * E; C_X * X] 8-19 (row 19 = D_c q'), R = W P 20-22, w = g - R_2 23, tau_PSS 24,
+# K' * E 25-28, tau (the law's torque, then the command) 29, the held command 30, D_c th_E' 31
+_B_W, _B_TAU_PSS, _B_TAU, _B_HELD, _B_DC, _B_ROWS = 23, 24, 29, 30, 31, 32
 #: the entries of F = [X; E] B^T the step uses (flat index row * _B_ROWS + column), in the order
 #: q'.w, th_E'.R_1, q_E'.(K_PJ q_ES), th_E.(K_PM' th_E), q_ES.(K_PJ' q_ES), th_E'.tau_PSS(held),
-#: th_E'.(J th_E'), th_E.(K_PM th_E), q_ES.(K_PJ q_ES), q'.q', th_E'.th_E'
+#: th_E'.(J th_E'), th_E.(K_PM th_E), q_ES.(K_PJ q_ES), q'.q', th_E'.th_E'; the tank's:
+#: th_E'.tau_law, th_E'.tau(held), q'.(D_c q'), th_E'.(D_c th_E'), th_E'.(K_DM th_E'),
+#: th_E'.(K_PJ q_ES), th_E'.(K_DJ q_E')
 _F_INDEX = tuple(r * _B_ROWS + c for r, c in (
-    (3, _B_W), (5, 21), (7, 14), (4, 25), (6, 27), (5, _B_TAU_PSS), (5, 9), (4, 12), (6, 14), (3, 3), (5, 5)))
+    (3, _B_W), (5, 21), (7, 14), (4, 25), (6, 27), (5, _B_TAU_PSS), (5, 9), (4, 12), (6, 14), (3, 3), (5, 5),
+    (5, _B_TAU), (5, _B_HELD), (3, 19), (5, _B_DC), (5, 13), (5, 14), (5, 15)))
 
 
 @dataclass(frozen=True)
@@ -70,7 +75,9 @@ class UmvicOptions:
     conversion: one of ``reference.CONVERSIONS``; pss_distribution: one of ``pss.DISTRIBUTIONS``;
     p_d: (n,) PSS bound per joint (Nm, > 0); E_psi0, E_psi_max: J; eps_dtheta, pss_reg, eps_switch:
     rad/s; log_energy: evaluate V (13) for the record; a_vs: "one" | "appendix_b";
-    filter_cutoff_hz: Hz; spring: ``LinearSpring`` or ``CubicSpring``.
+    filter_cutoff_hz: Hz; spring: ``LinearSpring`` or ``CubicSpring``; the tank (``tank.py``):
+    tank_inflow (credit sigma Psi_c), tank_D_c_fraction (D_c = fraction x the model's D, [0, 1]),
+    tank_floor (one of ``tank.FLOORS``), tank_ledger (one of ``tank.LEDGERS``).
     """
 
     conversion: str
@@ -85,6 +92,10 @@ class UmvicOptions:
     eps_switch: float
     filter_cutoff_hz: float
     spring: LinearSpring | CubicSpring
+    tank_inflow: bool = True
+    tank_D_c_fraction: float = 1.0
+    tank_floor: str = "gamma_pss"
+    tank_ledger: str = "held_command"
 
 
 def make_conversion(name: str, model, options: UmvicOptions):
@@ -149,12 +160,17 @@ class UmvicController(Controller):
         B = self._B = np.zeros((_B_ROWS, n))
         self.pss = PssDistribution(opt.pss_distribution, opt.p_d, opt.eps_dtheta, opt.pss_reg, out=B[_B_TAU_PSS])
         self.log_energy = opt.log_energy
-        self.E_psi0 = opt.E_psi0
-        self.E_psi_max = opt.E_psi_max
         sea = model.sea
         self.J = np.asarray(sea.J, float)
         self.D = np.asarray(sea.D, float)
         self.K0 = np.asarray(sea.K, float)
+        self.tank = EnergyTank(opt.E_psi0, opt.E_psi_max, opt.tank_inflow, opt.tank_D_c_fraction * self.D,
+                               opt.tank_ledger, opt.tank_floor, opt.p_d, opt.eps_dtheta, B[_B_HELD])
+        self._legacy = opt.tank_ledger == "legacy"
+        self._held_ledger = opt.tank_ledger == "held_command"
+        self._inflow = self.tank.inflow
+        self._tank_on = 1.0 if (self.use_pss and not self._legacy) else 0.0
+        self._sched = hasattr(self.gains, "suspended_updates")  # GainSchedule: suspension toggles
         self._half_lt = 0.5 if self.link_terms else 0.0
         self._want_F = self.use_pss or self.log_energy
         self._pm = model.model
@@ -168,17 +184,18 @@ class UmvicController(Controller):
         self.theta_E, self.dtheta_E, self.q_ES, self.dq_E = self._E
         # a_vs = 1: q_ES = q_E; the switching conversion keeps q_E itself (a_vs can drop)
         self.q_E = self.conversion.q_E if self.conversion.state_dependent else self.q_ES
-        # P = [C_E * E; K * E; C_X * X]; C_E = [K, J, -K, -D], C_X = [K, D, -K, 0] (J th_E' for V only)
+        # P = [C_E * E; K * E; C_X * X]; C_E = [K, J, -K, -D], C_X = [K, D, -K, D_c] (J th_E' for V,
+        # D_c q' for the tank's Psi_c only: not in R)
         self._P = B[8:20]
         self._CE = np.array([self.K0, self.J, -self.K0, -self.D])
-        self._CX = np.array([self.K0, self.D, -self.K0, np.zeros(n)])
+        self._CX = np.array([self.K0, self.D, -self.K0, self.tank.D_c])
         self.Kt = self._CE[0]  # K(t) (secant at the measured deflection; constant if linear)
         lt = 1.0 if self.link_terms else 0.0
         self._Wm = np.zeros((3, 12))
         self._Wm[0, 4:8] = [1.0, 1.0, lt, lt]  # K_PM th_E + K_DM th_E' + K_PJ q_ES + a_v1 K_DJ q_E'
         self._Wm[1, 0:4] = [1.0, 0.0, 1.0, 1.0]  # K th_E - K q_E - D q_E' ...
         self._Wm[1, 6:8] = 1.0  # ... + K_PJ q_ES + K_DJ q_E'
-        self._Wm[2, 8:12] = 1.0  # K (th - q) + D th'
+        self._Wm[2, 8:11] = 1.0  # K (th - q) + D th'
         self._R = B[20:23]
         self._w_pss = B[_B_W]  # g - K (th - q) - D th'
         self._P_dKE = B[25:29]  # K' * E, when a ramp runs
@@ -190,7 +207,14 @@ class UmvicController(Controller):
         self._P_CE, self._P_KE, self._P_CX = self._P[0:4], self._P[4:8], self._P[8:12]
         self._P4, self._P6 = self._P[4], self._P[6]
         self._R0, self._R1, self._R2 = self._R
-        self.tau = np.zeros(n)
+        self.tau = B[_B_TAU]
+        self._Dc_dthE = B[_B_DC]
+        self._tau_L = np.zeros(n)
+        self._delta = np.zeros(n)
+        self._K_prev = np.zeros((4, n))
+        self._dK = np.zeros((4, n))
+        self._dK_prev = np.zeros((4, n))
+        self._sus_prev = np.zeros((4, n), dtype=bool)
         self.tau_md = np.zeros(n)
         self._w = np.zeros(n)
         self._ones_n = np.ones(n)
@@ -208,18 +232,16 @@ class UmvicController(Controller):
 
     # ------------------------------------------------------------------ setup
     def reset_state(self) -> None:
-        """E_psi = E_psi0 and every ledger counter cleared; the conversion and the PSS reset."""
-        self.E_psi = self.E_psi0
-        self.E_deficit = 0.0
-        self.E_spilled = 0.0
-        self.E_released = 0.0
-        self.store_empty_steps = 0
+        """The tank at E_psi0 with every ledger counter cleared; the conversion and the PSS reset."""
+        self.tank.reset()
         self.n_steps = 0
-        self._int_sse = 0.0
-        self._int_sl = 0.0
         self._p_sse = 0.0
         self._p_sl = 0.0
+        self._V_pot = 0.0
         self._t_prev: float | None = None
+        self._targets_set = True  # a gain decrease may come at the next update (reset, set_gain_targets)
+        self._su_prev = getattr(self.gains, "suspended_updates", 0)
+        self._held_prev = False
         self.conversion.reset()
         self.pss.reset()
 
@@ -229,6 +251,7 @@ class UmvicController(Controller):
         self._check_state(state)
         self.reset_state()
         self.gains.reset(t)
+        self._su_prev = getattr(self.gains, "suspended_updates", 0)
         self._t_prev = float(t)
 
     def set_gain_targets(self, targets: Mapping[str, np.ndarray], t: float | None = None) -> None:
@@ -240,6 +263,7 @@ class UmvicController(Controller):
             KeyError: a name not in ``GAIN_NAMES``.
             GainError: the resulting set is unsafe for this conversion (``validate_gains``).
         """
+        self._targets_set = True
         if not hasattr(self.gains, "targets"):
             return self.gains.set_targets(targets, t)
         new = self.gains.targets.copy()
@@ -299,11 +323,14 @@ class UmvicController(Controller):
         X[3] = dq
         np.subtract(conv.Dref, X, out=E)
         th_E, dth_E, q_ES, dq_E = self.theta_E, self.dtheta_E, self.q_ES, self.dq_E
+        targets_set = self._targets_set
+        if targets_set:  # the gains that held over the last interval, for the tank's end value
+            np.copyto(self._K_prev, self.gains.gains.array)
         Kg, dKg, released = self.gains.update(t, th_E, dth_E, q_ES)
         dt = t - self._t_prev if self._t_prev is not None else 0.0
         self._t_prev = t
-        if released:
-            self.E_released += released
+        if released and (self._legacy or not self.use_pss):  # logged only; the tank credits it (_tank_step)
+            self.tank.E_released += released
         if self.spring.nonlinear:  # K(t) = f(delta)/delta at the measured deflection
             self._secant_update(th, q, conv)
             tau_md = self.tau_md
@@ -327,10 +354,13 @@ class UmvicController(Controller):
                 if ramp:
                     np.multiply(dKg.array, E, out=self._P_dKE)
             # every scalar product at once (F = [X; E] B^T), picked by _F_INDEX
+            if self._inflow:
+                np.multiply(self.tank.D_c, dth_E, out=self._Dc_dthE)
             np.dot(self._XE, self._F_B_T, out=self._F)
             (dq_w, dthE_R1, dqE_P6, thE_dK_thE, qES_dK_qES, dthE_tau,
-             dthE_J_dthE, thE_KPM_thE, qES_KPJ_qES, dq_dq, dthE_dthE) = self._F_flat[self._Fi].tolist()
+             dthE_J_dthE, thE_KPM_thE, qES_KPJ_qES, dq_dq, dthE_dthE, *tank_F) = self._F_flat[self._Fi].tolist()
             if self.log_energy:
+                self._V_pot = 0.5 * thE_KPM_thE + self._half_lt * qES_KPJ_qES
                 V = (pin.computeKineticEnergy(self._pm, self._vdata, q, dq)
                      + 0.5 * (dthE_J_dthE + thE_KPM_thE) + self._half_lt * qES_KPJ_qES)
                 v2 = dq_dq + dthE_dthE
@@ -346,14 +376,16 @@ class UmvicController(Controller):
             p_sse = p_ss
             if ramp:  # (38); K' = 0 unless a ramp runs
                 p_sse -= 0.5 * (thE_dK_thE + qES_dK_qES)
-            # th_e' = -th_E': the power the held tau_PSS of the last interval delivers at its end
             pss = self.pss
-            p_held = -dthE_tau
             # every distribution is odd: tau_PSS(th_e', p) = tau_PSS(-th_E', p) = tau_PSS(th_E', -p)
             p_sl = -pss(dth_E, -p_sse)
-            tau += pss.tau
-            if dt > 0.0:
-                self._store(dt, p_sse, p_held)
+            if self._legacy:  # th_e' = -th_E': the power the held tau_PSS of the last interval delivers at its end
+                tau += pss.tau
+                if dt > 0.0:
+                    self.tank.legacy_store(dt, self._p_sse, p_sse, self._p_sl, -dthE_tau)
+            else:
+                p_sl = self._tank_step(dt, tau, p_sse, p_sl, released, Kg, dKg, ramp, targets_set, tank_F)
+        self._targets_set = False
         self._p_sse = p_sse
         self._p_sl = p_sl
         self.n_steps += 1
@@ -374,23 +406,80 @@ class UmvicController(Controller):
         np.multiply(Kt, w, out=self.tau_md)
         self.tau_md += conv.tau_md_ref
 
-    def _store(self, dt: float, p_sse: float, p_held: float) -> None:
-        """E_psi over the last interval [t - dt, t] (trapezoid): the power asked for, p_sse,
-        at both ends; the power the HELD tau_PSS delivered, at the start (p_sl of the last step)
-        and at the end (p_held = th_e'(t)^T tau_PSS(t - dt))."""
-        d_sse = 0.5 * (self._p_sse + p_sse)
-        d_sl = 0.5 * (self._p_sl + p_held)
-        self._int_sse += dt * abs(d_sse)
-        self._int_sl += dt * abs(d_sl)
-        E = self.E_psi + dt * (d_sse - d_sl)
-        if E < 0.0:
-            self.E_deficit -= E
-            self.store_empty_steps += 1
-            E = 0.0
-        elif E > self.E_psi_max:
-            self.E_spilled += E - self.E_psi_max
-            E = self.E_psi_max
-        self.E_psi = E
+    def _tank_step(self, dt, tau, p_sse, p_sl, released, Kg, dKg, ramp, targets_set, tank_F) -> float:
+        """The tank's part of the step (``tank.py``; ledgers held_command and sampled): close the last
+        interval with the power of the command held over it, decide the floor, add tau_PSS to tau
+        (in place), hold the result. ``tank_F``: the tank's entries of F (``_F_INDEX``). Returns the
+        power the PSS actually delivers (the floor's boosted form where it acted)."""
+        dthE_law, dthE_held, dq_Dc_dq, dthE_Dc_dthE, dthE_KDM_dthE, dthE_KPJ_qES, dthE_KDJ_dqE = tank_F
+        tank, pss = self.tank, self.pss
+        dth_E = self.dtheta_E
+        s_now = dq_Dc_dq + dthE_Dc_dthE + dthE_KDM_dthE if self._inflow else 0.0
+        # end of the last interval: P with the command held over it (held_command) or the held
+        # shaping torque (sampled), with the gains and rates that held over it
+        b = p_sse + (dthE_held - dthE_law if self._held_ledger else float(dth_E @ tank.delta_held))
+        s_end = s_now
+        if self._sched and (ramp or self._held_prev):
+            b += self._held_rates_correction(dKg)
+        if targets_set:  # an abrupt decrease at this step: P and Psi_c of the old gains (closed form)
+            dK = np.subtract(self._K_prev, Kg.array, out=self._dK)
+            np.maximum(dK, 0.0, out=dK)
+            if dK.any():
+                th_E, q_ES, dq_E = self.theta_E, self.q_ES, self.dq_E
+                kdm = float(dth_E @ (dK[1] * dth_E))
+                b -= float(self.dq_E @ (dK[2] * q_ES)) + float(dth_E @ (dK[0] * th_E)) + kdm
+                if self._inflow:
+                    s_end += kdm
+        tank.close(dt, b, s_end, released, 0.5 * (self._p_sse + p_sse), 0.5 * (self._p_sl + p_sl))
+        # start of the next interval: the default command, then the floor if the tank needs it
+        a = p_sse - p_sl
+        tau += pss.tau
+        tank.gamma = 1.0
+        need = tank.need(s_now, a)
+        delta = None
+        if need > 0.0:
+            a_v1 = self._Wm[0, 7]
+            tL = np.multiply(a_v1, self._P_KE[3], out=self._tau_L)
+            tL += self._P6  # K_PJ q_ES + a_v1 K_DJ q_E'
+            c = dthE_KPJ_qES + a_v1 * dthE_KDJ_dqE
+            a = tank.floor(need, a, c, tau, tL, dth_E, p_sl, pss.tau)
+            p_sl = -float(dth_E @ pss.tau)
+            if not self._held_ledger:
+                delta = np.subtract(pss.tau, (1.0 - tank.gamma) * tL, out=self._delta)
+        elif not self._held_ledger:
+            delta = pss.tau
+        tank.open(s_now, a, tau, delta)
+        return p_sl
+
+    def _held_rates_correction(self, dKg) -> float:
+        """p_sse at the end of the last interval with the eq. (38) rates that held over it, minus
+        the one computed with the rates for the next interval (W). They differ only where the V.C
+        suspension toggled: a ramp held over the interval had K' = 0; one that ran and is held from
+        now is taken at its rate at the start of the interval (its end rate is not exposed)."""
+        g = self.gains
+        su = g.suspended_updates
+        held_now = su != self._su_prev
+        corr = 0.0
+        if held_now or self._held_prev:
+            sus_now = g.suspended
+            dKn = dKg.array
+            dKe = np.where(self._sus_prev, 0.0, np.where(sus_now, self._dK_prev, dKn))
+            dd = dKn - dKe
+            th_E, q_ES = self.theta_E, self.q_ES
+            corr = 0.5 * (float(th_E @ (dd[0] * th_E)) + float(q_ES @ (dd[2] * q_ES)))
+            np.copyto(self._sus_prev, sus_now)
+        np.copyto(self._dK_prev, dKg.array)
+        self._su_prev = su
+        self._held_prev = held_now
+        return corr
+
+    def applied(self, tau: np.ndarray) -> None:
+        """The command actually sent for the last step (model order, Nm), after the runtime's scale,
+        clamp and rate limit (runtime/loop.py): the tank charges the power of THIS torque over the
+        coming interval (``EnergyTank.applied``). Without the call the law's own output is assumed.
+        A no-op without the tank (``motor_pd``, ``tank_ledger: legacy``)."""
+        if self._tank_on:
+            self.tank.applied(tau, self.dtheta_E)
 
     # ----------------------------------------------------------------- record
     def _init_record(self) -> None:
@@ -416,12 +505,24 @@ class UmvicController(Controller):
         r["p_sse"] = p_sse
         r["p_sl"] = p_sl
         r["pss_fraction"] = p_sl / p_sse if p_sse != 0.0 else 1.0
-        r["pss_fraction_cum"] = self._int_sl / self._int_sse if self._int_sse > 0.0 else 1.0
-        r["E_psi"] = self.E_psi
-        r["E_deficit"] = self.E_deficit
-        r["E_spilled"] = self.E_spilled
-        r["E_released"] = self.E_released
-        r["store_empty_steps"] = self.store_empty_steps
+        tk = self.tank
+        r["tank_on"] = self._tank_on
+        r["pss_delivered_frac"] = tk.delivered_fraction()
+        E = r["E_psi"] = tk.E_psi
+        r["E_psi_min"] = tk.E_psi_min
+        r["E_deficit"] = tk.E_deficit
+        r["E_spilled"] = tk.E_spilled
+        r["E_released"] = tk.E_released
+        r["E_in_diss"] = tk.E_in_diss
+        r["E_in_shaping"] = tk.E_in_shaping
+        r["E_out_shaping"] = tk.E_out_shaping
+        r["p_tank"] = tk.p_tank
+        r["psi_c"] = tk.psi_c
+        r["gamma"] = tk.gamma
+        r["floor_steps"] = tk.floor_steps
+        r["floor_unmet_steps"] = tk.floor_unmet_steps
+        r["store_empty_steps"] = tk.store_empty_steps
+        r["applied_changed_steps"] = tk.applied_changed_steps
         r["n_pss_clamp_steps"] = self.pss.n_clamp_calls
         r["pss_clamped"] = self.pss.clamped_last
         conv = self.conversion
@@ -429,13 +530,10 @@ class UmvicController(Controller):
             r["a_v0"], r["a_v1"], r["a_vs"], r["a_a1"] = conv.a_v0, conv.a_v1, conv.a_vs, conv.a_a1
             r["n_a_v0"], r["n_a_vs0"], r["a_vc"], r["n_a_vc0"] = conv.n_a_v0, conv.n_a_vs0, conv.a_vc, conv.n_a_vc0
         if self.log_energy:
-            if self.n_steps == 0:
-                psi = 0.0
-            else:
-                psi = math.sqrt(2.0 * self.E_psi / v2) if v2 > 0.0 else (0.0 if self.E_psi == 0.0 else math.inf)
             r["V"] = V
-            r["V_plus_E_psi"] = V + self.E_psi
-            r["psi"] = psi
+            r["V_pot"] = self._V_pot
+            r["V_plus_E_psi"] = V + E
+            r["psi"] = tk.psi(v2, self.n_steps > 0)
         return r
 
     def lyapunov(self, state: MeasuredState) -> float:

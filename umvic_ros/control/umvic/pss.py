@@ -11,20 +11,20 @@ satisfying th_e'^T tau_PSS = p exactly while unbounded (``p_d = inf``):
               sign(th_e') p / |th_e'|_1). It minimises max_i |tau_i| / p_d_i, so under the bound
               |tau_i| <= p_d_i it delivers up to p_d^T |th_e'|, more than either form above.
 
-A fourth, not from the paper or the note: ``min_norm_reg`` tau = th_e' p / (|th_e'|^2 + reg^2),
-the minimum-norm form made Lipschitz in th_e' (``reg`` rad/s, default 0.1). It delivers only the
-fraction |th_e'|^2 / (|th_e'|^2 + reg^2) of p (the rest goes to the E_psi store like any
-shortfall). It exists because the three exact forms are discontinuous where th_e' crosses zero,
-so under the bound they become bang-bang; what it gains depends on the gains, so it is an
-option, not the default.
+A fourth, not from the paper: ``min_norm_reg`` tau = th_e' p / (|th_e'|^2 + reg^2), the
+minimum-norm form made Lipschitz in th_e' (``reg`` rad/s, default ``PSS_REG`` = 1.0). It delivers
+only the fraction |th_e'|^2 / (|th_e'|^2 + reg^2) of p; the rest is the energy tank's to pay
+(``tank.py``). The three exact forms are discontinuous where th_e' crosses zero, so under the
+bound they become bang-bang (a +-p_d square wave on the command, a limit cycle instead of a rest
+state under a constant load); ``min_norm_reg`` goes to 0 with th_e', so the loop has a rest state.
 
-Default ``sign_l1`` (config/umvic.yaml), not the paper's form. The measurements behind both
-choices: docs/decisions/pss-distribution.md.
+Default ``min_norm_reg`` with reg = 1.0 rad/s; the exact forms are options. The measurements
+behind the choice: docs/decisions/pss-distribution.md.
 
 Saturation prevention (section V.D): every |tau_PSS_i| <= p_d_i. ``paper`` and ``min_norm`` are
 clipped per joint; ``sign_l1`` is scaled as a whole (|s| <= 1), which keeps it optimal. The power
 actually delivered, p_sl = th_e'^T tau_PSS, is returned; the shortfall p - p_sl is the caller's
-to account for (the E_psi store of ``law.py``). p_sl always has the sign of p and
+to account for (the energy tank E_psi, ``tank.py``). p_sl always has the sign of p and
 |p_sl| <= |p|. Clamps are counted per joint (``n_clamp``) and per call (``clamped_last``).
 
 Numerical-zero thresholds (documented, per instance):
@@ -43,8 +43,8 @@ import numpy as np
 
 DISTRIBUTIONS = ("paper", "min_norm", "sign_l1", "min_norm_reg")
 
-#: default regularisation of ``min_norm_reg`` (rad/s)
-PSS_REG = 0.1
+#: default regularisation of ``min_norm_reg`` (rad/s; docs/decisions/pss-distribution.md)
+PSS_REG = 1.0
 
 #: default numerical zero of a motor velocity error (rad/s), see module doc
 EPS_DTHETA = 1e-9
