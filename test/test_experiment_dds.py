@@ -87,8 +87,8 @@ def test_lockstep_records_every_torque_command(lockstep_run):
 def test_lockstep_metrics_and_figures(lockstep_run):
     res = lockstep_run
     m = json.loads(res.metrics_path.read_text())
-    for key in ("experiment", "world", "world_hash", "controller", "duration_s", "store_empty_steps",
-                "pss_power_delivered_frac", "trigger_events", "messages_published", "messages_recorded"):
+    for key in ("experiment", "world", "world_hash", "controller", "duration_s", "energy", "command_smoothness",
+                "trigger_events", "messages_published", "messages_recorded"):
         assert key in m, key
     assert (m["experiment"], m["world"], m["controller"], m["mode"]) == ("smoke", "free", "umvic", "lockstep")
     assert m["world_hash"] == m["world_hash_sim"] and len(m["world_hash"]) == 64

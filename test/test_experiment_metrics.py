@@ -15,10 +15,11 @@ from umvic_ros.bags.run import Run
 from umvic_ros.bags.run import match_stamps
 from umvic_ros.experiments.metrics import compute_metrics
 
-REQUIRED = {"experiment", "world", "world_hash", "controller", "duration_s", "joints",
-            "store_empty_steps", "pss_power_delivered_frac", "trigger_events",
+REQUIRED = {"experiment", "world", "world_hash", "controller", "duration_s", "joints", "energy",
+            "command_smoothness", "torque_chatter_max_Nm", "max_command_step_Nm", "trigger_events",
             "messages_published", "messages_recorded"}
-PER_JOINT = {"rms_error_rad", "max_abs_torque_Nm", "max_abs_torque_cmd_Nm", "saturation_samples"}
+PER_JOINT = {"rms_error_rad", "max_abs_torque_Nm", "max_abs_torque_cmd_Nm", "saturation_samples",
+             "torque_chatter_Nm", "max_command_step_Nm"}
 
 
 @pytest.fixture(scope="module")
@@ -51,9 +52,35 @@ def test_keys_and_known_numbers(synthetic):
         assert m["joints"][j]["saturation_samples"] == syn.saturated[i]
     assert m["joints"]["left_s0"]["saturation_samples"] == 0
     assert m["joints"]["left_w2"]["saturation_samples"] > 0
-    assert m["store_empty_steps"] == 2
-    assert m["pss_power_delivered_frac"] == pytest.approx(0.97)
+    en = m["energy"]
+    assert en["store_empty_steps"] == 2 and en["floor_steps"] == 3 and en["floor_unmet_steps"] == 0
+    assert en["pss_delivered_frac"] == pytest.approx(0.97)
+    assert en["E_psi_min_J"] == pytest.approx(1.0 - 0.1 * (syn.steps - 1) / syn.rate_hz)
+    assert en["V_max_J"] == pytest.approx(0.6, abs=1e-4)
+    T_end = (syn.steps - 1) / syn.rate_hz
+    assert en["tank_inflow_J"] == pytest.approx(0.25 * T_end + 0.01) and en["tank_outflow_J"] == pytest.approx(0.35 * T_end)
+    assert en["gamma_min"] == 1.0
     assert m["trigger_events"] == 1
+
+
+def test_command_chatter_and_steps(synthetic):
+    """w2's command alternates +-0.25 Nm from sample to sample: its chatter (RMS about the centred
+    moving mean) is the amplitude, its largest step twice that plus the sinusoid's; e1 steps by 4 Nm
+    where K_PJ drops: that step is reported apart, not in max_command_step_Nm."""
+    path, syn = synthetic
+    m = compute_metrics(Run(path))
+    sm, j = m["command_smoothness"], m["joints"]
+    assert sm["window_s"] == pytest.approx(5 / syn.rate_hz)  # 2 h + 1 samples of 20 ms: 5 at 200 Hz
+    # alternation about its own 5-sample mean: amplitude x (1 - 1/5)
+    assert j["left_w2"]["torque_chatter_Nm"] == pytest.approx(syn.chatter * (1 - 1 / 5), rel=0.02)
+    assert j["left_w2"]["max_command_step_Nm"] > 2 * syn.chatter
+    slope = 2 * np.pi * 1.0 / syn.rate_hz * 1.2 * 50.0 * 0.75  # e1's sinusoid, per sample
+    assert j["left_e1"]["max_command_step_Nm"] <= 1.01 * slope
+    assert sm["gain_drop"]["samples"] == 1
+    assert sm["gain_drop"]["max_command_step_Nm"]["left_e1"] == pytest.approx(syn.drop_step, abs=1.01 * slope)
+    for name in ("left_s0", "left_e1"):  # smooth commands: no chatter beyond the sinusoid's curvature
+        assert j[name]["torque_chatter_Nm"] < 0.05
+    assert m["torque_chatter_max_Nm"] == j["left_w2"]["torque_chatter_Nm"]
 
 
 def test_loss_is_reported(synthetic):

@@ -79,3 +79,22 @@ def test_report_reads_finished_runs(reduced, capsys):
     again = json.loads((out / "claims.json").read_text())["rows"]
     assert [r["verdict"] for r in again] == [r["verdict"] for r in res["rows"]]
     assert "umvic_report:" in capsys.readouterr().out
+
+
+def test_energy_and_smoothness_table(reduced):
+    """Every run has its row: the tank's figures for umvic (budget, floor steps, min E_psi, inflow /
+    outflow, p_sse delivered), "no tank" for esp; chatter and steps for all."""
+    out, _ = reduced
+    text = (out / "report.md").read_text()
+    assert "## Energy tank and command smoothness" in text
+    lines = text.splitlines()
+    for key in R.NOMINAL:
+        m = json.loads((out / "runs" / key / "metrics.json").read_text())
+        row = next(ln for ln in lines if ln.startswith(f"| {key} |") and ln.count("|") == 12)
+        if m["controller"] == "esp":
+            assert m["energy"] is None and "no tank" in row
+        else:
+            en = m["energy"]
+            assert en["floor_steps"] == 0 and en["E_psi0_J"] > 0 and en["E_psi_min_J"] <= en["E_psi0_J"]
+            assert f"| {en['floor_steps']} ({en['floor_unmet_steps']}) |" in row
+        assert m["max_command_step_Nm"] is not None and m["torque_chatter_max_Nm"] is not None

@@ -21,8 +21,9 @@ DEMO_DURATION_S = 11.5
 
 def summary(metrics: dict) -> list[str]:
     """A few lines of the run's numbers from its metrics.json content: RMS tracking error
-    (mrad) and peak law torque / limit (Nm) per joint, trigger events, store-empty steps,
-    delivered PSS power, messages recorded and lost."""
+    (mrad) and peak law torque / limit (Nm) per joint, trigger events, the energy tank (floor
+    steps, minimum, delivered PSS power), command chatter and largest step, messages recorded
+    and lost."""
     lines = []
     joints = metrics.get("joints") or {}
     rms = ", ".join(f"{j.split('_', 1)[-1]} {1e3 * v['rms_error_rad']:.2f}" for j, v in joints.items()
@@ -31,9 +32,11 @@ def summary(metrics: dict) -> list[str]:
     peak = ", ".join(f"{j.split('_', 1)[-1]} {v['max_abs_torque_cmd_Nm']:.1f}/{v['tau_max_Nm']:.0f}"
                      for j, v in joints.items() if v.get("max_abs_torque_cmd_Nm") is not None)
     lines.append(f"peak law torque / limit [Nm]: {peak}")
-    lines.append(f"contact trigger events: {metrics.get('trigger_events')}, store empty steps: "
-                 f"{metrics.get('store_empty_steps')}, PSS power delivered: "
-                 f"{metrics.get('pss_power_delivered_frac')}")
+    en = metrics.get("energy") or {}
+    lines.append(f"contact trigger events: {metrics.get('trigger_events')}, tank: floor steps "
+                 f"{en.get('floor_steps')}, min E_psi {en.get('E_psi_min_J')} J, PSS power delivered "
+                 f"{en.get('pss_delivered_frac')}; command chatter max {metrics.get('torque_chatter_max_Nm')} Nm, "
+                 f"largest step {metrics.get('max_command_step_Nm')} Nm")
     lost = {k: v for k, v in (metrics.get("messages_lost") or {}).items() if v}
     rec = metrics.get("messages_recorded") or {}
     lines.append(f"messages recorded: {sum(rec.values())} on {sum(1 for v in rec.values() if v)} topics, "

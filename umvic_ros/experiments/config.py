@@ -31,6 +31,7 @@ from typing import Any, Mapping
 
 import yaml
 
+from umvic_ros.params.schema import PARAMS
 from umvic_ros.runtime.topics import MODES
 from umvic_ros.paths import config_path
 
@@ -212,16 +213,18 @@ def run_meta(exp: Experiment, params: Mapping, tau_max, **extra) -> dict:
         tau_max: the actuator limits (Nm) in ``params["joints"]`` order; extra: more keys.
     Returns:
         experiment, world, world_hash, controller, mode, seed, duration, joints, the command limit
-        per joint (``tau_max``: the actuator limit or ``safety.torque_limit``), trigger joints, ...
+        per joint (``tau_max``: the actuator limit or ``safety.torque_limit``), trigger joints,
+        ``E_psi0`` (J, the energy tank's budget ``umvic.E_psi0``), ...
     """
     lim = (params.get("safety") or {}).get("torque_limit")
     tau = [float(a) if not lim else float(min(a, b)) for a, b in zip(tau_max, lim or tau_max)]
     trigger = params.get("trigger") or {}
+    E_psi0 = (params.get("umvic") or {}).get("E_psi0", PARAMS["umvic.E_psi0"].default)
     return {
         "experiment": exp.name, "world": exp.world, "world_hash": world_hash(exp.world),
         "world_overrides": exp.world_overrides, "controller": params.get("controller"),
         "mode": exp.mode, "seed": exp.seed, "duration_s": exp.duration, "joints": list(params["joints"]),
         "tau_max": tau, "controller_node": CONTROLLER_NODE,
         "trigger_joints": list(trigger.get("joints") or []) if trigger.get("enabled", True) else [],
-        "description": exp.description, **extra,
+        "E_psi0": float(E_psi0), "description": exp.description, **extra,
     }

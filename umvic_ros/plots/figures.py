@@ -177,22 +177,26 @@ def fig_tau_pss(run: Run) -> Figure | None:
 
 
 def fig_energy(run: Run) -> Figure | None:
-    """``energy.png`` from ``~/energy``: the virtual store E_psi (J; with the cumulative
-    store-empty steps when there are any), the storage V (eq. 13, J), the powers p_sl, p_sse,
-    p_ss (W) and the delivered fraction of p_sse; None without ``~/energy``."""
+    """``energy.png`` from ``~/energy`` (the paper's Fig. 15 analogue): the tank E_psi (J) with its
+    floor steps (cumulative, right axis, when there are any) and the zero line; V (eq. 13) and the
+    ledger V + E_psi (J: non-increasing but for the port work); the powers p_sse, p_sl and the
+    tank's dissipation credit psi_c (W) with the delivered fraction of p_sse. None without
+    ``~/energy``."""
     energy = run.joint_states(T.SIG_ENERGY)
     if energy is None:
         return None
-    fig, axes = _panels(3, f"Virtual energy store and shaping power  [{_run_label(run)}]", row_h=1.8)
+    names = energy.names
+    fig, axes = _panels(3, f"Energy tank and shaping power  [{_run_label(run)}]", row_h=1.8)
     t = energy.stamp
     spans = _contact_spans(run)
     ax = axes[0]
     ax.plot(t, energy.value("E_psi"), color=C_MEAS, label="E_psi")
+    ax.axhline(0.0, color=C_LIM, lw=0.6, ls=":")
     ax.set_ylabel("E_psi [J]")
-    clamps = energy.value("store_empty_steps")
-    if np.nanmax(clamps, initial=0) > 0:  # cumulative count of store-empty steps, right axis
+    floor = energy.value("floor_steps") if "floor_steps" in names else np.zeros(len(t))
+    if np.nanmax(floor, initial=0) > 0:  # cumulative count of floor steps, right axis
         ac = ax.twinx()
-        ac.plot(t, clamps, color=C_DES, lw=0.9, ls="--", label="store empty (steps, right)")
+        ac.plot(t, floor, color=C_DES, lw=0.9, ls="--", label="floor steps (count, right)")
         ac.set_ylabel("steps [-]", color=C_DES)
         ac.tick_params(axis="y", colors=C_DES)
         ac.grid(False)
@@ -201,10 +205,14 @@ def fig_energy(run: Run) -> Figure | None:
         ax.legend(lines, [x.get_label() for x in lines], loc="upper left")
     else:
         ax.legend(loc="upper left")
-    axes[1].plot(t, energy.value("V"), color=C_MEAS)
-    axes[1].set_ylabel("V [J] (eq. 13)")
-    for name, color, lw, alpha in (("p_sl", C_AUX, 2.0, 0.6), ("p_sse", C_DES, 1.0, 0.9), ("p_ss", C_MEAS, 0.6, 1.0)):
-        axes[2].plot(t, energy.value(name), color=color, label=name, lw=lw, alpha=alpha)
+    axes[1].plot(t, energy.value("V"), color=C_MEAS, label="V (eq. 13)")
+    if "V_plus_E_psi" in names:
+        axes[1].plot(t, energy.value("V_plus_E_psi"), color=C_DES, lw=1.0, label="V + E_psi")
+    axes[1].set_ylabel("energy [J]")
+    axes[1].legend(loc="upper left", ncol=2)
+    for name, color, lw, alpha in (("p_sl", C_AUX, 2.0, 0.6), ("p_sse", C_DES, 1.0, 0.9), ("psi_c", C_MEAS, 0.6, 1.0)):
+        if name in names:
+            axes[2].plot(t, energy.value(name), color=color, label=name, lw=lw, alpha=alpha)
     axes[2].set_ylabel("power [W]")
     frac = energy.value("pss_delivered_frac")
     last = frac[np.isfinite(frac)]

@@ -184,11 +184,51 @@ def caveat_lines(rows: list[dict], metrics: Mapping[str, dict]) -> list[str]:
     return out
 
 
+def _short(joint: str | None) -> str:
+    return "-" if joint is None else joint.split("_", 1)[-1]
+
+
+def energy_table(metrics: Mapping[str, dict]) -> list[str]:
+    """Report lines: per run the energy tank (budget E_psi0, floor steps and how many were unmet,
+    minimum E_psi, inflow / outflow, the delivered fraction of p_sse; experiments/metrics.py
+    ``energy``) and the command's smoothness (largest chatter and its joint, its ratio to
+    ``NAME@motor_pd``'s on the same joint where that run exists, the worst per-joint ratio, the
+    largest step between samples, the largest step at an abrupt gain decrease)."""
+    L = ["## Energy tank and command smoothness", "",
+         "Tank: control/umvic/tank.py; budget rule docs/decisions/energy-budget.md. Chatter: RMS of the command "
+         "sent minus its centred 20 ms moving mean; steps between consecutive commands, the samples of abrupt "
+         "gain decreases apart.", "",
+         "| run | controller | E_psi0 J | floor steps (unmet) | min E_psi J | inflow / outflow J | p_sse delivered "
+         "| chatter max Nm (joint) | / motor_pd's, worst joint | max step Nm (joint) | at gain drops Nm |",
+         "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for k, m in sorted(metrics.items()):
+        en = m.get("energy") or {}
+        tank = (f"{_fmt(en.get('E_psi0_J'))} | {_fmt(en.get('floor_steps'))} ({_fmt(en.get('floor_unmet_steps'))}) | "
+                f"{_fmt(en.get('E_psi_min_J'))} | {_fmt(en.get('tank_inflow_J'))} / {_fmt(en.get('tank_outflow_J'))} | "
+                f"{_fmt(en.get('pss_delivered_frac'))}") if en else "- | no tank | - | - | -"
+        j = m.get("joints") or {}
+        ch = {n: v.get("torque_chatter_Nm") for n, v in j.items() if v.get("torque_chatter_Nm") is not None}
+        st = {n: v.get("max_command_step_Nm") for n, v in j.items() if v.get("max_command_step_Nm") is not None}
+        jc = max(ch, key=ch.get) if ch else None
+        js = max(st, key=st.get) if st else None
+        ref = (metrics.get(f"{k.partition('@')[0].partition('#')[0]}@motor_pd") or {}).get("joints") or {}
+        ratios = {n: v / ref[n]["torque_chatter_Nm"] for n, v in ch.items()
+                  if (ref.get(n) or {}).get("torque_chatter_Nm")}
+        worst = max(ratios, key=ratios.get) if ratios and m.get("controller") != "motor_pd" else None
+        rat = f"{_fmt(ratios.get(jc))}, {_fmt(ratios[worst])} ({_short(worst)})" if worst else "-"
+        drop = ((m.get("command_smoothness") or {}).get("gain_drop") or {}).get("max_command_step_Nm")
+        L.append(f"| {k} | {m.get('controller')} | {tank} | {_fmt(ch.get(jc))} ({_short(jc)}) | {rat} | "
+                 f"{_fmt(st.get(js))} ({_short(js)}) | {_fmt(max(drop.values())) if drop else '-'} |")
+    L.append("")
+    return L
+
+
 def write_report(out: Path, metrics: Mapping[str, dict], rows: list[dict], rob: Mapping, meta: Mapping) -> Path:
     """Write ``out/report.md``: provenance line (``meta``), the world-freezing rule, the claims
     table (``rows`` of ``claims.evaluate_claims``), caveats, the investigation of every claim
-    that does not hold or is fragile (``rob``: ``robustness.evaluate``), the threshold sweep and
-    one row per run (``metrics``: job key -> metrics.json). Returns the path."""
+    that does not hold or is fragile (``rob``: ``robustness.evaluate``), the threshold sweep, the
+    energy tank and command smoothness per run (``energy_table``) and one row per run
+    (``metrics``: job key -> metrics.json). Returns the path."""
     runs_dir = out / "runs"
     L = ["# UMVIC paper, section VI, re-run in simulation", ""]
     L.append(f"Generated {meta.get('date')} by `{meta.get('command')}`; {meta.get('jobs')} runs "
@@ -219,6 +259,7 @@ def write_report(out: Path, metrics: Mapping[str, dict], rows: list[dict], rob: 
         L += [f"| {s['force_threshold_N']:g} | {_fmt(s['passed_bar'])} | {_fmt(s['button_pressed'])} | "
               f"{_fmt(s['peak_contact_force_N'])} | {s['job']} |" for s in sw]
         L.append("")
+    L += energy_table(metrics)
     L += ["## Runs", "", "| run | world | controller | world_hash | wall s | key figures |", "|---|---|---|---|---|---|"]
     for k, m in sorted(metrics.items()):
         L.append(f"| {k} | {m.get('world')} | {m.get('controller')} | {str(m.get('world_hash'))[:12]} | "
