@@ -39,5 +39,12 @@ controller_params:
       waypoints: [0.0, 0.6, 0.0, 0.5, 0.0, 0.0, 0.0]
       waypoint_times: [3.0]
       blend_time: 0.5
+  umvic:
+    # The energy tank's budget (docs/decisions/energy-budget.md: reserve = the task's measured drawdown of
+    # E_psi x 1.25, rounded up to 0.5 J). The reference runs on while the bar blocks the arm, so V becomes
+    # the stiffness energy 0.5 q_ES^T K_PJ q_ES: measured drawdown 4.80 J (IC1), 3.03 J (IC2, IC3; max V
+    # 4.69 / 2.97 J). config/umvic.yaml's 1 J would leave the floor acting.
+    E_psi0: 6.5                # J, 1.25 x 4.80 J rounded up
+    E_psi_max: 6.5             # J
   trigger:
     force_threshold: 4.0       # IC2: very sensitive (config/worlds/bar_button.yaml probe.trigger_thresholds_N[0])

@@ -207,7 +207,10 @@ class UmvicController(Controller):
         self._P_CE, self._P_KE, self._P_CX = self._P[0:4], self._P[4:8], self._P[8:12]
         self._P4, self._P6 = self._P[4], self._P[6]
         self._R0, self._R1, self._R2 = self._R
-        self.tau = B[_B_TAU]
+        # the law's torque (eq. 5 without tau_PSS) and the command: with the PSS the command is the
+        # held-command row, which holds the last command until the step writes the new one
+        self._tau_law = B[_B_TAU]
+        self.tau = B[_B_HELD] if self.use_pss else self._tau_law
         self._Dc_dthE = B[_B_DC]
         self._tau_L = np.zeros(n)
         self._delta = np.zeros(n)
@@ -330,7 +333,7 @@ class UmvicController(Controller):
         dt = t - self._t_prev if self._t_prev is not None else 0.0
         self._t_prev = t
         if released and (self._legacy or not self.use_pss):  # logged only; the tank credits it (_tank_step)
-            self.tank.E_released += released
+            self.tank.log_released(released)
         if self.spring.nonlinear:  # K(t) = f(delta)/delta at the measured deflection
             self._secant_update(th, q, conv)
             tau_md = self.tau_md
@@ -341,7 +344,7 @@ class UmvicController(Controller):
         np.multiply(Kg.array, E, out=self._P_KE)
         np.multiply(self._CX, X, out=self._P_CX)
         np.dot(self._Wm, P, out=self._R)
-        tau = np.add(self._R0, tau_md, out=self.tau)
+        tau = np.add(self._R0, tau_md, out=self._tau_law)
         if sd and conv.a_v0:
             tau += conv.tau_c0  # a_v0 tau_C0 (5)
         p_ss = p_sse = p_sl = 0.0
@@ -380,11 +383,12 @@ class UmvicController(Controller):
             # every distribution is odd: tau_PSS(th_e', p) = tau_PSS(-th_E', p) = tau_PSS(th_E', -p)
             p_sl = -pss(dth_E, -p_sse)
             if self._legacy:  # th_e' = -th_E': the power the held tau_PSS of the last interval delivers at its end
-                tau += pss.tau
+                np.add(tau, pss.tau, out=self.tau)
                 if dt > 0.0:
                     self.tank.legacy_store(dt, self._p_sse, p_sse, self._p_sl, -dthE_tau)
             else:
                 p_sl = self._tank_step(dt, tau, p_sse, p_sl, released, Kg, dKg, ramp, targets_set, tank_F)
+            tau = self.tau
         self._targets_set = False
         self._p_sse = p_sse
         self._p_sl = p_sl
@@ -406,11 +410,12 @@ class UmvicController(Controller):
         np.multiply(Kt, w, out=self.tau_md)
         self.tau_md += conv.tau_md_ref
 
-    def _tank_step(self, dt, tau, p_sse, p_sl, released, Kg, dKg, ramp, targets_set, tank_F) -> float:
+    def _tank_step(self, dt, tau_law, p_sse, p_sl, released, Kg, dKg, ramp, targets_set, tank_F) -> float:
         """The tank's part of the step (``tank.py``; ledgers held_command and sampled): close the last
-        interval with the power of the command held over it, decide the floor, add tau_PSS to tau
-        (in place), hold the result. ``tank_F``: the tank's entries of F (``_F_INDEX``). Returns the
-        power the PSS actually delivers (the floor's boosted form where it acted)."""
+        interval with the power of the command held over it, decide the floor, write the command
+        tau_law + tau_PSS (+ the floor's change) into ``self.tau``, which the tank holds.
+        ``tank_F``: the tank's entries of F (``_F_INDEX``). Returns the power the PSS actually
+        delivers (the floor's boosted form where it acted)."""
         dthE_law, dthE_held, dq_Dc_dq, dthE_Dc_dthE, dthE_KDM_dthE, dthE_KPJ_qES, dthE_KDJ_dqE = tank_F
         tank, pss = self.tank, self.pss
         dth_E = self.dtheta_E
@@ -430,12 +435,10 @@ class UmvicController(Controller):
                 b -= float(self.dq_E @ (dK[2] * q_ES)) + float(dth_E @ (dK[0] * th_E)) + kdm
                 if self._inflow:
                     s_end += kdm
-        tank.close(dt, b, s_end, released, 0.5 * (self._p_sse + p_sse), 0.5 * (self._p_sl + p_sl))
         # start of the next interval: the default command, then the floor if the tank needs it
         a = p_sse - p_sl
-        tau += pss.tau
-        tank.gamma = 1.0
-        need = tank.need(s_now, a)
+        need = tank.close(dt, b, s_end, released, 0.5 * (self._p_sse + p_sse), 0.5 * (self._p_sl + p_sl), a, s_now)
+        tau = np.add(tau_law, pss.tau, out=self.tau)  # the held-command row: the last command is read (F)
         delta = None
         if need > 0.0:
             a_v1 = self._Wm[0, 7]
@@ -448,7 +451,7 @@ class UmvicController(Controller):
                 delta = np.subtract(pss.tau, (1.0 - tank.gamma) * tL, out=self._delta)
         elif not self._held_ledger:
             delta = pss.tau
-        tank.open(s_now, a, tau, delta)
+        tank.open(s_now, a, delta)
         return p_sl
 
     def _held_rates_correction(self, dKg) -> float:
@@ -485,6 +488,7 @@ class UmvicController(Controller):
     def _init_record(self) -> None:
         conv = self.conversion
         r = self.record
+        r["tank_on"] = self._tank_on
         r.update(theta_d=conv.theta_d, dtheta_d=conv.dtheta_d, ddtheta_d=conv.ddtheta_d,
                  theta_E=self.theta_E, dtheta_E=self.dtheta_E, q_E=self.q_E, dq_E=self.dq_E, q_ES=self.q_ES,
                  tau_md=self.tau_md if self.spring.nonlinear else conv.tau_md_ref, tau_pss=self.pss.tau,
@@ -506,23 +510,7 @@ class UmvicController(Controller):
         r["p_sl"] = p_sl
         r["pss_fraction"] = p_sl / p_sse if p_sse != 0.0 else 1.0
         tk = self.tank
-        r["tank_on"] = self._tank_on
-        r["pss_delivered_frac"] = tk.delivered_fraction()
-        E = r["E_psi"] = tk.E_psi
-        r["E_psi_min"] = tk.E_psi_min
-        r["E_deficit"] = tk.E_deficit
-        r["E_spilled"] = tk.E_spilled
-        r["E_released"] = tk.E_released
-        r["E_in_diss"] = tk.E_in_diss
-        r["E_in_shaping"] = tk.E_in_shaping
-        r["E_out_shaping"] = tk.E_out_shaping
-        r["p_tank"] = tk.p_tank
-        r["psi_c"] = tk.psi_c
-        r["gamma"] = tk.gamma
-        r["floor_steps"] = tk.floor_steps
-        r["floor_unmet_steps"] = tk.floor_unmet_steps
-        r["store_empty_steps"] = tk.store_empty_steps
-        r["applied_changed_steps"] = tk.applied_changed_steps
+        E = tk.fill(r)
         r["n_pss_clamp_steps"] = self.pss.n_clamp_calls
         r["pss_clamped"] = self.pss.clamped_last
         conv = self.conversion

@@ -77,6 +77,7 @@ class PssDistribution:
         if not self.bounded and kind == "sign_l1" and np.any(np.isfinite(p_d)):
             raise ValueError("sign_l1: p_d must be all finite (bounded) or all inf (unbounded)")
         self._neg_p_d = -p_d
+        self._p_d_min = float(p_d.min())
         self._w = p_d if (kind == "sign_l1" and self.bounded) else np.ones(self.n)
         self.eps = float(eps_dtheta)
         self._eps_wsum = self.eps * float(self._w.sum())  # sign_l1's zero threshold on w^T |th_e'|
@@ -151,8 +152,15 @@ class PssDistribution:
         s2 = float(dtheta_e @ dtheta_e)
         if s2 <= self.eps * self.eps * self.n or p == 0.0:
             return self._zero()
-        np.multiply(dtheta_e, p / (s2 + self.reg2), out=self.tau)
-        return self._clip_count(dtheta_e)
+        c = p / (s2 + self.reg2)
+        np.multiply(dtheta_e, c, out=self.tau)
+        # max_i |tau_i| <= |c| |th_e'|: below the smallest bound no element can be clipped
+        if self.bounded and abs(c) * math.sqrt(s2) > self._p_d_min:
+            return self._clip_count(dtheta_e)
+        if self.clamped_last:
+            self.clamped_last = False
+            self.clamped[:] = False
+        return c * s2  # th_e'^T tau
 
     def _sign_l1(self, dtheta_e, p) -> float:
         tau = self.tau

@@ -79,7 +79,8 @@ class EnergyTank:
         """Args: E_psi0, E_psi_max: J (0 <= E_psi0 <= E_psi_max); inflow: credit sigma Psi_c;
         D_c: (n,) Nms/rad; ledger: one of ``LEDGERS``; floor: one of ``FLOORS``; p_d: (n,) PSS
         bound (Nm; the floor's boosted PSS needs it finite); eps_dtheta: rad/s; tau_held: (n,)
-        buffer the tank keeps the held command in (a row of the law's product block).
+        the held command: the law's command buffer (a row of its product block), which ``applied``
+        overwrites with the command actually sent.
         Raises ValueError for an unknown ledger or floor, or E_psi0 outside [0, E_psi_max]."""
         if ledger not in LEDGERS:
             raise ValueError(f"umvic.tank_ledger: {ledger!r}; one of {list(LEDGERS)}")
@@ -110,6 +111,7 @@ class EnergyTank:
         self.p_tank = self.psi_c = 0.0
         self.gamma = 1.0
         self.floor_steps = self.floor_unmet_steps = self.store_empty_steps = self.applied_changed_steps = 0
+        self._rare = True  # a counter, E_released / E_spilled / E_deficit or gamma changed (``fill``)
         self._a = self._s = 0.0  # shaping power and credit at the start of the open interval
         self._open = False
         self._dt = 0.0  # length of the last interval (the floor's prediction horizon)
@@ -117,11 +119,17 @@ class EnergyTank:
         self.delta_held[:] = 0.0
 
     # ------------------------------------------------------------ the step
-    def close(self, dt: float, b: float, s_end: float, released: float, d_sse: float, d_sl: float) -> None:
+    def close(self, dt: float, b: float, s_end: float, released: float, d_sse: float, d_sl: float, a_next: float,
+              s_next: float) -> float:
         """End of the interval of length ``dt`` (s): E_psi += dt/2 (s_start + s_end) + dt/2 (a + b)
         (``b``: P at its end, ``s_end``: sigma Psi_c at its end), then + ``released``, then the
         spill above E_psi_max. ``d_sse``, ``d_sl``: the trapezoid means of p_sse and p_sl (W) for the
-        delivered fraction. Nothing is integrated without an open interval or for dt <= 0."""
+        delivered fraction. Nothing is integrated without an open interval or for dt <= 0.
+
+        Returns the floor's ``need`` (W) for the coming interval with start power ``a_next`` and
+        credit ``s_next``: the power the law must add to P so that the forward prediction
+        E_psi + dt (s_next + a_next) stays >= 0 (<= 0: nothing to do; 0 before the first interval
+        or with the floor off)."""
         E = self.E_psi
         if dt > 0.0 and self._open:
             h = 0.5 * dt
@@ -140,22 +148,24 @@ class EnergyTank:
         if released:
             E += released
             self.E_released += released
+            self._rare = True
         if E > self.E_psi_max:
             self.E_spilled += E - self.E_psi_max
             E = self.E_psi_max
-        if E < 0.0:
+            self._rare = True
+        elif E < 0.0:
             self.store_empty_steps += 1
+            self._rare = True
         if E < self.E_psi_min:
             self.E_psi_min = E
         self.E_psi = E
-
-    def need(self, s_now: float, a: float) -> float:
-        """The power (W) the law must add to P over the coming interval so that the forward
-        prediction E_psi + dt (s_now + a) stays >= 0 (<= 0: nothing to do; 0 before the first
-        interval or with the floor off)."""
-        if not self.floor_on or self._dt <= 0.0:
+        if self.gamma != 1.0:
+            self.gamma = 1.0
+            self._rare = True
+        hn = self._dt
+        if not self.floor_on or hn <= 0.0:
             return 0.0
-        return -(self.E_psi / self._dt + s_now + a)
+        return -(E / hn + s_next + a_next)
 
     def floor(self, need: float, a: float, c: float, tau: np.ndarray, tau_L: np.ndarray, dtheta_E: np.ndarray,
               p_sl: float, pss_tau: np.ndarray) -> float:
@@ -168,6 +178,7 @@ class EnergyTank:
         one where that acts, so the record shows what was sent).
         """
         self.floor_steps += 1
+        self._rare = True
         gamma = 1.0
         if -c > 0.0:  # gamma = 0 adds -c to P
             gamma = max(0.0, 1.0 - need / -c)
@@ -189,14 +200,14 @@ class EnergyTank:
         self.gamma = gamma
         return a
 
-    def open(self, s_now: float, a: float, tau: np.ndarray, tau_law_delta: np.ndarray | None = None) -> None:
-        """Start of the interval: P = ``a`` and sigma Psi_c = ``s_now`` at its start, ``tau`` the
-        command held over it; ``tau_law_delta`` (sampled ledger): tau - tau_law at this state."""
+    def open(self, s_now: float, a: float, tau_law_delta: np.ndarray | None = None) -> None:
+        """Start of the interval: P = ``a`` and sigma Psi_c = ``s_now`` at its start; the command held
+        over it is ``tau_held`` (the law writes its command there); ``tau_law_delta`` (sampled
+        ledger): that command minus tau_law at this state."""
         self._a = a
         self._s = s_now
         self.psi_c = s_now
         self._open = True
-        np.copyto(self.tau_held, tau)
         if tau_law_delta is not None:
             np.copyto(self.delta_held, tau_law_delta)
 
@@ -208,12 +219,17 @@ class EnergyTank:
         if not self._open or self.ledger == "legacy":
             return
         d = np.subtract(tau, self.tau_held, out=self._d)
-        dp = float(dtheta_E @ d)
-        if dp != 0.0 or d.any():
+        if d.any():
             self.applied_changed_steps += 1
-            self._a += dp
+            self._rare = True
+            self._a += float(dtheta_E @ d)
             np.copyto(self.tau_held, tau)
             self.delta_held += d
+
+    def log_released(self, released: float) -> None:
+        """Log the energy of an abrupt gain decrease without crediting it (legacy store, motor_pd)."""
+        self.E_released += released
+        self._rare = True
 
     # ------------------------------------------------------------ legacy
     def legacy_store(self, dt: float, p_sse_prev: float, p_sse: float, p_sl_prev: float, p_held: float) -> None:
@@ -230,14 +246,40 @@ class EnergyTank:
             self.E_deficit -= E
             self.store_empty_steps += 1
             E = 0.0
+            self._rare = True
         elif E > self.E_psi_max:
             self.E_spilled += E - self.E_psi_max
             E = self.E_psi_max
+            self._rare = True
         self.E_psi = E
         if E < self.E_psi_min:
             self.E_psi_min = E
 
     # ------------------------------------------------------------ record
+    def fill(self, r: dict) -> float:
+        """Write the tank's signals into the law's record ``r`` (keys as the attributes, and
+        ``pss_delivered_frac``); the counters and the rarely changing energies only when one
+        changed. Returns E_psi."""
+        E = r["E_psi"] = self.E_psi
+        r["E_psi_min"] = self.E_psi_min
+        r["E_in_diss"] = self.E_in_diss
+        r["E_in_shaping"] = self.E_in_shaping
+        r["E_out_shaping"] = self.E_out_shaping
+        r["p_tank"] = self.p_tank
+        r["psi_c"] = self.psi_c
+        r["pss_delivered_frac"] = self.int_sl / self.int_sse if self.int_sse > 0.0 else 1.0
+        if self._rare:
+            self._rare = False
+            r["E_released"] = self.E_released
+            r["E_spilled"] = self.E_spilled
+            r["E_deficit"] = self.E_deficit
+            r["gamma"] = self.gamma
+            r["floor_steps"] = self.floor_steps
+            r["floor_unmet_steps"] = self.floor_unmet_steps
+            r["store_empty_steps"] = self.store_empty_steps
+            r["applied_changed_steps"] = self.applied_changed_steps
+        return E
+
     def delivered_fraction(self) -> float:
         """int |p_sl| dt / int |p_sse| dt since reset (1 before any shaping power was asked for)."""
         return self.int_sl / self.int_sse if self.int_sse > 0.0 else 1.0
