@@ -26,9 +26,9 @@ import pytest
 import yaml
 
 from plant import SpongPlant
+from test_umvic_closed_loop import reference  # s1/e1 sinusoids about Q0, w1 ramp
 
 from umvic_ros.control.interface import Reference
-from umvic_ros.control.trajectory import PatternTrajectory
 from umvic_ros.control.umvic.tank import EnergyTank
 from umvic_ros.model import ArmModel
 from umvic_ros.params import build_controller
@@ -56,19 +56,6 @@ def params(gains=None, initial_scale=0.5, **umvic):
     g.update(gains or {})
     g.update(ramp_time=1.0, initial_scale=initial_scale, rest_error=1e-3)
     return {"gains": g, "umvic": {**cfg["umvic"], **umvic}}
-
-
-def reference(model, period):
-    """s1 0.15 rad, e1 0.3 rad sinusoids of ``period`` s about Q0, w1 ramps +0.4 rad in 3 s."""
-    A = np.zeros(7)
-    A[1], A[3] = 0.15, 0.3
-    T = np.full(7, 10.0)
-    T[1] = T[3] = period
-    R = Q0.copy()
-    R[5] += 0.4
-    return PatternTrajectory(Q0, 0.0, pattern=["hold", "sinusoid", "hold", "sinusoid", "hold", "ramp", "hold"],
-                             settle_time=0.5, amplitude=A, period=T, fade_in=1.0, ramp_to=R,
-                             ramp_duration=np.full(7, 3.0), joint_names=model.joint_names)
 
 
 def closed_loop(model, period, T_end, dt=DT, pulse=None, applied=True, tau_limit=None, gain_drop=None, **kw):
@@ -234,6 +221,17 @@ def static_solution(model, K_PM, K_PJ, q_d, tau_e):
     return q
 
 
+def rest_gains(contact, gains=None):
+    """config/umvic.yaml's gains (``gains`` overriding some), with the trigger's contact K_PJ on e1,
+    w1 when ``contact``."""
+    cfg = shipped()
+    g = {k: np.array(cfg["gains"][k], float) for k in ("K_PM", "K_DM", "K_PJ", "K_DJ")}
+    g.update({k: np.array(v, float) for k, v in (gains or {}).items()})
+    if contact:
+        g["K_PJ"][3], g["K_PJ"][5] = cfg["trigger"]["K_PJ_contact"]
+    return g
+
+
 @pytest.mark.parametrize("contact", [False, True])
 def test_rest_under_constant_load(model, contact):
     """Hold HOME with 5 Nm on e1 and 1 Nm on w1 from t = 0, nominal and contact gains (K_PJ e1/w1 of
@@ -242,10 +240,7 @@ def test_rest_under_constant_load(model, contact):
     2.2e-6 / 8.7e-7 rad, settled (both criteria) from 2.55 / 2.24 s; with K_DM 10/2 the nominal
     case settles only at 3.24 s (1.7e-4 rad/s at 3 s); with the sign_l1 PSS (the former default) a
     limit cycle, e1 over 10.2-14.2 / 18.7-27.2 mrad."""
-    cfg = shipped()
-    gains = {k: np.array(cfg["gains"][k], float) for k in ("K_PM", "K_DM", "K_PJ", "K_DJ")}
-    if contact:
-        gains["K_PJ"][3], gains["K_PJ"][5] = cfg["trigger"]["K_PJ_contact"]
+    gains = rest_gains(contact)
     qs = static_solution(model, gains["K_PM"], gains["K_PJ"], HOME, TAU_E)
     law = build_controller("umvic", model, params(gains={k: v.tolist() for k, v in gains.items()}, initial_scale=1.0))
     plant = SpongPlant(model, dt=DT, substeps=2)
@@ -270,3 +265,91 @@ def test_rest_under_constant_load(model, contact):
     assert dev_max <= 1e-4, dev_max
     assert step_max < 1e-3  # the command is at rest too (no bang-bang)
     assert out.record["floor_steps"] == 0
+
+
+def _rest_figures(model, contact, T=5.0, gains=None, **umvic):
+    """The rest test's figures (for the decision notes): max |q'|, max |q - q*| over [3, T] s, the
+    time from which both criteria hold, e1's range (mrad from home), the largest command step."""
+    g = rest_gains(contact, gains)
+    qs = static_solution(model, g["K_PM"], g["K_PJ"], HOME, TAU_E)
+    law = build_controller("umvic", model, params(gains={k: v.tolist() for k, v in g.items()}, initial_scale=1.0,
+                                                  **umvic))
+    plant = SpongPlant(model, dt=DT, substeps=2)
+    x = plant.at_rest(HOME)
+    z = np.zeros(7)
+    ref = Reference(HOME.copy(), z, z.copy(), z.copy(), z.copy())
+    law.reset(0.0, x.measured())
+    N = int(round(T / DT))
+    dq, dev, e1, step = np.zeros(N), np.zeros(N), np.zeros(N), np.zeros(N)
+    prev = None
+    for k in range(N):
+        out = law.step(k * DT, x.measured(), ref)
+        tau = np.clip(out.tau, -model.sea.tau_max, model.sea.tau_max)
+        law.applied(tau)
+        dq[k], dev[k], e1[k] = np.abs(x.dq).max(), np.abs(x.q - qs).max(), x.q[3] - HOME[3]
+        step[k] = 0.0 if prev is None else np.abs(tau - prev).max()
+        prev = tau.copy()
+        x = plant.step(x, tau, TAU_E)
+    t = np.arange(N) * DT
+    w = t >= 3.0
+    bad = np.flatnonzero((dq > 1e-4) | (dev > 1e-4))
+    settled = 0.0 if not bad.size else (float(t[bad[-1] + 1]) if bad[-1] + 1 < N else None)
+    return {"gains": "contact" if contact else "nominal", "max_dq_rad_s": float(dq[w].max()),
+            "max_dev_rad": float(dev[w].max()), "e1_mrad": [round(float(e1[w].min() * 1e3), 2),
+                                                            round(float(e1[w].max() * 1e3), 2)],
+            "settled_from_s": settled, "max_command_step_Nm": float(step[w].max()),
+            "q_star_minus_home_mrad": np.round((qs - HOME) * 1e3, 2).tolist()}
+
+
+def _slowest_mode(model, contact, gains=None):
+    """The slowest eigenvalue (1/s) of the closed loop (plant + law, PSS included) linearised at the
+    rest test's static solution by central differences, and its damping ratio."""
+    from umvic_ros.control.interface import MeasuredState
+
+    g = rest_gains(contact, gains)
+    qs = static_solution(model, g["K_PM"], g["K_PJ"], HOME, TAU_E)
+    plant = SpongPlant(model, dt=DT)
+    ths = qs + (np.asarray(model.gravity(qs)) - TAU_E) / plant.K
+    law = build_controller("umvic", model, params(gains={k: v.tolist() for k, v in g.items()}, initial_scale=1.0))
+    z = np.zeros(7)
+    ref = Reference(HOME.copy(), z, z.copy(), z.copy(), z.copy())
+    law.reset(0.0, MeasuredState(qs, z, ths, z))
+
+    def f(y):
+        q, dq, th, dth = (y[7 * i:7 * i + 7].copy() for i in range(4))
+        tau = np.array(law.step(0.0, MeasuredState(q, dq, th, dth), ref).tau)
+        ddq, ddth = plant.accelerations(q, dq, th, dth, tau, TAU_E)
+        return np.concatenate([dq, ddq, dth, ddth])
+
+    y0 = np.concatenate([qs, z, ths, z])
+    A = np.column_stack([(f(y0 + e) - f(y0 - e)) / 2e-7 for e in np.eye(28) * 1e-7])
+    ev = np.linalg.eigvals(A)
+    lam = ev[np.argmax(ev.real)]
+    return complex(lam), float(-lam.real / abs(lam))
+
+
+if __name__ == "__main__":  # figures of docs/decisions/energy-tank.md
+    import json
+    import sys
+
+    arm = ArmModel()
+    what = sys.argv[1] if len(sys.argv) > 1 else "ledger"
+    over = json.loads(sys.argv[2]) if len(sys.argv) > 2 else {}
+    if what == "ledger":  # python test/test_umvic_tank.py ledger '{"tank_ledger": "sampled"}'
+        for case in ("slow", "fast", "pulse"):
+            rows = []
+            for dt in (DT, DT / 2, DT / 4):
+                rise, E, n_sat, last = closed_loop(arm, 2.5 if case == "fast" else 8.0, 6.0, dt=dt,
+                                                   pulse=PULSE if case == "pulse" else None, **over)
+                rows.append((dt, rise.max(), rise[rise > 0].sum(), E.min(), last["floor_steps"]))
+            print(case, " | ".join(f"dt {r[0]:.3g}: max {r[1]:.3g} J, sum {r[2]:.3g} J" for r in rows),
+                  "| ratios", [round(rows[i][1] / rows[i + 1][1], 2) for i in range(2)],
+                  f"| E_psi min {rows[0][3]:.3f} J, floor {rows[0][4]}", flush=True)
+    elif what == "eig":  # python test/test_umvic_tank.py eig '{"gains": {"K_DM": [10, 10, 10, 10, 2, 2, 2]}}'
+        for contact in (False, True):
+            lam, zeta = _slowest_mode(arm, contact, over.get("gains"))
+            print("contact" if contact else "nominal", f"slowest mode {lam.real:.2f} {lam.imag:+.2f}j, zeta {zeta:.3f}")
+    else:  # python test/test_umvic_tank.py rest '{"pss_distribution": "sign_l1"}'
+        g = over.pop("gains", None)
+        for contact in (False, True):
+            print(json.dumps(_rest_figures(arm, contact, gains=g, **over)), flush=True)

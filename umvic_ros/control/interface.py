@@ -64,7 +64,8 @@ class Reference:
 class ControlOutput:
     """Result of one ``step``.
 
-    tau:    motor torque command (Nm) exactly as the law computed it, before any clamp.
+    tau:    motor torque command (Nm) exactly as the law computed it, before any clamp (the
+            controller's buffer: copy it; ``step`` and ``applied`` may overwrite it).
     record: name -> value for every intermediate signal (arrays of length n or floats),
             e.g. ``theta_d``, ``dtheta_d``, ``ddtheta_d``, ``theta_E``, ``q_E``, ``q_ES``,
             ``tau_md``, ``tau_pss``, ``p_ss``, ``p_sse``, ``p_sl``, ``E_psi``, ``V``,
@@ -98,6 +99,12 @@ class Controller(abc.ABC):
         """One control step at time t (s) on the measured state and the reference (model order).
         Returns the unclamped motor torque tau_m (n,) Nm and the record. Implementations raise
         ValueError for inputs of the wrong shape or non-finite inputs or torque."""
+
+    def applied(self, tau: np.ndarray) -> None:
+        """The command actually sent for the last step (n,) Nm, model order, after the runtime's
+        scale, clamp and rate limit (runtime/loop.py calls it on every step it sends). A
+        controller whose state depends on it (UMVIC's energy tank charges what was sent)
+        overrides this; the default does nothing."""
 
     def set_gain_targets(self, targets: Mapping[str, np.ndarray], t: float | None = None) -> None:
         """Ask for new gains (e.g. ``{"K_PJ": array}`` from the contact trigger). Decreases may

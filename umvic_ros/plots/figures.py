@@ -5,7 +5,7 @@ One PNG per figure, each a column of per-joint (or per-signal) panels over sim t
 * ``tracking.png``: q (measured, ``joint_states``) vs q_d (``~/q_d``), and q - q_d (mrad);
 * ``gains.png``: K_PJ and K_PM in use (``~/gains``), trigger joints highlighted;
 * ``tau_pss.png``: tau_PSS (eq. 16) with its per-joint bounds +-p_d (``~/tau_pss``);
-* ``energy.png``: the virtual energy store E_psi, the storage V (eq. 13), the shaping powers;
+* ``energy.png``: the energy tank E_psi, V (eq. 13) and the ledger V + E_psi, the shaping powers;
 * ``contact.png``: |F| of the sensed wrench and its mean over the trigger's window (60 samples
   in config/umvic.yaml) with the trigger's force and restore thresholds, the simulator's true
   contact force (``sim/truth``), the intervals where the trigger is active shaded (also in the

@@ -22,8 +22,8 @@ samples restarts the law from the measured pose (gains ramp in). A non-finite la
 invalid state. The first valid state starts the law there, with the parameter trajectory from
 that pose; the rate limit starts from the measured spring torque. ``torque_scale`` multiplies
 the command; ``shadow`` publishes nothing but the signals. The command after scale, clamp and
-rate limit goes back to the law (``applied``, where it has one: UMVIC's energy tank charges what
-was sent, not what it asked for); not in shadow mode, where nothing is sent.
+rate limit goes back to the law (``Controller.applied``: UMVIC's energy tank charges what was
+sent, not what it asked for); not in shadow mode, where nothing is sent.
 
 Torques of an ``Output`` are in command (``joints``) order; everything inside is model order.
 """
@@ -330,9 +330,7 @@ class ControlLoop:
         scale = self.cfg.torque_scale
         tau = lim.limit(tau_law * scale, dt)
         if not self.cfg.shadow:  # the law's energy tank charges the command actually sent (control/umvic/tank.py)
-            applied = getattr(self.controller, "applied", None)
-            if applied is not None:
-                applied(tau)
+            self.controller.applied(tau)
         self.t_prev = t
         sig = None
         if self._want_signals():
