@@ -201,6 +201,9 @@ def test_lean_profile_records_its_topics_at_its_rates(tmp_path, ros_domain):
     assert m["messages_recorded"].get("/torque_command", 0) == 0 and "/sim/truth" not in run.counts
     assert m["bag_mb_per_sim_min"] is not None and m["bag_bytes"] > 0
     assert np.isfinite(m["joints"]["left_w1"]["rms_error_rad"])     # metrics come from the lean bag
+    # a 200 Hz command's steps are not the 2 kHz command's: the smoothness is not measured, and says so
+    assert "unavailable" in m["command_smoothness"] and m["joints"]["left_w1"]["torque_chatter_Nm"] is None
+    assert m["energy"]["floor_steps"] == 0 and m["energy"]["E_psi_min_J"] is not None
 
 
 @pytest.mark.timeout(180)

@@ -24,7 +24,8 @@ Keys (per joint objects are keyed by joint name, in the controller's ``joints`` 
   - ``max_command_step_Nm``: the largest |tau_k - tau_k-1| of that command, leaving out the
     ``DROP_STEPS`` steps at each abrupt gain decrease (reported apart, ``command_smoothness``).
 
-* ``command_smoothness``: ``window_s``, ``source``, ``gain_drop``: {``samples`` (abrupt gain
+* ``command_smoothness`` (``{"unavailable": reason}`` when the recording profile decimated the
+  stamped command, and the per-joint figures None): ``window_s``, ``source``, ``gain_drop``: {``samples`` (abrupt gain
   decreases seen in ``~/gains``: any gain lower than at the previous sample; increases only
   ramp), ``max_command_step_Nm`` per joint at those steps (None without one)}. Top level:
   ``torque_chatter_max_Nm``, ``max_command_step_Nm`` (max over the joints).
@@ -214,11 +215,13 @@ def compute_metrics(
 
     contact = run.joint_states(T.SIG_CONTACT)
     events = _last(contact, 'events')
-    smooth = command_smoothness(run)
 
     published = dict(messages_published or {})
     recorded = {name: run.counts.get(name, 0) for name in sorted(set(run.counts) | set(published))}
     decimated = {k: int(v) for k, v in (messages_decimated or {}).items() if v}
+    stamped = run.topic(T.TORQUE_COMMAND_STAMPED)
+    # a decimated command's sample-to-sample steps are not the command's: not measured
+    smooth = None if decimated.get(stamped) else command_smoothness(run)
     lost = {
         name: (published[name] - recorded[name] - decimated.get(name, 0)) if published.get(name) is not None else None
         for name in recorded
@@ -245,7 +248,8 @@ def compute_metrics(
         'torque_cmd_source': tau_source,
         'signal_samples': 0 if tau is None else len(tau),
         'energy': energy_metrics(run),
-        'command_smoothness': smooth,
+        'command_smoothness': smooth if not decimated.get(stamped) else {
+            'unavailable': f'{stamped} decimated by the recording profile (bags/recording.py)'},
         'torque_chatter_max_Nm': _max_of(smooth and smooth['torque_chatter_Nm']),
         'max_command_step_Nm': _max_of(smooth and smooth['max_command_step_Nm']),
         'trigger_events': int(events) if events is not None else None,
