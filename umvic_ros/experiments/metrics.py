@@ -101,7 +101,9 @@ def _gain_drop_steps(run: Run, stamps: np.ndarray) -> np.ndarray:
 
 
 def command_smoothness(run: Run, window_s: float = CHATTER_WINDOW_S) -> dict | None:
-    """Chatter and steps of the command sent (module docstring); None with fewer than 3 commands."""
+    """Chatter and steps of the command sent (module docstring), in its samples' order; the window
+    in samples from the median interval between distinct stamps. None with fewer than 3 commands
+    or a single stamp."""
     cmd = run.joint_states(T.TORQUE_COMMAND_STAMPED)
     if cmd is None or len(cmd) < 3:
         return None
@@ -109,7 +111,12 @@ def command_smoothness(run: Run, window_s: float = CHATTER_WINDOW_S) -> dict | N
     order = np.argsort(cmd.stamp, kind="stable")
     tau, t = cmd.effort[order][:, cmd.columns(joints)], cmd.stamp[order]
     N = len(t)
-    h = max(1, int(round(0.5 * window_s / float(np.median(np.diff(t))))))  # 2 h + 1 samples
+    gaps = np.diff(t)
+    gaps = gaps[gaps > 0.0]  # several commands may carry one state's stamp (realtime, timer mode)
+    if not len(gaps):
+        return None
+    period = float(np.median(gaps))
+    h = max(1, int(round(0.5 * window_s / period)))  # 2 h + 1 samples
     c = np.vstack([np.zeros((1, tau.shape[1])), np.cumsum(tau, axis=0)])
     mean = np.full_like(tau, np.nan)
     if N > 2 * h:
@@ -127,7 +134,7 @@ def command_smoothness(run: Run, window_s: float = CHATTER_WINDOW_S) -> dict | N
     mstep = free.max(axis=0) if len(free) else np.full(len(joints), np.nan)
     dstep = step[at_drop].max(axis=0) if at_drop.any() else None
     return {
-        "window_s": (2 * h + 1) * float(np.median(np.diff(t))), "source": run.topic(T.TORQUE_COMMAND_STAMPED),
+        "window_s": (2 * h + 1) * period, "source": run.topic(T.TORQUE_COMMAND_STAMPED),
         "torque_chatter_Nm": {j: _finite_or_none(chatter[i]) for i, j in enumerate(joints)},
         "max_command_step_Nm": {j: _finite_or_none(mstep[i]) for i, j in enumerate(joints)},
         "gain_drop": {"samples": int(drop.sum()),
