@@ -408,3 +408,31 @@ def test_truth_into_is_truth_vector_bit_for_bit(arm):
         if k % 7 == 0:
             assert s.truth_into(row).tobytes() == truth_vector(s.truth()).tobytes(), k
     assert s.clamp_count.sum() > 0
+
+
+def test_external_load_is_a_link_torque_J_T_F_at_every_step(arm):
+    """``set_external_load``: a hand force F at the left_hand origin enters the link equation as
+    J(q)^T F at the pose of each control step (plus a joint torque as given), nothing on the
+    motors; ``reset`` and None remove it; bad sizes, values and bodies are refused."""
+    s = SeaArmSim("free", model=arm)
+    q0 = np.array([0.0, 0.78, 0.0, 0.68, 0.0, 0.0, 0.0])
+    s.reset(q0)
+    F, jt = np.array([1.0, -2.0, 0.5]), np.r_[0.0, 0.0, 0.0, 0.0, 0.0, 0.3, 0.0]
+    s.set_external_load(joint_torque=jt, hand_force=F)
+    for _ in range(3):
+        s.step(arm.gravity(s.d.qpos[s.ix.q_adr]))
+        q = s.d.qpos[s.ix.q_adr].copy()
+    s.step(arm.gravity(q))
+    np.testing.assert_allclose(s.d.qfrc_applied[s.ix.v_adr], arm.frame_jacobian(q, "left_hand")[:3].T @ F + jt,
+                               atol=1e-9)
+    assert np.all(s.d.qfrc_applied[s.ix.vth_adr] == 0.0)  # nothing on the motors
+    s.set_external_load()
+    s.step(arm.gravity(q))
+    assert np.all(s.d.qfrc_applied == 0.0)
+    s.set_external_load(hand_force=F)
+    s.reset(q0)
+    s.step(arm.gravity(q0))
+    assert np.all(s.d.qfrc_applied == 0.0)
+    for bad in ({"joint_torque": [1.0] * 6}, {"hand_force": [np.nan, 0.0, 0.0]}, {"hand_force": F, "body": "nope"}):
+        with pytest.raises(ValueError, match="set_external_load"):
+            s.set_external_load(**bad)

@@ -193,6 +193,7 @@ class SeaArmSim:
         if q.shape != (self.n,) or not np.all(np.isfinite(q)):
             raise ValueError(f"reset: q0 must be {self.n} finite values, got {q0!r}")
         mujoco.mj_resetData(m, d)
+        self._ext = None  # no external load (set_external_load)
         d.qpos[ix.q_adr] = q
         d.qpos[ix.th_adr] = q
         if self._mocap is not None:
@@ -256,9 +257,45 @@ class SeaArmSim:
         if self._mocap is not None:
             # mocap target at the middle of the period (piecewise constant at control rate)
             self._mocap_pos[:] = self._person(self.d.time + 0.5 * self.control_dt)
+        if self._ext is not None:
+            self._apply_external_load()
         mujoco.mj_step(self.m, self.d, self.substeps)
         self.steps += 1
         self._update_events()
+
+    # ------------------------------------------------------ external load
+    def set_external_load(self, joint_torque=None, hand_force=None, body: str = "left_hand") -> None:
+        """A constant external load from the next ``step`` on (benchmarks: the static stiffness,
+        ``umvic_ros/bench/stiffness.py``): ``joint_torque`` (n, model order, Nm) on the link
+        joints and/or ``hand_force`` (3, N, base axes) at the origin of ``body``, through
+        MuJoCo's qfrc_applied; the force's joint torques J(q)^T F are recomputed at the pose of
+        every control step (mj_applyFT). Both None removes the load; ``reset`` removes it too.
+        It is an external torque tau_e of the link equation: the joint-torque wrench estimate
+        and the controller's observer see it, ``contact_force`` and the contact events do not.
+        Raises ValueError for wrong sizes, non-finite values or an unknown body."""
+        self._ext = None
+        self.d.qfrc_applied[:] = 0.0
+        if joint_torque is None and hand_force is None:
+            return
+        jt = np.zeros(self.n) if joint_torque is None else np.array(joint_torque, float).reshape(-1)
+        f = np.zeros(3) if hand_force is None else np.array(hand_force, float).reshape(-1)
+        if jt.shape != (self.n,) or f.shape != (3,) or not (np.isfinite(jt).all() and np.isfinite(f).all()):
+            raise ValueError(f"set_external_load: need {self.n} joint torques and 3 force components, finite; "
+                             f"got {joint_torque!r}, {hand_force!r}")
+        bid = mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_BODY, body)
+        if bid < 0:
+            raise ValueError(f"set_external_load: no body {body!r}")
+        self._ext = (jt, f, bid)
+
+    def _apply_external_load(self) -> None:
+        jt, f, bid = self._ext
+        d = self.d
+        d.qfrc_applied[:] = 0.0
+        if f.any():  # kinematics of the present pose first (after mj_step d.xpos is a substep old)
+            mujoco.mj_kinematics(self.m, d)
+            mujoco.mj_comPos(self.m, d)
+            mujoco.mj_applyFT(self.m, d, f, np.zeros(3), d.xpos[bid].copy(), bid, d.qfrc_applied)
+        d.qfrc_applied[self.ix.v_adr] += jt
 
     # ----------------------------------------------------------------- events
     def _contacts(self):
