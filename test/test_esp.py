@@ -210,16 +210,24 @@ def test_bad_state_and_reference_are_refused(arm):
         ctrl.step(0.001, bad, Reference(Q0, z, z, z, z))
     with pytest.raises(ValueError, match="ref.d4q: shape"):
         ctrl.step(0.001, x, Reference(Q0, z, z, z, np.zeros(6)))
-    with pytest.raises(KeyError, match="K_PM"):  # only the trigger's K_PJ is mapped (to K_P)
-        ctrl.set_gain_targets({"K_PM": z})
-    with pytest.raises(ValueError, match="nominal gains.K_PJ"):  # no gains section: no factor
-        ctrl.set_gain_targets({"K_PJ": z})
+    with pytest.raises(KeyError, match="K_XX"):  # only the trigger's gain names are mapped (to K_P)
+        ctrl.set_gain_targets({"K_XX": z})
+    for name in ("K_PM", "K_PJ"):  # no gains section: no stiffness to take a factor of
+        with pytest.raises(ValueError, match="needs the nominal gains"):
+            ctrl.set_gain_targets({name: z})
+    ctrl.set_gain_targets({"K_DM": z, "K_DJ": z})  # no ESP analogue: ignored
+
+
+def _k(K, K_PM, K_PJ):
+    """UMVIC's static link stiffness K (K_PM + K_PJ) / (K + K_PM), written out (Nm/rad)."""
+    return K * (K_PM + K_PJ) / (K + K_PM)
 
 
 def test_trigger_request_scales_K_P(arm):
-    """The trigger's K_PJ request scales ESP's K_P by k / K_PJ_nominal: decreases at once,
-    restores ramp (quintic, gains.ramp_time) back to exactly the frozen K_P, with K_P' = the
-    derivative of that ramp; reset forgets the request."""
+    """The trigger's K_PJ request scales ESP's K_P by the ratio of UMVIC's static link stiffness
+    k = K (K_PM + K_PJ) / (K + K_PM), request over nominal: decreases at once, restores ramp
+    (quintic, gains.ramp_time) back to exactly the frozen K_P, with K_P' = the derivative of
+    that ramp; reset forgets the request."""
     nom = [300.0, 300.0, 300.0, 300.0, 80.0, 80.0, 80.0]
     ctrl = build_controller("esp", arm, {"gains": {**FULL_GAINS, "K_PJ": nom, "ramp_time": 2.0}})
     x = SpongPlant(arm).at_rest(Q0).measured()
@@ -229,11 +237,14 @@ def test_trigger_request_scales_K_P(arm):
     req[3], req[5] = 50.0, 10.0
     ctrl.set_gain_targets({"K_PJ": req}, 3.0)
     g = ctrl.gains_at(3.0)
-    np.testing.assert_allclose(g[1], K_P * np.where(np.arange(7) == 3, 50 / 300, np.where(np.arange(7) == 5, 1 / 8, 1)))
+    c_e1 = _k(843.0, 200.0, 50.0) / _k(843.0, 200.0, 300.0)  # 0.5: K_PM's floor keeps half
+    c_w1 = _k(250.0, 40.0, 10.0) / _k(250.0, 40.0, 80.0)
+    assert c_e1 == pytest.approx(0.5) and c_w1 == pytest.approx(50 / 120)
+    np.testing.assert_allclose(g[1], K_P * np.where(np.arange(7) == 3, c_e1, np.where(np.arange(7) == 5, c_w1, 1)))
     assert np.all(g[4] == 0.0)
     ctrl.set_gain_targets({"K_PJ": np.array(nom)}, 4.0)
     mid, h = ctrl.gains_at(5.0), 1e-6
-    assert K_P[3] / 6 < mid[1][3] < K_P[3]
+    assert K_P[3] * c_e1 < mid[1][3] < K_P[3]
     num = (ctrl.gains_at(5.0 + h)[1] - ctrl.gains_at(5.0 - h)[1]) / (2 * h)
     np.testing.assert_allclose(mid[4], num, rtol=1e-5, atol=1e-6)
     np.testing.assert_array_equal(ctrl.gains_at(6.01)[1], K_P)
@@ -251,3 +262,23 @@ def test_reference_helper_is_consistent():
         for lo, hi in (("q", "dq"), ("dq", "ddq"), ("ddq", "d3q"), ("d3q", "d4q")):
             fd = (getattr(a, lo) - getattr(b, lo)) / (2 * h)
             np.testing.assert_allclose(fd, getattr(c, hi), atol=1e-6 * max(1.0, np.abs(getattr(c, hi)).max()))
+
+
+def test_trigger_contact_set_with_K_PM_scales_K_P_by_the_stiffness_ratio(arm):
+    """A contact set that states K_PM too (e1 10 / 20, w1 2 / 4 Nm/rad) scales K_P by the same
+    static-stiffness ratio: e1 0.073, w1 0.058 of nominal (K_PJ alone could not go below
+    K K_PM / (K + K_PM), 0.40 / 0.29 of nominal)."""
+    ctrl = build_controller("esp", arm, {"gains": {**FULL_GAINS, "ramp_time": 2.0}})
+    ctrl.reset(0.0, SpongPlant(arm).at_rest(Q0).measured())
+    K_P = np.array(ctrl.cfg.K_P)
+    pm, pj = np.array(FULL_GAINS["K_PM"]), np.array(FULL_GAINS["K_PJ"])
+    rpm, rpj = pm.copy(), pj.copy()
+    rpm[[3, 5]], rpj[[3, 5]] = [10.0, 2.0], [20.0, 4.0]
+    ctrl.set_gain_targets({"K_PM": rpm, "K_PJ": rpj, "K_DJ": np.zeros(7)}, 3.0)
+    c = np.ones(7)
+    c[3] = _k(843.0, 10.0, 20.0) / _k(843.0, 200.0, 300.0)
+    c[5] = _k(250.0, 2.0, 4.0) / _k(250.0, 40.0, 80.0)
+    assert c[3] == pytest.approx(0.0733, abs=1e-4) and c[5] == pytest.approx(0.0575, abs=1e-4)
+    np.testing.assert_allclose(ctrl.gains_at(3.0)[1], K_P * c)
+    with pytest.raises(ValueError, match="K_PM request"):
+        ctrl.set_gain_targets({"K_PM": np.zeros(7)}, 3.5)

@@ -262,3 +262,56 @@ def test_motor_pd_uses_K_PM_only(model):
     assert np.allclose(rep.c, np.array(NOMINAL["K_PM"]) / (1 + np.array(NOMINAL["K_PM"]) / model.sea.K))
     with pytest.raises(GainError, match="left_s1"):
         validate_gains({**g, "K_PM": [10.0] * 7}, model, link_terms=False)
+
+
+# ------------------------------------------------- the contact set (trigger.contact)
+def test_link_stiffness_is_the_hold_stiffness_of_the_law(model):
+    """k = K (K_PM + K_PJ) / (K + K_PM) per joint is the diagonal of the static stiffness of the
+    law's hold minus the gravity gradient (the independent check above), for the nominal set and
+    for a contact set that lowers K_PM as well as K_PJ; K_PJ alone cannot go below the floor
+    K K_PM / (K + K_PM) (e1 162, w1 35 Nm/rad with the nominal K_PM)."""
+    from umvic_ros.control.gains.validation import contact_gain_set, link_stiffness
+
+    nom = GainSet(np.array([NOMINAL[k] for k in ("K_PM", "K_DM", "K_PJ", "K_DJ")]))
+    c = contact_gain_set(nom, [3, 5], {"K_PM": [10.0, 2.0], "K_PJ": [20.0, 4.0]})
+    np.testing.assert_array_equal(c.K_DM, nom.K_DM)  # a gain left out keeps its nominal values
+    np.testing.assert_array_equal(np.delete(c.K_PM, [3, 5]), np.delete(nom.K_PM, [3, 5]))
+    K = np.asarray(model.sea.K)
+    q = np.array([0.0, 0.78, 0.0, 0.68, 0.0, 0.0, 0.0])
+    G = model.gravity_jacobian(q)
+    for gs in (nom, c):
+        H = _net_link_stiffness(model, gs.as_dict(), q)
+        np.testing.assert_allclose(np.diag(H - 0.5 * (G + G.T)), link_stiffness(gs, K), rtol=1e-6)
+    k = link_stiffness(c, K)
+    np.testing.assert_allclose(k[[3, 5]], [843 * 30 / 853, 250 * 6 / 252], rtol=1e-12)  # 29.6, 5.95
+    np.testing.assert_allclose(link_stiffness(nom, K)[[3, 5]], [843 * 500 / 1043, 250 * 120 / 290])
+    floor = link_stiffness(contact_gain_set(nom, [3, 5], {"K_PJ": [0.0, 0.0]}), K)
+    np.testing.assert_allclose(floor[[3, 5]], [843 * 200 / 1043, 250 * 40 / 290])  # 161.7, 34.5
+    with pytest.raises(GainError, match="unknown gain 'K_XX'"):
+        contact_gain_set(nom, [3, 5], {"K_XX": [1.0, 1.0]})
+
+
+def test_contact_set_with_K_PM_is_validated_like_the_nominal_set(model):
+    """Through the loader (params/sections.check_gains): a contact set stating K_PM and K_PJ
+    (e1 10 / 20, w1 2 / 4 Nm/rad: k = 29.6 / 6.0 Nm/rad) passes the hold check over the joint
+    box with lambda_min > 3 Nm/rad and is reported as the "contact" GainReport; at half those
+    values (e1 k = 14.9 Nm/rad, below the gravity gradient it must hold against) the set is
+    refused at load and at runtime, naming the contact set and e1; K_PM = 0 is refused by the
+    schema."""
+    from umvic_ros.params import ConfigError, load_config_file
+    from umvic_ros.params.update import updated
+    from umvic_ros.paths import config_path
+
+    cfg = load_config_file(config_path("umvic.yaml"), model)
+    good = cfg.updated({"trigger.K_PJ_contact": [], "trigger.contact.K_PM": [10.0, 2.0],
+                        "trigger.contact.K_PJ": [20.0, 4.0]})
+    rep = {r.label: r for r in good.reports["gains"]}["contact"]
+    assert rep.lambda_min > 3.0
+    np.testing.assert_allclose(rep.c[[3, 5]], [843 * 30 / 853, 250 * 6 / 252])
+    half = {"trigger.K_PJ_contact": [], "trigger.contact.K_PM": [5.0, 1.0], "trigger.contact.K_PJ": [10.0, 2.0]}
+    with pytest.raises(ConfigError, match=r"contact gains: the hold equilibrium .* unstable .*left_e1"):
+        cfg.updated(half)
+    with pytest.raises(ConfigError, match=r"contact gains"):
+        updated(cfg, half)
+    with pytest.raises(ConfigError, match=r"trigger\.contact\.K_PM\[1\]: 0 outside"):
+        cfg.updated({"trigger.contact.K_PM": [10.0, 0.0]})

@@ -238,7 +238,7 @@ def test_parameter_updates_refused_with_reason_and_valid_one_ramps(model, base):
     r = lp.try_update({"torque_scale": 1.5})
     assert r is not None and "torque_scale" in r
     assert lp.try_update({"gains.K_PJ": [250.0, 250.0, 250.0, 250.0, 70.0, 70.0, 70.0]}) is None
-    assert lp.cfg.gains.K_PJ[0] == 250.0 and lp.trigger.K_PJ_nominal[0] == 250.0
+    assert lp.cfg.gains.K_PJ[0] == 250.0 and lp.trigger.nominal["K_PJ"][0] == 250.0
     assert lp.try_update({"torque_scale": 0.5}) is None
     assert lp.cfg.torque_scale == 0.5
 
@@ -437,3 +437,37 @@ def test_the_command_sent_goes_back_to_the_law(model, base, shadow):
     run_steps = sum(1 for o in outs if o is not None and o.signals and "tau" in o.signals)
     assert run_steps > 150
     assert tank.applied_changed_steps == (0 if shadow else run_steps)
+
+
+def test_observer_source_drops_the_contact_set_on_a_plant_push(model, base):
+    """``trigger.wrench_source: observer``: the trigger acts on the momentum observer's hand
+    wrench, not on the wrench topic (50 N on the topic before the push: no event), fires once on
+    a 20 N hand push applied to the plant, and the contact set drops K_PM and K_PJ of e1 / w1 (not
+    K_DM, which it does not state); after the push they ramp back to nominal."""
+    params = short_params(base, **{"trigger.hold_time": 0.1, "gains.ramp_time": 0.2, "trigger.K_PJ_contact": [],
+                                   "trigger.wrench_source": "observer",
+                                   "trigger.contact": {"K_PM": [10.0, 2.0], "K_PJ": [20.0, 4.0]}})
+    lp = ControlLoop.from_params(model, params)
+    pl = SpongPlant(model, dt=5e-4, substeps=1)
+    x = pl.at_rest(HOME)
+    K = np.asarray(model.sea.K)
+    e1, w1 = JOINTS.index("left_e1"), JOINTS.index("left_w1")
+    F = np.array([20.0, 0.0, 0.0])
+    kpm, kdm, fired_at = [], [], None
+    for k in range(3000):
+        w = np.array([50.0, 0, 0, 0, 0, 0]) if k < 1400 else np.zeros(6)
+        o = feed(lp, *state_msgs(k * DT_NS, x, K, wrench=w))
+        kpm.append(o.signals["gains"][0][0].copy())
+        kdm.append(o.signals["gains"][1][0].copy())
+        if fired_at is None and lp.trigger.active:
+            fired_at = k
+        tau_e = model.frame_jacobian(x.q, "left_hand")[:3].T @ F if 1500 <= k < 1700 else None
+        x = pl.step(x, o.tau, tau_e)
+    kpm, kdm = np.array(kpm), np.array(kdm)
+    assert lp.trigger.events == 1 and 1500 < fired_at < 1500 + 60, fired_at
+    assert kpm[fired_at + 1, e1] == pytest.approx(10.0) and kpm[fired_at + 1, w1] == pytest.approx(2.0)
+    assert kpm[fired_at + 1, 0] == pytest.approx(200.0)
+    np.testing.assert_array_equal(kdm[fired_at + 1], kdm[1400])
+    assert kpm[2999, e1] == pytest.approx(200.0, abs=1e-6) and kpm[2999, w1] == pytest.approx(40.0, abs=1e-6)
+    d = lp.diagnostics()["trigger"]
+    assert d["wrench_source"] == "observer" and d["observer_restarts"] == "0" and float(d["observer_us_p50"]) > 0

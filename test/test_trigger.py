@@ -17,7 +17,7 @@ def make(**over):
     sec = {"joints": ["left_e1", "left_w1"], "force_threshold": 8.0, "window": 60, "hold_time": 0.5,
            "hysteresis": 0.8, "K_PJ_contact": [50.0, 10.0]}
     sec.update(over)
-    return ContactTrigger(load_config({"trigger": sec}, MODEL, partial=True).trigger, JOINTS, K_NOM)
+    return ContactTrigger(load_config({"trigger": sec}, MODEL, partial=True).trigger, JOINTS, {"K_PJ": K_NOM})
 
 
 def feed(trig, t0, n, force, dt=DT):
@@ -37,7 +37,8 @@ def test_fires_when_window_mean_exceeds_threshold_and_sets_contact_gains():
     ch, t = feed(trig, t, 100, [6.0, 8.0, 0.0])
     assert len(ch) == 1 and ch[0][1] is True
     assert ch[0][0] == pytest.approx(0.200 + 48 * DT, abs=1e-9)
-    k = trig.targets()
+    assert list(trig.targets()) == ["K_PJ"]  # only what the contact set states
+    k = trig.targets()["K_PJ"]
     assert k[3] == 50.0 and k[5] == 10.0
     np.testing.assert_array_equal(np.delete(k, [3, 5]), np.delete(K_NOM, [3, 5]))
     assert trig.events == 1
@@ -66,7 +67,7 @@ def test_restore_after_hold_time_below_hysteresis_only():
     assert len(ch) == 1 and ch[0][1] is False
     # mean goes below 6.4 after ceil((7-6.4)/(7-5)*60) = 18 samples -> first below at sample 18 (index 18)
     assert ch[0][0] == pytest.approx(t_drop + 18 * DT + 0.5, abs=1.5 * DT)
-    np.testing.assert_array_equal(trig.targets(), K_NOM)
+    np.testing.assert_array_equal(trig.targets()["K_PJ"], K_NOM)
 
 
 def test_excursion_above_restore_level_restarts_the_hold():
@@ -104,10 +105,10 @@ def test_nominal_change_keeps_contact_values_on_trigger_joints():
     trig = make()
     feed(trig, 0.0, 100, [10.0, 0, 0])
     new = K_NOM * 1.5
-    trig.set_nominal(new)
-    k = trig.targets()
+    trig.set_nominal({"K_PJ": new})
+    k = trig.targets()["K_PJ"]
     assert k[3] == 50.0 and k[0] == new[0]
-    assert trig.clear() and np.array_equal(trig.targets(), new)
+    assert trig.clear() and np.array_equal(trig.targets()["K_PJ"], new)
 
 
 @pytest.mark.parametrize("over, key", [
@@ -126,3 +127,59 @@ def test_nominal_change_keeps_contact_values_on_trigger_joints():
 def test_invalid_config_names_the_key(over, key):
     with pytest.raises(ConfigError, match=key):
         make(**over)
+
+
+# ------------------------------------------------- the contact set: any of the four gains
+NOMINAL = {"K_PM": np.array([200.0] * 4 + [40.0] * 3), "K_DM": np.array([10.0] * 4 + [2.0] * 3),
+           "K_PJ": np.array([300.0] * 4 + [80.0] * 3), "K_DJ": np.array([5.0] * 4 + [1.0] * 3)}
+
+
+def make_set(contact, **over):
+    sec = {"joints": ["left_e1", "left_w1"], "contact": contact, **over}
+    return ContactTrigger(load_config({"trigger": sec}, MODEL, partial=True).trigger, JOINTS, NOMINAL)
+
+
+def test_contact_set_targets_every_gain_it_states_and_only_those():
+    trig = make_set({"K_PM": [10.0, 2.0], "K_PJ": [20.0, 4.0], "K_DJ": [30.0, 0.0]})
+    assert trig.cfg.wrench_source == "topic"
+    out = trig.targets()
+    assert sorted(out) == ["K_DJ", "K_PJ", "K_PM"]  # K_DM not stated: not touched
+    for g, v in out.items():
+        np.testing.assert_array_equal(v, NOMINAL[g])  # not in contact: nominal
+    feed(trig, 0.0, 100, [10.0, 0, 0])
+    out = trig.targets()
+    np.testing.assert_array_equal(out["K_PM"], [200, 200, 200, 10, 40, 2, 40])
+    np.testing.assert_array_equal(out["K_PJ"], [300, 300, 300, 20, 80, 4, 80])
+    np.testing.assert_array_equal(out["K_DJ"], [5, 5, 5, 30, 1, 0, 1])
+
+
+def test_older_key_is_the_contact_K_PJ_and_wins_with_a_warning():
+    cfg = load_config({"trigger": {"joints": ["left_e1", "left_w1"], "K_PJ_contact": [50.0, 10.0],
+                                   "contact": {"K_PM": [10.0, 2.0], "K_PJ": [20.0, 4.0]}}}, MODEL, partial=True)
+    np.testing.assert_array_equal(cfg.trigger.contact["K_PJ"], [50.0, 10.0])
+    np.testing.assert_array_equal(cfg.trigger.contact["K_PM"], [10.0, 2.0])
+    assert any("K_PJ_contact [50.0, 10.0] is the contact K_PJ" in w for w in cfg.warnings)
+    same = load_config({"trigger": {"K_PJ_contact": [20.0, 4.0], "contact": {"K_PJ": [20.0, 4.0]}}}, MODEL,
+                       partial=True)
+    assert not [w for w in same.warnings if "K_PJ_contact" in w]
+
+
+def test_nominal_must_cover_the_contact_set():
+    cfg = load_config({"trigger": {"contact": {"K_PM": [10.0, 2.0]}}}, MODEL, partial=True).trigger
+    with pytest.raises(ValueError, match="states K_PM but no nominal K_PM"):
+        ContactTrigger(cfg, JOINTS, {"K_PJ": K_NOM})
+
+
+@pytest.mark.parametrize("over, match", [
+    ({"contact": {"K_PM": [10.0]}}, r"trigger\.contact\.K_PM: 1 values for 2 trigger joints"),
+    ({"contact": {"K_PM": [0.0, 2.0]}}, r"trigger\.contact\.K_PM\[0\]: 0 outside \(0, 100000\]"),
+    ({"contact": {"K_PJ": [-1.0, 2.0]}}, r"trigger\.contact\.K_PJ\[0\]"),
+    ({"contact": {"K_DM": [1.0, float("nan")]}}, r"trigger\.contact\.K_DM\[1\]"),
+    ({"contact": {"K_DJ": [1.0, 2.0, 3.0]}}, r"trigger\.contact\.K_DJ: 3 values"),
+    ({"contact": {"K_XX": [1.0, 2.0]}}, r"trigger\.contact\.K_XX: unknown key"),
+    ({"contact": {}, "enabled": True}, r"trigger\.contact: required"),
+    ({"contact": {"K_PJ": [1.0, 2.0]}, "wrench_source": "sensor"}, r"trigger\.wrench_source: 'sensor' is not one of"),
+])
+def test_contact_set_refusals_name_the_key(over, match):
+    with pytest.raises(ConfigError, match=match):
+        load_config({"trigger": {"joints": ["left_e1", "left_w1"], **over}}, MODEL, partial=True)

@@ -50,14 +50,17 @@ given and the ``esp`` ones are not. Unknown keys, wrong lengths, non-finite or o
 values raise ``ConfigError`` (a ValueError) naming ``esp.<key>`` (and the joint).
 
 Contact trigger (every controller gets the same trigger and safety layer). ESP has no
-K_PJ; its link-side stiffness analogue is K_P (the eta loop's stiffness, which with the spring
-sets the link error mode's stiffness K K_P / (K + K_P)). ``set_gain_targets({"K_PJ": k}, t)``
-scales K_P of each joint by the factor the request asks of the nominal ``gains.K_PJ``:
-K_P,i <- c_i K_P,i with c_i = k_i / K_PJ,i(nominal); so the trigger's contact values lower
-ESP's stiffness by the same factor as UMVIC's, and its restore gives back exactly the frozen
-K_P. Decreases apply at once, increases ramp over ``ramp_time`` along the same quintic (their
-K_P' enters the recorded ``P_ramp`` term of V'); K_D and D_q are not changed. Other gain names
-raise ``KeyError``; a request without a nominal ``gains.K_PJ`` in the parameters raises
+K_PM / K_PJ; its link-side stiffness analogue is K_P (the eta loop's stiffness, which with the
+spring sets the link error mode's stiffness K K_P / (K + K_P)). ``set_gain_targets`` takes the
+trigger's UMVIC gain request ({"K_PM", "K_PJ", ...: (n,)}, a gain left out at its nominal) and
+scales K_P of each joint by the factor the request asks of UMVIC's static link stiffness
+k = K (K_PM + K_PJ) / (K + K_PM) (``gains.validation.link_stiffness``):
+K_P,i <- c_i K_P,i with c_i = k_i(request) / k_i(nominal ``gains``); so the trigger's contact
+set lowers ESP's stiffness by the factor it lowers UMVIC's hold stiffness, and its restore
+gives back exactly the frozen K_P. Decreases apply at once, increases ramp over ``ramp_time``
+along the same quintic (their K_P' enters the recorded ``P_ramp`` term of V'); K_D and D_q are
+not changed (K_DM, K_DJ requests have no ESP analogue and are ignored). Other gain names raise
+``KeyError``; a K_PM / K_PJ request without the nominal ``gains`` in the parameters raises
 ``ValueError``.
 """
 
@@ -70,6 +73,8 @@ from typing import Mapping
 import numpy as np
 import pinocchio as pin
 
+from umvic_ros.control.gains.schedule import GAIN_NAMES, GainSet
+from umvic_ros.control.gains.validation import link_stiffness
 from umvic_ros.control.interface import ControlOutput, Controller, MeasuredState, Reference
 from umvic_ros.model.derivatives import FastRigidBodyRates, TustinDifferentiator
 
@@ -127,12 +132,13 @@ class EspController(Controller):
 
     name = "esp"
 
-    def __init__(self, model, cfg: EspConfig, K_PJ_nominal: np.ndarray | None = None) -> None:
+    def __init__(self, model, cfg: EspConfig, nominal: GainSet | None = None) -> None:
         """Args:
             model: ``ArmModel`` (M, C, g and the SEA parameters).
             cfg: the ``esp`` section.
-            K_PJ_nominal: (n,) the nominal ``gains.K_PJ`` (> 0), against which the trigger's K_PJ
-                requests are turned into factors on K_P; None: such requests raise ValueError.
+            nominal: the nominal UMVIC ``gains`` (model order; K_PM > 0), against whose static
+                link stiffness the trigger's requests are turned into factors on K_P; None:
+                K_PM / K_PJ requests raise ValueError.
         """
         self.model = model
         self.n = model.n
@@ -149,15 +155,15 @@ class EspController(Controller):
         self._tau_prev = None
         self._pm, self._pd = model.model, model.model.createData()
         self._nominal = None  # (1, K_P, K_D, D_q, 0, 0, 0) after the ramp (read-only arrays)
-        self._K_PJ_nominal = None if K_PJ_nominal is None else np.asarray(K_PJ_nominal, dtype=float)
+        self._gains_nominal = None if nominal is None else GainSet(nominal.array)
         self._contact_reset()
 
     @classmethod
     def from_config(cls, model, cfg) -> "EspController":
-        """Build from a loaded parameter set (``cfg.esp``: ``EspConfig``; ``cfg.gains.K_PJ`` as
-        the trigger's nominal when the gains section is present)."""
+        """Build from a loaded parameter set (``cfg.esp``: ``EspConfig``; ``cfg.gains`` as the
+        trigger's nominal when the gains section is present)."""
         gains = getattr(cfg, "gains", None)
-        return cls(model, cfg.esp, None if gains is None else gains.K_PJ)
+        return cls(model, cfg.esp, None if gains is None else gains.targets)
 
     # ------------------------------------------------------- contact trigger
     def _contact_reset(self) -> None:
@@ -181,25 +187,34 @@ class EspController(Controller):
         return c, dc
 
     def set_gain_targets(self, targets: Mapping[str, np.ndarray], t: float | None = None) -> None:
-        """The trigger's ``{"K_PJ": (n,) Nm/rad, model order}`` at time t (s; default the last
-        step's) as a factor on K_P (module docstring): decreases at once, increases ramp.
+        """The trigger's UMVIC gain request ``{name: (n,), model order}`` at time t (s; default
+        the last step's) as a factor on K_P, k(request) / k(nominal) with k the static link
+        stiffness (module docstring): decreases at once, increases ramp.
 
         Raises:
-            KeyError: a gain other than K_PJ.
-            ValueError: no nominal ``gains.K_PJ``, or a request that is not n finite values >= 0.
+            KeyError: a name not in ``GAIN_NAMES``.
+            ValueError: a K_PM / K_PJ request without the nominal ``gains``, or one that is not
+                n finite values (K_PM > 0, K_PJ >= 0).
         """
-        unknown = sorted(set(targets) - {"K_PJ"})
+        unknown = sorted(set(targets) - set(GAIN_NAMES))
         if unknown:
-            raise KeyError(f"esp has no adjustable gains {unknown} (only the trigger's K_PJ, mapped to K_P)")
-        if "K_PJ" not in targets:
-            return
-        if self._K_PJ_nominal is None:
-            raise ValueError("esp: a K_PJ request needs the nominal gains.K_PJ in the parameters")
-        k = np.asarray(targets["K_PJ"], dtype=float).reshape(-1)
-        if k.shape != (self.n,) or not np.all(np.isfinite(k)) or np.any(k < 0):
-            raise ValueError(f"esp: K_PJ request {k.tolist()} must be {self.n} finite values >= 0")
+            raise KeyError(f"esp has no adjustable gains {unknown} (the trigger's {list(GAIN_NAMES)} map to K_P)")
+        if "K_PJ" not in targets and "K_PM" not in targets:
+            return  # K_DM / K_DJ have no ESP analogue
+        nom = self._gains_nominal
+        if nom is None:
+            raise ValueError("esp: a K_PM / K_PJ request needs the nominal gains in the parameters")
+        req = nom.copy()
+        for name, lo in (("K_PM", 0.0), ("K_PJ", 0.0)):
+            if name not in targets:
+                continue
+            k = np.asarray(targets[name], dtype=float).reshape(-1)
+            if k.shape != (self.n,) or not np.all(np.isfinite(k)) or np.any(k < lo) or (name == "K_PM" and np.any(k == 0)):
+                raise ValueError(f"esp: {name} request {k.tolist()} must be {self.n} finite values "
+                                 f"{'> 0' if name == 'K_PM' else '>= 0'}")
+            getattr(req, name)[:] = k
         tt = float(t) if t is not None else (self._t_prev if self._t_prev is not None else 0.0)
-        want = k / self._K_PJ_nominal
+        want = link_stiffness(req, self.K) / link_stiffness(nom, self.K)
         c, _ = self.contact_scale(tt)
         for i in range(self.n):
             if want[i] < c[i]:  # decreases at once

@@ -1,21 +1,29 @@
-"""Contact trigger of the paper's section VI.C: drop K_PJ of some joints on contact.
+"""Contact trigger of the paper's section VI.C: drop the gains of some joints on contact.
 
 The paper (VI.C, Figs. 9-13, 20-25): "the wrist and elbow position gains decrease abruptly"
 once "the real-time value of the external contact force vector's norm", "smoothed using a
 60-sample averaging filter", exceeds a predefined threshold; tracking recovers afterwards.
-Here, per wrench sample:
+Here, per force sample (the wrench topic or the momentum observer's hand wrench,
+``trigger.wrench_source``):
 
-    f_bar = mean of the force part (components 0..2) of the last ``window`` wrench samples,
+    f_bar = mean of the force part (components 0..2) of the last ``window`` samples,
             component-wise, minus the tare offset
-    |f_bar| > force_threshold                         -> contact: K_PJ_i = K_PJ_contact_i
+    |f_bar| > force_threshold                         -> contact: the contact set
     |f_bar| < hysteresis * force_threshold for hold_time (s, sample times) -> restore nominal
 
-for the configured ``joints`` (default left_e1, left_w1). The trigger only computes *targets*;
-the node hands them to ``Controller.set_gain_targets`` which applies decreases at once and
-ramps increases (so the law's eq. 38 sees K_PJ'). The trigger does not fire before the window
-is full (a partly filled average is noisier than the threshold was tuned for).
+for the configured ``joints`` (default left_e1, left_w1). The contact set states, per trigger
+joint, any of the four gains K_PM, K_DM, K_PJ, K_DJ (``trigger.contact``); a gain it leaves out
+keeps its nominal value. Lowering K_PJ alone cannot make a joint softer than the floor
+K K_PM / (K + K_PM) that K_PM in series with the flexure sets: the static link stiffness of the
+hold is k = K (K_PM + K_PJ) / (K + K_PM) (``gains.validation.link_stiffness``; design note
+section 8), so a really soft contact set lowers K_PM too (eq. 38 carries K_PM').
 
-``window_s`` states the window in seconds at the measured wrench rate (mean sample interval
+The trigger only computes *targets*; the loop hands them to ``Controller.set_gain_targets``
+which applies decreases at once and ramps increases (so the law's eq. 38 sees the rates). The
+trigger does not fire before the window is full (a partly filled average is noisier than the
+threshold was tuned for).
+
+``window_s`` states the window in seconds at the measured sample rate (mean sample interval
 over the window), for the diagnostics.
 
 The ``trigger`` section of the parameters (``umvic_ros/params/schema.yaml``) gives the
@@ -28,9 +36,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Sequence
+from typing import Mapping, Sequence
 
 import numpy as np
+#: the values of ``trigger.wrench_source``
+WRENCH_SOURCES: tuple[str, ...] = ("topic", "observer")
 
 
 @dataclass(frozen=True)
@@ -39,7 +49,9 @@ class TriggerConfig:
 
     enabled: trigger on/off; joints: the trigger joints (model names); force_threshold: N (> 0);
     window: samples (>= 1); hold_time: s (>= 0); hysteresis: restore below hysteresis *
-    force_threshold, in (0, 1]; K_PJ_contact: (len(joints),) Nm/rad (>= 0), in ``joints`` order.
+    force_threshold, in (0, 1]; contact: {gain name (``gains.schedule.GAIN_NAMES``): (len(joints),) read-only
+    array in ``joints`` order} for the gains the contact set states (Nm/rad, Nms/rad; K_PM > 0,
+    the others >= 0); wrench_source: "topic" | "observer".
     """
 
     enabled: bool
@@ -48,23 +60,26 @@ class TriggerConfig:
     window: int
     hold_time: float
     hysteresis: float
-    K_PJ_contact: np.ndarray
+    contact: Mapping[str, np.ndarray]
+    wrench_source: str = "topic"
 
 
 class ContactTrigger:
-    """Windowed force-norm trigger. Arrays (K_PJ) in model joint order."""
+    """Windowed force-norm trigger. Gain arrays in model joint order."""
 
-    def __init__(self, cfg: TriggerConfig, model_joints: Sequence[str], K_PJ_nominal: np.ndarray):
+    def __init__(self, cfg: TriggerConfig, model_joints: Sequence[str], nominal: Mapping[str, np.ndarray]):
         """Args: cfg: the ``trigger`` section; model_joints: the model's joint names (order of
-        the K_PJ arrays); K_PJ_nominal: (n,) Nm/rad, the targets outside contact. Raises
-        ValueError for a trigger joint not in ``model_joints`` or a wrong K_PJ length."""
+        the gain arrays); nominal: {gain name: (n,) array}, the nominal gains (the targets
+        outside contact), at least every gain the contact set states (e.g. ``GainSet.as_dict()``).
+        Raises ValueError for a trigger joint not in ``model_joints``, a stated gain without a
+        nominal or a nominal of the wrong length."""
         self.cfg = cfg
         self.model_joints = tuple(model_joints)
         self.idx = np.array([self.model_joints.index(j) for j in cfg.joints], dtype=int)
         self._forces = np.zeros((cfg.window, 3))
         self._times = np.zeros(cfg.window)
         self.offset = np.zeros(3)
-        self.set_nominal(K_PJ_nominal)
+        self.set_nominal(nominal)
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -80,13 +95,22 @@ class ContactTrigger:
         self.rejected = getattr(self, "rejected", 0)
         self._t_last: float | None = None
 
-    def set_nominal(self, K_PJ_nominal: np.ndarray) -> None:
-        """New nominal K_PJ (n,) Nm/rad, model order (a runtime update of ``gains.K_PJ``).
-        Raises ValueError for a wrong length."""
-        k = np.array(K_PJ_nominal, dtype=float).reshape(-1)
-        if k.shape != (len(self.model_joints),):
-            raise ValueError(f"K_PJ nominal: {k.size} values for {len(self.model_joints)} joints")
-        self.K_PJ_nominal = k
+    def set_nominal(self, nominal: Mapping[str, np.ndarray]) -> None:
+        """New nominal gains {gain name: (n,) array, model order} (a runtime update of the
+        ``gains`` section); the contact values stay on the trigger joints while in contact.
+        Raises ValueError for a gain of the contact set missing from ``nominal`` or a wrong
+        length."""
+        n = len(self.model_joints)
+        out = {}
+        for g in self.cfg.contact:
+            if g not in nominal:
+                raise ValueError(f"trigger: the contact set states {g} but no nominal {g} was given")
+        for g, v in nominal.items():
+            k = np.array(v, dtype=float).reshape(-1)
+            if k.shape != (n,):
+                raise ValueError(f"{g} nominal: {k.size} values for {n} joints")
+            out[g] = k
+        self.nominal = out
 
     def tare(self) -> np.ndarray:
         """Take the current window mean of the raw force (N) as the offset subtracted from then
@@ -123,17 +147,21 @@ class ContactTrigger:
         dt = (newest - oldest) / (n - 1)
         return float(dt * self.cfg.window)
 
-    def targets(self) -> np.ndarray:
-        """The K_PJ (n,) Nm/rad, model order, the trigger wants now: nominal, with the contact
-        values on the trigger joints while in contact. A fresh array."""
-        k = self.K_PJ_nominal.copy()
-        if self.active:
-            k[self.idx] = self.cfg.K_PJ_contact
-        return k
+    def targets(self) -> dict[str, np.ndarray]:
+        """{gain name: (n,) array, model order} for every gain the contact set states: the
+        nominal values, with the contact values on the trigger joints while in contact. Fresh
+        arrays (empty when the contact set states nothing)."""
+        out = {}
+        for g, vals in self.cfg.contact.items():
+            k = self.nominal[g].copy()
+            if self.active:
+                k[self.idx] = vals
+            out[g] = k
+        return out
 
     # ------------------------------------------------------------------ update
     def update(self, t: float, wrench: np.ndarray) -> bool:
-        """Add one wrench sample (>= 3 values: force N in base axes, then torque) at time t (s).
+        """Add one force sample (>= 3 values: force N in base axes, then torque) at time t (s).
         Returns True when the contact state changed (then hand ``targets()`` to the
         controller). Non-finite samples or time going back are counted in ``rejected`` and
         ignored; ``events`` counts contact onsets."""

@@ -279,7 +279,7 @@ umvic_controller:
     joints:
       type: string_array
       default_value: [left_e1, left_w1]
-      description: "joints whose K_PJ drops on contact"
+      description: "joints whose gains drop to the contact set on contact"
       read_only: false
       validation:
         joint_names<>: []
@@ -319,11 +319,80 @@ umvic_controller:
     K_PJ_contact:
       type: double_array
       default_value: []
-      description: "contact K_PJ, one per trigger joint (trigger.joints order)"
+      description: "the older name of contact.K_PJ: contact K_PJ, one per trigger joint (trigger.joints order); when given it is the contact K_PJ (over contact.K_PJ, with a warning if both differ)"
       unit: "Nm/rad"
       read_only: false
       validation:
         element_gt_eq<>: [0.0]
+    contact:
+      K_PM:
+        type: double_array
+        default_value: []
+        description: "contact K_PM, one per trigger joint (trigger.joints order); empty: the nominal K_PM"
+        unit: "Nm/rad"
+        read_only: false
+        validation:
+          element_gt<>: [0.0]
+          element_lt_eq<>: [100000.0]
+      K_DM:
+        type: double_array
+        default_value: []
+        description: "contact K_DM, one per trigger joint; empty: the nominal K_DM"
+        unit: "Nms/rad"
+        read_only: false
+        validation:
+          element_bounds<>: [0.0, 10000.0]
+      K_PJ:
+        type: double_array
+        default_value: []
+        description: "contact K_PJ, one per trigger joint (0 allowed); empty: the nominal K_PJ"
+        unit: "Nm/rad"
+        read_only: false
+        validation:
+          element_bounds<>: [0.0, 100000.0]
+      K_DJ:
+        type: double_array
+        default_value: []
+        description: "contact K_DJ, one per trigger joint; empty: the nominal K_DJ"
+        unit: "Nms/rad"
+        read_only: false
+        validation:
+          element_bounds<>: [0.0, 10000.0]
+    wrench_source:
+      type: string
+      default_value: topic
+      description: "the force the trigger acts on: topic = the wrench input (a wrist sensor or the robot's endpoint estimate) | observer = the controller's momentum observer (section observer)"
+      read_only: true
+      validation:
+        one_of<>: [[topic, observer]]
+  observer:
+    __description: "generalised-momentum observer of the external joint torque (sensing only; control/observer.py)"
+    K_O:
+      type: double
+      default_value: 100.0
+      description: "observer bandwidth: r' = K_O (tau_e - r); K_O / loop.rate_hz must be <= 1"
+      unit: "rad/s"
+      read_only: true
+      validation:
+        gt<>: [0.0]
+        lt_eq<>: [4000.0]
+    spring_damping:
+      type: bool
+      default_value: true
+      description: "add D (th' - q') (the SEA file's D, th' from motor_states) to the measured spring torque K (th - q); false on a robot without motor velocity (a bias of D (th' - q'))"
+      read_only: true
+    frame:
+      type: string
+      default_value: left_hand
+      description: "frame of the observer's hand wrench (force, torque at its origin, base axes); a frame of the URDF"
+      read_only: true
+    dls_damping:
+      type: double
+      default_value: 1.0e-4
+      description: "lambda^2 of the damped least-squares solution of J^T w = r"
+      read_only: true
+      validation:
+        bounds<>: [0.0, 1.0]
   trajectory:
     __description: "the link reference q_d(t)"
     type:

@@ -14,6 +14,7 @@ import dataclasses
 import numpy as np
 
 from umvic_ros.control.esp import EspConfig
+from umvic_ros.control.observer import ObserverConfig
 from umvic_ros.control.gains.schedule import GAIN_NAMES, GainsConfig, GainSet
 from umvic_ros.control.gains.validation import contact_gain_set, validate_gains
 from umvic_ros.control.task import TaskConfig
@@ -52,16 +53,41 @@ def build_umvic(v, ctx, built) -> law.UmvicOptions:
 
 
 def build_trigger(v, ctx, built) -> TriggerConfig:
-    """``trigger`` -> ``TriggerConfig``; raises ``ConfigError`` unless K_PJ_contact has one value
-    (Nm/rad) per trigger joint, whether the trigger is enabled or not."""
+    """``trigger`` -> ``TriggerConfig``. The contact set: every ``contact.<gain>`` given with one
+    value per trigger joint; ``K_PJ_contact`` (the older name) is the contact K_PJ when given
+    (over ``contact.K_PJ``; ``check_contact_alias`` warns when both are given and differ).
+    Raises ``ConfigError`` for a stated gain without one value per trigger joint, whether the
+    trigger is enabled or not, and for an enabled trigger with joints and no contact set."""
     joints = tuple(v.joints)
-    kc = np.array(v.K_PJ_contact, dtype=float)
-    if kc.size == 0 and v.enabled and joints:
-        raise ConfigError("trigger.K_PJ_contact: required (one value per trigger joint)")
-    if kc.size != len(joints):
-        raise ConfigError(f"trigger.K_PJ_contact: {kc.size} values for {len(joints)} trigger joints {list(joints)}")
-    kc.setflags(write=False)
-    return TriggerConfig(v.enabled, joints, v.force_threshold, v.window, v.hold_time, v.hysteresis, kc)
+    contact: dict[str, np.ndarray] = {}
+    for g in GAIN_NAMES:
+        vals = v.contact[g]
+        if vals.size:
+            contact[g] = (f"trigger.contact.{g}", vals)
+    legacy = np.asarray(v.K_PJ_contact, dtype=float)
+    if legacy.size:  # the older name wins (check_contact_alias warns when both differ)
+        contact["K_PJ"] = ("trigger.K_PJ_contact", legacy)
+    if not contact and v.enabled and joints:
+        raise ConfigError("trigger.contact: required (per trigger joint, any of K_PM, K_DM, K_PJ, K_DJ; e.g. "
+                          "trigger.contact.K_PM and trigger.contact.K_PJ)")
+    out = {}
+    for g, (key, vals) in contact.items():
+        if vals.size != len(joints):
+            raise ConfigError(f"{key}: {vals.size} values for {len(joints)} trigger joints {list(joints)}")
+        a = np.array(vals, dtype=float)
+        a.setflags(write=False)
+        out[g] = a
+    return TriggerConfig(v.enabled, joints, v.force_threshold, v.window, v.hold_time, v.hysteresis, out,
+                         v.wrench_source)
+
+
+def build_observer(v, ctx, built) -> ObserverConfig:
+    """``observer`` -> ``ObserverConfig``; raises ``ConfigError`` for a frame the URDF does not have."""
+    try:
+        ctx.model.frame_id(v.frame)
+    except (KeyError, ValueError, IndexError) as e:
+        raise ConfigError(f"observer.frame: {v.frame!r} is not a frame of the URDF ({e})") from None
+    return ObserverConfig(v.K_O, v.spring_damping, v.frame, v.dls_damping)
 
 
 def build_esp(v, ctx, built) -> EspConfig:
@@ -107,8 +133,8 @@ def build_task(v, ctx, built) -> TaskConfig:
     return TaskConfig(v.enabled, v.frame, c, nrm, v.bar_radius, W, T, v.then.blend_time)
 
 
-BUILDERS = {"gains": build_gains, "umvic": build_umvic, "trigger": build_trigger, "esp": build_esp,
-            "task": build_task}
+BUILDERS = {"gains": build_gains, "umvic": build_umvic, "trigger": build_trigger, "observer": build_observer,
+            "esp": build_esp, "task": build_task}
 
 
 # ----------------------------------------------------------------------- checks
@@ -133,10 +159,32 @@ def check_gains(cfg) -> list[str]:
     trig = cfg.section("trigger")
     if link and trig is not None and trig.enabled and trig.joints:
         idx = [cfg.joint_names.index(j) for j in trig.joints]
-        contact = contact_gain_set(nominal, idx, trig.K_PJ_contact)
+        contact = contact_gain_set(nominal, idx, trig.contact)
         reports.append(validate_gains(contact, cfg.model, conversion=conv, label="contact", link_terms=link))
     cfg.reports["gains"] = reports
     return [w for r in reports for w in r.warnings]
+
+
+def check_contact_alias(cfg) -> list[str]:
+    """A warning when ``trigger.K_PJ_contact`` and ``trigger.contact.K_PJ`` are both given with
+    different values (the older name is the one used: an experiment's override of it wins over
+    the parameter file's ``contact.K_PJ``)."""
+    a, b = cfg.flat.get("trigger.K_PJ_contact"), cfg.flat.get("trigger.contact.K_PJ")
+    if a is None or b is None or not len(a) or not len(b) or np.array_equal(np.asarray(a, float), np.asarray(b, float)):
+        return []
+    return [f"trigger.K_PJ_contact {list(a)} is the contact K_PJ; trigger.contact.K_PJ {list(b)} is not used"]
+
+
+def check_observer(cfg) -> list[str]:
+    """``observer.K_O`` / ``loop.rate_hz`` <= 1 (the discrete observer's pole 1 - K_O dt stays in
+    [0, 1): no alternating residual) when the trigger acts on the observer; raises ``ConfigError``."""
+    trig, obs, lp = cfg.section("trigger"), cfg.section("observer"), cfg.section("loop")
+    if trig is None or obs is None or lp is None or trig.wrench_source != "observer":
+        return []
+    if obs.K_O > lp.rate_hz:
+        raise ConfigError(f"observer.K_O = {obs.K_O:g} rad/s exceeds loop.rate_hz = {lp.rate_hz:g}: the discrete "
+                          "observer needs K_O dt <= 1")
+    return []
 
 
 def check_trajectory(cfg) -> list[str]:
@@ -174,7 +222,7 @@ def check_torque_limit(cfg) -> list[str]:
     return []
 
 
-CHECKS = (check_gains, check_trajectory, check_torque_limit)
+CHECKS = (check_gains, check_contact_alias, check_observer, check_trajectory, check_torque_limit)
 
 
 def torque_limit(cfg) -> np.ndarray:

@@ -19,7 +19,10 @@ wall-clock receive age otherwise.
 Safe behaviour (``runtime/safety.py``). Invalid or stale state -> HOLD g(q_last) for at most
 ``safety.hold_time``, then TERMINAL; recovery after ``safety.recovery_samples`` consecutive valid
 samples restarts the law from the measured pose (gains ramp in). A non-finite law output is
-invalid state. The first valid state starts the law there, with the parameter trajectory from
+invalid state. Every valid state also goes to the contact trigger's force source
+(``runtime/contact.py``: the momentum observer with ``trigger.wrench_source: observer``, else
+the wrench samples); a change of the contact state hands the trigger's gain targets (the
+contact set) to the controller. The first valid state starts the law there, with the parameter trajectory from
 that pose; the rate limit starts from the measured spring torque. ``torque_scale`` multiplies
 the command; ``shadow`` publishes nothing but the signals. The command after scale, clamp and
 rate limit goes back to the law (``Controller.applied``: UMVIC's energy tank charges what was
@@ -48,6 +51,7 @@ from umvic_ros.params.loader import Config, ConfigError
 from umvic_ros.params.sections import torque_limit
 from umvic_ros.params.update import changed_gains, updated
 from umvic_ros.runtime import topics as T
+from umvic_ros.runtime.contact import ContactSensing
 from umvic_ros.runtime.inputs import Bounds, InputError, InputSync, JointMatcher, SpringTorqueMotorEstimate, guard_state
 from umvic_ros.runtime.reference import (REFERENCE_JUMP_DQ, REFERENCE_JUMP_Q, HoldTrajectory, JointTrajectoryReference,
                                          ReferenceSample)
@@ -92,7 +96,8 @@ class ControlLoop:
         self.telemetry = Telemetry()
         self._configure(cfg)
         self.controller = make_controller(cfg.controller, model, cfg)
-        self.trigger = ContactTrigger(cfg.trigger, model.joint_names, self._nominal_K_PJ())
+        self.trigger = ContactTrigger(cfg.trigger, model.joint_names, self._nominal_gains())
+        self.sensing = ContactSensing(model, cfg)
         self.spring_est = SpringTorqueMotorEstimate(self.K, cfg.loop.spring_filter_hz)
         self.limiter = TorqueLimiter(self._lim, cfg.safety.torque_rate_max, 1.0 / cfg.loop.rate_hz)
         self.epoch_ns: int | None = None
@@ -144,9 +149,12 @@ class ControlLoop:
         """The safety state (START, RUN, HOLD, TERMINAL)."""
         return self.safety.state
 
-    def _nominal_K_PJ(self) -> np.ndarray:
+    def _nominal_gains(self) -> dict[str, np.ndarray]:
+        """The nominal gain targets {name: (n,)} of the parameters (zeros without a gains section)."""
         g = self.cfg.gains
-        return np.array(g.K_PJ, dtype=float) if g is not None else np.zeros(self.n)
+        if g is None:
+            return {k: np.zeros(self.n) for k in self.cfg.trigger.contact}
+        return g.targets.as_dict()
 
     def t_of(self, stamp_ns: int) -> float:
         """Loop time (s) of a stamp (ns); the first call fixes the epoch."""
@@ -264,14 +272,11 @@ class ControlLoop:
 
     # ------------------------------------------------------------------ the step
     def _consume_wrench(self) -> None:
-        changed = False
-        for stamp, w in self.inputs.take_wrenches():
-            changed |= self.trigger.update(self.t_of(stamp), w)
-        if changed:
-            self._apply_gain_targets({"K_PJ": self.trigger.targets()})
+        if self.sensing.from_topic(self.trigger, self.inputs.take_wrenches(), self.t_of):
+            self._apply_gain_targets(self.trigger.targets())
 
     def _apply_gain_targets(self, targets: dict) -> None:
-        if self.state == RUN and self.t_prev is not None:
+        if targets and self.state == RUN and self.t_prev is not None:
             self.controller.set_gain_targets(targets, self.t_prev)
 
     def _reference(self):
@@ -292,6 +297,8 @@ class ControlLoop:
         self.valid_run += 1
         self.q_last = state.q
         self.last_valid = state
+        if self.sensing.from_state(self.trigger, t, state, self.inputs.js["tau_s"]):
+            self._apply_gain_targets(self.trigger.targets())
         lim = self.limiter
         if lim.tau_prev is None:  # bring-up: the rate limit starts from the measured torque
             js = self.inputs.js
@@ -370,8 +377,8 @@ class ControlLoop:
         if self.state != START:
             self.count("safety.recoveries")
         self.safety.run(t)
-        if self.trigger.active:  # the trigger's current K_PJ (contact) applies from the start
-            self.controller.set_gain_targets({"K_PJ": self.trigger.targets()}, t)
+        if self.trigger.active and self.trigger.targets():  # the contact set applies from the start
+            self.controller.set_gain_targets(self.trigger.targets(), t)
 
     def _unsafe(self, stamp_ns: int, t: float, dt: float, err: str | None, wall_ns: int | None = None,
                 stamped: bool = True) -> Output:
@@ -496,10 +503,10 @@ class ControlLoop:
             return "trajectory restarted from the measured pose"
 
     def reset_trigger(self) -> str:
-        """~/reset_trigger: leave contact now; K_PJ ramps back."""
+        """~/reset_trigger: leave contact now; the gains ramp back to nominal."""
         with self.lock:
             was = self.trigger.clear()
-            self._apply_gain_targets({"K_PJ": self.trigger.targets()})
+            self._apply_gain_targets(self.trigger.targets())
             return "contact cleared" if was else "trigger was not active"
 
     def tare_wrench(self) -> str:
@@ -533,13 +540,16 @@ class ControlLoop:
             trig_changed = any(k.startswith("trigger.") for k in changes)
             if trig_changed:
                 events = self.trigger.events
-                self.trigger = ContactTrigger(cfg.trigger, self.model.joint_names, self._nominal_K_PJ())
+                self.trigger = ContactTrigger(cfg.trigger, self.model.joint_names, self._nominal_gains())
                 self.trigger.events = events
             else:
-                self.trigger.set_nominal(self._nominal_K_PJ())
+                self.trigger.set_nominal(self._nominal_gains())
             targets = changed_gains(old, cfg)
-            if "K_PJ" in targets or trig_changed:
-                targets["K_PJ"] = self.trigger.targets()
+            contact = self.trigger.targets()
+            if trig_changed:  # a gain the new contact set leaves out goes back to nominal
+                targets = {**self._nominal_gains(), **contact}
+            elif any(k in targets for k in contact):
+                targets.update(contact)
             if targets:
                 try:
                     self._apply_gain_targets(targets)
@@ -573,7 +583,7 @@ class ControlLoop:
                 "force_threshold_N": str(tc.force_threshold), "window_samples": str(tc.window),
                 "window_s": f"{tr.window_seconds():.6f}",
                 "wrench_rate_hz": f"{(1.0 / wr_dt) if wr_dt > 0 else float('nan'):.2f}",
-                "rejected_samples": str(tr.rejected),
+                "rejected_samples": str(tr.rejected), **self.sensing.diagnostics(),
             }
             inputs = {k: str(v) for k, v in sorted(self.counts.items())}
             inputs["last_error"] = self.last_error

@@ -51,7 +51,8 @@ class GainReport:
     warnings:       human-readable, each naming the joint and the numbers
     band:           per joint (lo, hi) of the K_PJ band of the paper's (29) or (31) at the given
                     K_PM (NaN when the mode has no band)
-    c:              per joint hold stiffness (K_PM + K_PJ) / (1 + K_PM / K) (Nm/rad)
+    c:              per joint hold stiffness (K_PM + K_PJ) / (1 + K_PM / K) (Nm/rad): the static
+                    link stiffness k of ``link_stiffness`` (K_PJ = 0 for motor_pd)
     gershgorin:     per joint max_q (-G_ii + sum_{j != i} |G_ij|) over the samples (Nm/rad)
     G_norm_max:     max_q ||G(q)||_2 over the samples (Nm/rad)
     lambda_min:     min over the samples of lambda_min(diag(c) + G(q)) (Nm/rad; NaN if not checked)
@@ -190,7 +191,7 @@ def validate_gains(
                     "sufficient, not necessary: accepted")
 
     samples = gravity_gradient_samples(model)
-    c = (K_PM + K_PJ) / (1.0 + K_PM / K)
+    c = link_stiffness(GainSet(np.stack([K_PM, gs.K_DM, K_PJ, gs.K_DJ])), K)
     rep.c = c
     rep.gershgorin = samples.gershgorin.copy()
     rep.G_norm_max = samples.G_norm_max
@@ -219,8 +220,28 @@ def validate_gains(
     return rep
 
 
-def contact_gain_set(nominal: GainSet, joint_index: Sequence[int], K_PJ_contact: Sequence[float]) -> GainSet:
-    """A copy of the nominal set with K_PJ (Nm/rad) replaced at the given model joint indices."""
+def contact_gain_set(nominal: GainSet, joint_index: Sequence[int], contact: Mapping[str, Sequence[float]]) -> GainSet:
+    """A copy of the nominal set with the contact values at the given model joint indices:
+    ``contact`` maps gain names (``GAIN_NAMES``) to one value per index (``trigger.contact``);
+    a gain it leaves out keeps its nominal values. Raises ``GainError`` for an unknown gain name,
+    ValueError for a wrong number of values."""
     out = nominal.copy()
-    out.K_PJ[np.asarray(joint_index, dtype=int)] = np.asarray(K_PJ_contact, float)
+    idx = np.asarray(joint_index, dtype=int)
+    for g, v in contact.items():
+        if g not in GAIN_NAMES:
+            raise GainError(f"contact gains: unknown gain {g!r}; known: {list(GAIN_NAMES)}")
+        vals = np.asarray(v, float).reshape(-1)
+        if vals.shape != idx.shape:
+            raise ValueError(f"contact gains: {vals.size} values of {g} for {idx.size} joints")
+        out.array[GAIN_NAMES.index(g), idx] = vals
     return out
+
+
+def link_stiffness(gains: GainSet, K: np.ndarray) -> np.ndarray:
+    """Static link stiffness per joint of the hold with the default reference th_d = q_d +
+    K^-1 g(q_d) (design note section 8), without the gravity gradient:
+    k = K (K_PM + K_PJ) / (K + K_PM) = (K_PM + K_PJ) / (1 + K_PM / K) (Nm/rad, model order; K the
+    flexure stiffness, Nm/rad). With the gradient the stiffness matrix is diag(k) + G(q); K_PM in
+    series with the flexure sets the floor K K_PM / (K + K_PM) that no K_PJ lowers."""
+    K = np.asarray(K, float)
+    return (gains.K_PM + gains.K_PJ) / (1.0 + gains.K_PM / K)
