@@ -9,6 +9,9 @@
                                                    in process (bench/lockstep.py)
     umvic_bench torque_rate [--rate-max R]         how fast the law's torque changes in the
                                                    shipped experiments (bench/torque_rate.py)
+    umvic_bench stiffness --json FILE              static link stiffness per joint and at the hand,
+                                                   measured in the simulator beside the formula,
+                                                   nominal and contact gain sets (bench/stiffness.py)
 
 Subcommands are modules with ``add_parser(subparsers)`` listed in ``SUBCOMMANDS``.
 """
@@ -25,6 +28,7 @@ SUBCOMMANDS = (
     "umvic_ros.bench.loop",
     "umvic_ros.bench.lockstep",
     "umvic_ros.bench.torque_rate",
+    "umvic_ros.bench.stiffness",
 )
 
 
