@@ -46,6 +46,35 @@ def test_recovery_time_is_measured_from_contact_end_and_needs_the_hold():
     assert C.recovery(t, err, [[1.0, 4.0]], np.array([0.002]), cens) == [None] and cens == [0]  # 2 s left
 
 
+def test_overshoot_after_release_is_along_the_release_deflection():
+    """Two joints: the push moves a 0.1 rad and b 0.01 rad; after the release a swings back through
+    the reference to -0.02 and b, pulled by the coupling, to -0.015 (1.5 x its own deflection).
+    Along the release deflection the overshoot is (0.1 * 0.02 + 0.01 * 0.015) / |e_r|^2 = 0.213:
+    the arm swung 21 % of the way back through; b's excursion is kept in rad, not as a ratio."""
+    t = np.arange(0.0, 6.0, 0.001)
+    err = np.zeros((t.size, 2))
+    push = (t >= 1.0) & (t < 2.0)
+    err[push] = [0.1, 0.01]
+    err[(t >= 2.2) & (t < 2.4)] = [-0.02, -0.015]
+    r = C.release_overshoot(t, err, [[1.0, 2.0]], ["a", "b"])[0]
+    assert r["deflection_rad"] == pytest.approx({"a": 0.1, "b": 0.01})
+    assert r["overshoot"] == pytest.approx((0.1 * 0.02 + 0.01 * 0.015) / (0.1**2 + 0.01**2))
+    assert r["opposite_excursion_rad"] == pytest.approx({"a": 0.02, "b": 0.015})
+    err[(t >= 5.5)] = [-0.09, 0.0]  # later than OVERSHOOT_WINDOW_S after the release: not counted
+    assert C.release_overshoot(t, err, [[1.0, 2.0]], ["a", "b"])[0]["overshoot"] == pytest.approx(r["overshoot"])
+
+
+def test_phri_claim_needs_every_push_recovered_and_a_small_overshoot():
+    phri = C.RUN_CLAIMS["phri_slow"][0]
+    rel = [{"overshoot": 0.1, "deflection_norm_rad": 0.1}, {"overshoot": 0.2, "deflection_norm_rad": 0.05}]
+    ok = {"trigger_events": 2, "recovery_times_s": [1.5, 1.1], "release": rel}
+    assert phri(ok)["holds"] is True
+    assert phri({**ok, "recovery_times_s": [1.5, None]})["holds"] is False  # censored or not: not recovered
+    assert phri({**ok, "trigger_events": 1})["holds"] is False  # one push did not drop the gains
+    assert phri({**ok, "release": [rel[0], {"overshoot": 0.31}]})["holds"] is False
+    assert phri({**ok, "recovery_times_s": []})["holds"] is False
+
+
 def test_impact_window_takes_the_peak_of_the_50_ms_after_contact():
     t = np.arange(0.0, 1.0, 0.0005)
     tau = np.zeros((t.size, 2))

@@ -43,15 +43,15 @@ def test_no_trigger_event_in_free_motion_tracking(model):
     assert norm[c.stamp >= 0.05].max() < 1.0, norm.max()
 
 
-def _push(model, t_push=2.0, T_end=4.5, F=15.0):
+def _push(model, t_push=2.0, T_end=4.5, F=15.0, over=None):
     """Hold at the pHRI contact pose, a constant hand force F along the push direction from t_push;
     returns (times, fired time, the observer's hand force (N, 3) and the trigger's window-averaged
-    force norm (N) per step, the true force (3,), the loop)."""
+    force norm (N) per step, the true force (3,), the loop). ``over``: parameters merged over."""
     q_h, u = hold_pose_and_push(model)
-    params = merge(load_params_file(config_path("umvic.yaml")), {
+    params = merge(load_params_file(config_path("umvic.yaml")), merge({
         **OBSERVER, "gains": {"initial_scale": 1.0},
         "trajectory": {"type": "pattern", "home": q_h.tolist(), "home_time": 0.5, "settle_time": 0.0,
-                       "pattern": ["hold"] * 7}})
+                       "pattern": ["hold"] * 7}}, over or {}))
     sim = SeaArmSim(world="free", seed=0, control_dt=DT, model=model)
     sim.reset(q_h)
     loop = ControlLoop.from_params(model, params, use_sim_time=True)

@@ -24,6 +24,14 @@ never from a controller's internals:
      or some episode never recovered (``recovered``: false, ``recovery_times_s`` per episode).
      Episodes ending less than ``CENSOR_S`` before the end of the run that have not recovered
      are not judged (``recovery_censored``: their indices).
+   * ``release``: per contact episode, the deflection at release e_r = mean of q - q_d over the
+     last ``RELEASE_AVG_S`` of the contact (rad per joint, and its norm) and the overshoot after
+     release, max over the ``OVERSHOOT_WINDOW_S`` after the end of the contact (or until the next
+     contact) of max(0, -e(t) . e_r) / |e_r|^2: how far the arm swings through the reference to
+     the other side, along the direction the push had moved it, as a fraction of that
+     deflection; per joint the largest excursion to the other side of its own deflection (rad,
+     for the record: a joint the push barely moved can swing by more than its own deflection
+     from the coupling with the others, so a per-joint ratio is not a measure of the release).
    * ``max_sensed_force_N``: max of the trigger's window-averaged force norm (``~/contact``).
    * ``impact``: the law's torque (``~/tau`` effort, before any clamp) per joint, peak |.| in the
      ``IMPACT_WINDOW_S`` after the first true contact (``peak_cmd_Nm``), the applied torque's
@@ -69,6 +77,12 @@ RECOVERY_TOL_MIN_RAD = 2e-3
 CENSOR_S = 3.0
 #: samples before this (s) are bring-up, not "free-motion tracking" for the recovery tolerance
 SETTLE_S = 2.0
+#: the deflection at release: mean of q - q_d over this last part of a contact episode (s)
+RELEASE_AVG_S = 0.05
+#: the overshoot after release is looked for this long after the end of the contact (s)
+OVERSHOOT_WINDOW_S = 3.0
+#: pHRI: the overshoot after release may be at most this fraction of the deflection at release
+OVERSHOOT_MAX = 0.3
 #: the paper's wrist torque limit (Baxter w1, Nm), Fig. 33
 WRIST_LIMIT_NM = 15.0
 #: the joint of the impact claims
@@ -171,6 +185,31 @@ def recovery(times: np.ndarray, err: np.ndarray, episodes: list[list[float]], to
         if found is None and censored is not None and limit - t_e < CENSOR_S:
             censored.append(i)
         out.append(found)
+    return out
+
+
+def release_overshoot(times: np.ndarray, err: np.ndarray, episodes: list[list[float]], joints) -> list[dict]:
+    """Per episode: the deflection at release and the overshoot after it (module docstring,
+    ``release``): {"deflection_rad": {joint: e_r}, "deflection_norm_rad", "overshoot" (fraction;
+    None without samples or without deflection), "opposite_excursion_rad": {joint: rad}}."""
+    out = []
+    t_last = times[-1] if len(times) else 0.0
+    for i, (_, t_e) in enumerate(episodes):
+        rel = (times >= t_e - RELEASE_AVG_S) & (times < t_e)
+        nxt = episodes[i + 1][0] if i + 1 < len(episodes) else t_last
+        after = (times >= t_e) & (times <= min(nxt, t_e + OVERSHOOT_WINDOW_S))
+        if not rel.any() or not after.any():
+            out.append({"deflection_rad": None, "deflection_norm_rad": None, "overshoot": None,
+                        "opposite_excursion_rad": None})
+            continue
+        e_r = err[rel].mean(axis=0)
+        nn = float(e_r @ e_r)
+        proj = -(err[after] @ e_r)
+        opp = np.max(np.maximum(-np.sign(e_r) * err[after], 0.0), axis=0)
+        out.append({"deflection_rad": {j: float(e_r[k]) for k, j in enumerate(joints)},
+                    "deflection_norm_rad": math.sqrt(nn),
+                    "overshoot": float(max(proj.max(), 0.0) / nn) if nn > 0 else None,
+                    "opposite_excursion_rad": {j: float(opp[k]) for k, j in enumerate(joints)}})
     return out
 
 
@@ -280,6 +319,7 @@ def task_metrics(run, exp) -> dict:
         "recovery_censored": censored,
         "recovered": recovered if spans else None,
         "recovery_tolerance_rad": {j: float(tol[i]) for i, j in enumerate(joints)},
+        "release": release_overshoot(times, err, spans, joints) if spans else [],
         "max_sensed_force_N": sensed,
         "impact": impact,
         "task_switch_time_s": _task_switch_time(run, exp),
@@ -331,10 +371,17 @@ def _pss(m: dict) -> dict:
 
 
 def _phri(m: dict) -> dict:
-    ok = (m.get("trigger_events") or 0) >= 1 and bool(m.get("recovered"))
+    """Every push drops the gains (a trigger event per contact episode), every push recovers
+    within the run (no episode excused by ``CENSOR_S``) and its overshoot after release is at
+    most ``OVERSHOOT_MAX`` of the deflection at release."""
+    rec = m.get("recovery_times_s") or []
+    over = [r.get("overshoot") for r in (m.get("release") or [])]
+    ok = (bool(rec) and (m.get("trigger_events") or 0) >= len(rec) and all(r is not None for r in rec)
+          and len(over) == len(rec) and all(o is not None and o <= OVERSHOOT_MAX for o in over))
     return _claim("contact drops the e1/w1 gains and tracking recovers after contact (Figs. 9-13)",
-                  {"trigger_events": m.get("trigger_events"), "recovery_time_s": m.get("recovery_time_s"),
-                   "recovery_times_s": m.get("recovery_times_s")}, ok)
+                  {"trigger_events": m.get("trigger_events"), "recovery_times_s": rec,
+                   "overshoot_after_release": over,
+                   "deflection_at_release_rad": [r.get("deflection_norm_rad") for r in (m.get("release") or [])]}, ok)
 
 
 RUN_CLAIMS: dict[str, tuple[Callable[[dict], dict], ...]] = {

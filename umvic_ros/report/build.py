@@ -80,8 +80,10 @@ def summary(row: dict) -> str:
     if cid == "pss_bounds":
         return "; ".join(f"{k}: max(|tau_PSS| - p_d) = {_fmt((v or {}).get('max_excess_Nm'))} Nm" for k, v in m.items())
     if cid == "phri":
-        return "; ".join(f"{k}: trigger events {_fmt((v or {}).get('trigger_events'))}, recovery "
-                         f"{_fmt((v or {}).get('recovery_times_s'))} s" for k, v in m.items())
+        return "; ".join(f"{k}: trigger events {_fmt((v or {}).get('trigger_events'))}, recovery per push "
+                         f"{_fmt((v or {}).get('recovery_times_s'))} s, overshoot after release "
+                         f"{_fmt([None if o is None else round(o, 3) for o in (v or {}).get('overshoot_after_release') or []])} "
+                         f"of the deflection (max {C.OVERSHOOT_MAX:g})" for k, v in m.items())
     return json.dumps(m)[:200]
 
 
@@ -152,6 +154,13 @@ def investigation(row: dict, metrics: Mapping[str, dict], rob: Mapping) -> list[
                          f"(not judged: {_fmt(m.get('recovery_censored'))}; tolerance "
                          f"{ {j.replace('left_', ''): round(v * 1e3, 1) for j, v in (m.get('recovery_tolerance_rad') or {}).items() if j in C.TRACKED} } mrad), "
                          f"max sensed (window-averaged) force {_fmt(m.get('max_sensed_force_N'))} N.")
+            for i, rel in enumerate(m.get("release") or []):
+                d, o = rel.get("deflection_rad") or {}, rel.get("opposite_excursion_rad") or {}
+                lines.append(f"{k} push {i + 1}: deflection at release (mrad) "
+                             f"{ {j.replace('left_', ''): round(v * 1e3, 1) for j, v in d.items() if j in C.TRACKED} }, "
+                             f"largest excursion to the other side per joint (mrad) "
+                             f"{ {j.replace('left_', ''): round(v * 1e3, 1) for j, v in o.items() if j in C.TRACKED} }, "
+                             f"overshoot along the deflection {_fmt(rel.get('overshoot'))}.")
     if cid in ("phri", "impact_esp", "impact_umvic"):
         free = [(k, m) for k, m in sorted(metrics.items()) if m.get("world") == "free" and m.get("trigger_events")]
         if free:
