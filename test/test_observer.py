@@ -34,7 +34,7 @@ def _run(arm, K_O, T, F=None, t_on=0.3, damping=True, gap_at=None):
     plant = SpongPlant(arm, dt=DT, substeps=2)
     x = plant.at_rest(Q0)
     obs = MomentumObserver(arm, ObserverConfig(K_O=K_O, spring_damping=damping))
-    obs.reset(x.q, x.dq)
+    obs.reset()
     K = plant.K
     th_ref0 = x.theta.copy()
     rows, t_last = [], None

@@ -6,7 +6,11 @@ intermediate signal) is part of the step. Controllers that offer ``prepare(t, re
 reference-only part, computable ahead of the state) are timed twice: ``step_us`` with ``prepare`` already done
 outside the timed region (the state-to-torque latency) and ``step_incl_prepare_us`` with
 ``prepare`` + ``step`` timed together (the compute per cycle). ``trajectory_sample_us`` times
-``Trajectory.sample``, which the loop calls before ``step``.
+``Trajectory.sample``, which the loop calls before ``step``. ``observer_us`` times one update of
+the momentum observer (``control/observer.py``, the ``observer`` section; the loop runs it on
+every valid state with ``trigger.wrench_source: observer``) on the same states, tau_s = K (th - q),
+and ``observer_over_umvic_step`` is its p50 over umvic's settled ``step`` p50, both timed in
+this run.
 
 States: replayed from a closed-loop run of the ``umvic`` controller (default parameters
 config/umvic.yaml) on the MuJoCo simulator (``umvic_ros.sim.SeaArmSim``, world ``free``, its
@@ -283,6 +287,36 @@ def time_trajectory(model, params: Mapping, replay: Replay) -> dict:
     return _stats(out)
 
 
+def time_observer(model, params: Mapping, replay: Replay, warmup: int = 200) -> dict:
+    """``observer_us``: {p50, p99, max, mean} (us) of ``MomentumObserver.update`` on the replayed
+    states (the ``observer`` section of ``params``; tau_s = K (th - q)), gc disabled."""
+    from umvic_ros.control.observer import MomentumObserver
+
+    obs = MomentumObserver(model, load_config(params, model).observer)
+    K = np.asarray(model.sea.K, float)
+    ts, S = replay.t, replay.state
+    tau = [K * (x[2] - x[0]) for x in S]
+    clock = time.perf_counter_ns
+
+    def one_pass(n: int) -> np.ndarray:
+        out = np.empty(n, dtype=np.int64)
+        obs.reset()
+        for k in range(n):
+            dt = float(ts[k] - ts[k - 1]) if k else 0.0
+            t0 = clock()
+            obs.update(dt, S[k, 0], S[k, 1], tau[k], S[k, 3])
+            out[k] = clock() - t0
+        return out
+
+    one_pass(min(warmup, len(ts)))
+    gc.collect()
+    gc.disable()
+    try:
+        return _stats(one_pass(len(ts)))
+    finally:
+        gc.enable()
+
+
 def run_step_bench(model, params: Mapping, n_steps: int = 4000, controllers: Sequence[str] | None = None,
                    replay: Replay | None = None, record_from: float | None = None) -> dict:
     """The ``umvic_bench step`` result (JSON-ready)."""
@@ -296,6 +330,9 @@ def run_step_bench(model, params: Mapping, n_steps: int = 4000, controllers: Seq
         except Exception as e:  # a controller that cannot run on these parameters: say so
             result["controllers"][name] = {"error": f"{type(e).__name__}: {e}"}
     result["trajectory_sample_us"] = time_trajectory(model, params, replay)
+    result["observer_us"] = time_observer(model, params, replay)
+    um = (result["controllers"].get("umvic") or {}).get("step_settled_us")
+    result["observer_over_umvic_step"] = (result["observer_us"]["p50"] / um["p50"]) if um else None
     result["machine_noise_us"] = time_machine_noise(len(replay))
     result["n_joints"] = model.n
     result["n_steps"] = len(replay)
@@ -321,6 +358,11 @@ def format_table(result: dict) -> str:
                 lines.append(f"{name:<18} {key:<22} {s['p50']:8.1f} {s['p99']:8.1f} {s['max']:8.1f}")
     s = result["trajectory_sample_us"]
     lines.append(f"{'trajectory':<18} {'sample':<22} {s['p50']:8.1f} {s['p99']:8.1f} {s['max']:8.1f}")
+    s = result.get("observer_us")
+    if s:
+        lines.append(f"{'observer':<18} {'update':<22} {s['p50']:8.1f} {s['p99']:8.1f} {s['max']:8.1f}")
+    if result.get("observer_over_umvic_step") is not None:
+        lines.append(f"observer p50 / umvic settled step p50: {result['observer_over_umvic_step']:.2f}")
     s = result.get("machine_noise_us")
     if s:
         what = f"fixed work ~{s['work_us']:g} us"

@@ -58,9 +58,7 @@ class ContactSensing:
         if obs is None:
             return False
         t0 = time.perf_counter()
-        dt = 0.0 if self._t is None else max(t - self._t, 0.0)
-        if self._t is None:
-            obs.reset(state.q, state.dq)
+        dt = 0.0 if self._t is None else max(t - self._t, 0.0)  # the first update starts the observer
         self._t = t
         _, w = obs.update(dt, state.q, state.dq, tau_s, state.dtheta)
         self.cost.append(time.perf_counter() - t0)
