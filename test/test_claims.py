@@ -142,6 +142,8 @@ def test_job_keys_parse():
         "trigger": {"force_threshold": 3.0}}})
     assert R.parse_key("hbi4#world=free") == ("hbi4", {"world": "free"})
     assert R.parse_key("track_fast@esp") == ("track_fast", {"controller": "esp"})
+    assert R.parse_key("bar_button_ic2#contact=200.0:2.0:300.0:4.0") == ("bar_button_ic2", {"controller_overrides": {
+        "trigger": {"K_PJ_contact": [], "contact": {"K_PM": [200.0, 2.0], "K_PJ": [300.0, 4.0]}}}})
     with pytest.raises(ValueError, match="unknown variant"):
         R.parse_key("hbi4#gain=3")
     for k in R.all_jobs():  # every job names a shipped experiment
@@ -236,3 +238,31 @@ def test_task_config_is_validated(arm):
                              "blend_time": 0.5})
     off = load_config(controller_parameters(load_experiment("hbi1")), arm)
     assert with_task(off.task, arm, "traj") == "traj"  # no task: the trajectory as is
+
+
+def test_task_switch_time_and_margin_from_the_recorded_states(arm):
+    """The switch is the first recorded state whose wrist FK is beyond the bar; the margin is the
+    largest (p - c) . n - r over the run (negative when the wrist never got past)."""
+    from types import SimpleNamespace
+
+    from umvic_ros.bags.reader import JointStateSeries
+
+    q_b = np.array([0.0, 0.9, 0.0, 0.8, 0.0, 0.0, 0.0])
+    q_a = np.array([0.0, 0.6, 0.0, 0.5, 0.0, 0.0, 0.0])
+    pb, pa = arm.frame_pose(q_b, "left_wrist")[0], arm.frame_pose(q_a, "left_wrist")[0]
+    d = float(np.linalg.norm(pa - pb))
+    n = (pa - pb) / d
+    c = 0.5 * (pa + pb)
+    Q = np.array([q_b] * 50 + [q_a] * 30)
+    st = np.arange(len(Q)) * 1e-3
+    js = JointStateSeries(st, st, tuple(arm.joint_names), Q, np.zeros_like(Q), np.zeros_like(Q))
+    run = SimpleNamespace(joint_states=lambda spec: js)
+    task = {"enabled": True, "frame": "left_wrist", "bar_center": c.tolist(), "bar_normal": (3.0 * n).tolist(),
+            "bar_radius": 0.01}
+    t, margin = C._task_switch(run, SimpleNamespace(controller_params={"task": task}))
+    assert t == pytest.approx(0.050) and margin == pytest.approx(0.5 * d - 0.01, abs=1e-9)
+    t, margin = C._task_switch(SimpleNamespace(joint_states=lambda spec: JointStateSeries(
+        st[:50], st[:50], tuple(arm.joint_names), Q[:50], Q[:50] * 0, Q[:50] * 0)), SimpleNamespace(
+        controller_params={"task": task}))
+    assert t is None and margin == pytest.approx(-0.5 * d - 0.01, abs=1e-9)
+    assert C._task_switch(run, SimpleNamespace(controller_params={})) == (None, None)

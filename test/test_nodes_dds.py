@@ -64,7 +64,9 @@ OVERRIDES = {
     "trajectory": {"home": HOME.tolist(), "home_time": 1.0, "settle_time": 0.2,
                    "pattern": ["hold"] * 7},
     "gains": {"ramp_time": 0.3},
-    "trigger": {"hold_time": 0.1},
+    # the push is added to the wrench topic: the topic as the trigger's source, and a contact set
+    # that drops K_PJ alone (K_PM at its nominal 200 / 40), so that K_PJ shows the trigger
+    "trigger": {"hold_time": 0.1, "wrench_source": "topic", "contact": {"K_PM": [200.0, 40.0], "K_PJ": [50.0, 10.0]}},
     "loop": {"stale_timeout": 5.0},
 }
 

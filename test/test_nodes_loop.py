@@ -197,7 +197,10 @@ def test_terminal_stop_publishes_nothing(model, base):
 
 
 def test_trigger_drops_and_restores_K_PJ(model, base):
-    params = short_params(base, **{"trigger.hold_time": 0.1, "gains.ramp_time": 0.2})
+    # the wrench topic as the source and a K_PJ-only contact set (the older key), stated here
+    # (config/umvic.yaml ships the observer and a contact set with K_PM too: the test below)
+    params = short_params(base, **{"trigger.hold_time": 0.1, "gains.ramp_time": 0.2, "trigger.wrench_source": "topic",
+                                   "trigger.contact": {}, "trigger.K_PJ_contact": [50.0, 10.0]})
     push = range(1500, 1700)  # 0.1 s of 20 N along x from t = 0.75 s (bring-up ramp done)
     lp = ControlLoop.from_params(model, params)
     pl = SpongPlant(model, dt=5e-4, substeps=1)

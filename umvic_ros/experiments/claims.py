@@ -38,7 +38,9 @@ never from a controller's internals:
      peak in the same window (``peak_applied_Nm``), the number of clamped samples there.
    * ``task_switch_time_s``: where the experiment has a ``task`` (control/task.py), the first
      recorded state whose FK (``ArmModel.frame_pose`` of the recorded q) meets the task's bar
-     rule: the controller's switch (the controller evaluates the same rule on the same samples).
+     rule: the controller's switch (the controller evaluates the same rule on the same samples);
+     ``task_margin_max_m``: the largest (p - c) . n - r of that frame over the run (m, every 20th
+     sample; < 0: it never got past the bar).
    * ``pss_bound_excess_Nm``: max over the run of |tau_PSS| - p_d per joint (<= 0: inside).
    * ``claims``: the per-run claims of :data:`RUN_CLAIMS` for this experiment, as
      ``{claim, measured, holds}``.
@@ -224,15 +226,19 @@ def impact_window(stamps: np.ndarray, values: np.ndarray, t_c: float | None, win
     return np.max(np.abs(values[m]), axis=0)
 
 
-def _task_switch_time(run, exp) -> float | None:
+def _task_switch(run, exp) -> tuple[float | None, float | None]:
+    """(switch time s, largest margin m): where the experiment has a ``task``, the first recorded
+    state whose FK meets the bar rule (p - c) . n > r, and the largest (p - c) . n - r over the
+    run (every 20th sample; negative: the frame never got past the bar). (None, None) without a
+    task or joint states."""
     task = ((getattr(exp, "controller_params", None) or {}).get("task") or {})
     if not task.get("enabled"):
-        return None
+        return None, None
     from umvic_ros.model import ArmModel
 
     js = run.joint_states(T.JOINT_STATES)
-    if js is None:
-        return None
+    if js is None or not len(js):
+        return None, None
     arm = ArmModel()
     c = np.asarray(task["bar_center"], float)
     nrm = np.asarray(task["bar_normal"], float)
@@ -240,14 +246,20 @@ def _task_switch_time(run, exp) -> float | None:
     r = float(task.get("bar_radius", 0.02))
     frame = task.get("frame", "left_wrist")
     Q = js.position[:, js.columns(arm.joint_names)]
+    margin = lambda q: float((arm.frame_pose(q, frame)[0] - c) @ nrm - r)  # noqa: E731
     # coarse scan (every 20th sample), then the first sample of the first coarse hit's block
     step = 20
-    for k in range(0, len(Q), step):
-        if (arm.frame_pose(Q[k], frame)[0] - c) @ nrm > r:
+    coarse = [margin(Q[k]) for k in range(0, len(Q), step)]
+    t_switch = None
+    for i, mg in enumerate(coarse):
+        if mg > 0:
+            k = i * step
             for kk in range(max(k - step + 1, 0), k + 1):
-                if (arm.frame_pose(Q[kk], frame)[0] - c) @ nrm > r:
-                    return float(js.stamp[kk])
-    return None
+                if margin(Q[kk]) > 0:
+                    t_switch = float(js.stamp[kk])
+                    break
+            break
+    return t_switch, max(coarse)
 
 
 def task_metrics(run, exp) -> dict:
@@ -302,6 +314,7 @@ def task_metrics(run, exp) -> dict:
         cols = pss.columns(joints)
         ex = np.max(np.abs(pss.effort[:, cols]) - pss.position[:, cols], axis=0)
         pss_excess = {j: _f(ex[i]) for i, j in enumerate(joints)}
+    t_switch, task_margin = _task_switch(run, exp)
     contact = run.joint_states(T.SIG_CONTACT)
     trig, sensed = None, None
     if contact is not None and "events" in contact.names:
@@ -322,7 +335,8 @@ def task_metrics(run, exp) -> dict:
         "release": release_overshoot(times, err, spans, joints) if spans else [],
         "max_sensed_force_N": sensed,
         "impact": impact,
-        "task_switch_time_s": _task_switch_time(run, exp),
+        "task_switch_time_s": t_switch,
+        "task_margin_max_m": task_margin,
         "pss_bound_excess_Nm": pss_excess,
     }
     # per joint: the standard keys (compute_metrics, the same function) plus the free/contact RMS
@@ -347,6 +361,7 @@ def _ic(passed_want: bool, pressed_want: bool, text: str) -> Callable[[dict], di
         holds = None if None in got else (bool(got[0]) == passed_want and bool(got[1]) == pressed_want)
         return _claim(text, {"passed_bar": got[0], "button_pressed": got[1],
                              "task_switch_time_s": m.get("task_switch_time_s"),
+                             "task_margin_max_m": m.get("task_margin_max_m"),
                              "peak_contact_force_N": m.get("peak_contact_force_N"),
                              "trigger_events": m.get("trigger_events")}, holds)
 

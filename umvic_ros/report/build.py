@@ -30,8 +30,10 @@ from umvic_ros.experiments import robustness as R
 
 #: job key -> what the diagnostic changes (explanations only; not in the table)
 DIAGNOSTICS: dict[str, str] = {
-    "bar_button_ic2#contact_K_PJ=10.0:1.0": "IC2 with the contact K_PJ of e1/w1 at 10 / 1 Nm/rad instead of 50 / 10 "
-                                           "(is the dropped K_PJ what keeps the hand from yielding?)",
+    "bar_button_ic2#contact=200.0:2.0:300.0:4.0": "IC2 with e1 at its nominal K_PM / K_PJ in contact, only w1 soft "
+                                                 "(does the soft elbow let the bar push the forearm back?)",
+    "bar_button_ic2#contact=10.0:40.0:10.0:80.0": "IC2 with w1 at its nominal K_PM / K_PJ in contact, only e1 soft "
+                                                  "(does the folding wrist keep the wrist origin behind the bar?)",
     "hbi4#accel_source=filtered": "HBI4 with esp's accel_source: filtered (q'', q''' by differentiating the "
                                   "MEASURED q', the option config/controllers/esp.yaml scanned in free motion) "
                                   "instead of model (q'', q''' from the contact-free model)",
@@ -64,7 +66,8 @@ def summary(row: dict) -> str:
         return "not run"
     if cid.startswith("ic"):
         return (f"passed_bar {_fmt(m.get('passed_bar'))}, button_pressed {_fmt(m.get('button_pressed'))}, "
-                f"switch at {_fmt(m.get('task_switch_time_s'))} s, peak contact {_fmt(m.get('peak_contact_force_N'))} N, "
+                f"switch at {_fmt(m.get('task_switch_time_s'))} s (wrist margin {_fmt(m.get('task_margin_max_m'))} m), "
+                f"peak contact {_fmt(m.get('peak_contact_force_N'))} N, "
                 f"trigger events {_fmt(m.get('trigger_events'))}")
     if cid == "full_model":
         parts = [f"{k.split('/')[0].replace('track_', '')} {k.split('/')[1].replace('left_', '')}: "
@@ -114,19 +117,25 @@ def investigation(row: dict, metrics: Mapping[str, dict], rob: Mapping) -> list[
         lines.append(f"Shipped run: first contact {_fmt(m.get('first_contact_time_s'))} s, contact spans "
                      f"{_fmt(m.get('contact_intervals_s'))}, peak true contact force {_fmt(m.get('peak_contact_force_N'))} N, "
                      f"RMS q - q_d during contact (mrad) {dev}, clamped command samples {sat or 'none'}; "
-                     f"wrist-beyond-bar switch {_fmt(m.get('task_switch_time_s'))}.")
+                     f"wrist-beyond-bar switch {_fmt(m.get('task_switch_time_s'))}, the wrist origin's largest "
+                     f"margin beyond the bar {_fmt(m.get('task_margin_max_m'))} m (> 0 passes).")
         sw = (rob.get("threshold_sweep") or {}).get("rows") or []
         if sw:
             lines.append("Threshold sweep (force_threshold N: passed_bar / button_pressed): " + ", ".join(
                 f"{s['force_threshold_N']:g}: {_fmt(s['passed_bar'])}/{_fmt(s['button_pressed'])}" for s in sw) + ".")
-        d = metrics.get("bar_button_ic2#contact_K_PJ=10.0:1.0")
-        if d:
+        for key, what in DIAGNOSTICS.items():
+            d = metrics.get(key)
+            if not key.startswith("bar_button_ic") or not d:
+                continue
             dj = d.get("joints") or {}
+            rms = {k.replace("left_", ""): round((dj.get(k, {}).get("rms_error_contact_rad") or 0) * 1e3, 1)
+                   for k in C.TRACKED}
             lines.append(
-                "Diagnostic (not a claim): " + DIAGNOSTICS["bar_button_ic2#contact_K_PJ=10.0:1.0"] + f" -> passed_bar "
-                f"{_fmt(d.get('passed_bar'))}, button_pressed {_fmt(d.get('button_pressed'))}, RMS q - q_d during "
-                f"contact w1 {_fmt((dj.get('left_w1') or {}).get('rms_error_contact_rad'))} rad vs "
-                f"{_fmt((j.get('left_w1') or {}).get('rms_error_contact_rad'))} rad shipped.")
+                f"Diagnostic (not a claim): {what} -> passed_bar {_fmt(d.get('passed_bar'))}, button_pressed "
+                f"{_fmt(d.get('button_pressed'))}, the wrist origin's largest margin beyond the bar "
+                f"{_fmt(d.get('task_margin_max_m'))} m, RMS q - q_d during contact (mrad) {rms}, max |commanded s1| "
+                f"{_fmt((dj.get('left_s1') or {}).get('max_abs_torque_cmd_Nm'))} Nm, clamped s1 samples "
+                f"{_fmt((dj.get('left_s1') or {}).get('saturation_samples'))}.")
     if cid in ("impact_esp", "impact_umvic", "impact_slow"):
         fw = r.get("free_world") or {}
         if fw:
@@ -164,8 +173,9 @@ def investigation(row: dict, metrics: Mapping[str, dict], rob: Mapping) -> list[
     if cid in ("phri", "impact_esp", "impact_umvic"):
         free = [(k, m) for k, m in sorted(metrics.items()) if m.get("world") == "free" and m.get("trigger_events")]
         if free:
-            lines.append("Trigger events in the FREE world (no contact at all; the sensed force is the joint-torque "
-                         "wrench estimate, which reads inertial and chattering torques as force): " + ", ".join(
+            lines.append("Trigger events in the FREE world (no contact at all; the sensed force is the trigger's source, "
+                         "trigger.wrench_source: the joint-torque wrench estimate reads inertial and chattering torques "
+                         "as force, the momentum observer does not): " + ", ".join(
                              f"{k}: {m.get('trigger_events')} (max sensed {_fmt(m.get('max_sensed_force_N'))} N)"
                              for k, m in free) + ".")
     if cid == "full_model":
