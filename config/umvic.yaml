@@ -26,7 +26,10 @@ umvic_controller:
       # RMS error 1.6-2.0 mrad per joint; 150/60: 1.5-2.1 (no clear difference); 500/120 was
       # worse, 2.3-3.5 (the PSS must cancel the K_PJ terms' power; its noise-driven torque grows).
       K_PJ: [300.0, 300.0, 300.0, 300.0, 80.0, 80.0, 80.0]
-      # Link damping gain K_DJ (a_v1 K_DJ q_E'; its power is cancelled by the PSS, eq. 17).
+      # Link damping gain K_DJ (a_v1 K_DJ q_E'; its power is cancelled by the PSS, eq. 17). Kept at
+      # 5 with the sign_l1 PSS: 30 on s1 / e1 damps the s1-e1 link mode that rings after a push
+      # release, but with a bang-bang PSS a 20 ms state dropout then whips the wrist to 2.3 rad/s
+      # (docs/decisions/contact-impedance.md).
       K_DJ: [5.0, 5.0, 5.0, 5.0, 1.0, 1.0, 1.0]
       ramp_time: 2.0          # s, every gain increase ramps (quintic smoothstep) over this time
       initial_scale: 0.25     # at bring-up the gains start at 0.25 x the values above and ramp in; the
@@ -69,16 +72,32 @@ umvic_controller:
       gravity_budget: 40.0    # Nm, max |g(q_d)| on gravity_budget_joint (stretched out needs 53 Nm)
       gravity_budget_joint: left_s1   # the joint whose gravity torque is budgeted
     trigger:
-      # contact trigger (section VI.C): K_PJ of these joints drops when the norm of the
-      # window-averaged force exceeds force_threshold; restored (ramped) after hold_time below
-      # hysteresis * force_threshold
+      # contact trigger (section VI.C): the gains of these joints drop to the contact set when the
+      # norm of the window-averaged force exceeds force_threshold; restored (ramped) after
+      # hold_time below hysteresis * force_threshold
       enabled: true           # false: gains never change on contact
-      joints: [left_e1, left_w1]   # joints whose K_PJ drops (the paper's elbow and wrist)
+      joints: [left_e1, left_w1]   # joints whose gains drop (the paper's elbow and wrist)
       force_threshold: 8.0    # N
       window: 60              # samples (the paper's 60-sample averaging filter)
       hold_time: 0.5          # s
       hysteresis: 0.8         # restore below 0.8 x force_threshold
-      K_PJ_contact: [50.0, 10.0]   # Nm/rad per trigger joint (e1, w1); validated as the contact gain set
+      # The contact set per trigger joint (e1, w1); a gain left out keeps its nominal value;
+      # validated like the nominal set. The hold's static link stiffness is k = K (K_PM + K_PJ) /
+      # (K + K_PM) plus the gravity gradient: nominal 404 / 103 Nm/rad; K_PJ alone cannot go below
+      # K K_PM / (K + K_PM) = 162 / 35, so K_PM drops too: k = 19.8 / 6.0 Nm/rad, measured
+      # (umvic_bench stiffness) 0.08 / 0.07 of nominal on e1 / w1 and 0.20 at the hand; hold check
+      # lambda_min 2.1 Nm/rad (docs/decisions/contact-impedance.md).
+      contact:
+        K_PM: [10.0, 2.0]     # Nm/rad (nominal 200 / 40)
+        K_PJ: [10.0, 4.0]     # Nm/rad (nominal 300 / 80)
+      wrench_source: observer # observer: the momentum observer below | topic: the wrench input
+    observer:
+      # generalised-momentum observer of the external joint torque (control/observer.py), the
+      # trigger's force with wrench_source: observer (docs/decisions/momentum-observer.md)
+      K_O: 100.0              # rad/s, r' = K_O (tau_e - r): a 15 N hand push trips 8 N in 25 ms (50: 32 ms)
+      spring_damping: true    # add D (th' - q') to the measured K (th - q) (needs motor velocity)
+      frame: left_hand        # the hand wrench's frame (origin, base axes), as the simulator's wrench
+      dls_damping: 0.0001     # lambda^2 of the damped least-squares solution of J^T w = r
     torque_scale: 1.0         # factor on the commanded torque, [0, 1]
     shadow: false             # true: compute and publish signals, send no torque command
     loop:

@@ -13,8 +13,8 @@
 # s1 0.6, e1 0.5: world bar_button button.pose) in 3 s, blended in over 0.5 s. Neither is
 # modified during the run. The button asks for the push: its cap face sits 3.8 cm short of
 # where the reference puts the hand (travel 8 mm + overtravel 3 cm, by the world's rule).
-# Gains, p_d and the other trigger keys (60 samples, 0.5 s hold, 0.8 hysteresis, K_PJ_contact
-# 50 / 10): config/umvic.yaml, unchanged.
+# Gains, p_d and the other trigger keys (60 samples, 0.5 s hold, 0.8 hysteresis, the contact set
+# trigger.contact, the momentum observer as the force source): config/umvic.yaml, unchanged.
 description: "bar then button, fixed high gains (no trigger)"
 world: bar_button
 duration: 11.0

@@ -2,7 +2,8 @@
 # hbi1 / hbi2: umvic slow / fast; hbi3 / hbi4: esp (the link-jerk-feedback stand-in for the
 # paper's [20], frozen gains of config/controllers/esp.yaml) slow / fast. The four differ only in
 # controller and period. Every controller gets the same trigger (config/umvic.yaml: 8 N,
-# 60 samples, K_PJ of e1/w1 to 50/10; for esp the same factors on its K_P, control/esp.py) and
+# 60 samples, the contact set of e1/w1, the momentum observer; for esp the same factors of the
+# hold's static link stiffness on its K_P, control/esp.py) and
 # the same safety layer (umvic_ros/runtime/loop.py ControlLoop).
 #
 # Trajectory (predetermined pattern, "the same sinusoidal trajectory as the tracking

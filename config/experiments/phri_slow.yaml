@@ -1,6 +1,6 @@
 # pHRI, slow (paper section VI.B, Figs. 9-15): slow sinusoidal tracking of s1 and e1 while a
 # simulated person (world "phri") pushes the forearm twice (t = 5-7 s and 12-14 s). The contact
-# trigger (section VI.C) drops K_PJ of e1 and w1 while the window-averaged force exceeds the
+# trigger (section VI.C) drops e1 and w1 to the contact set while the window-averaged force exceeds the
 # threshold and ramps them back after the hold time; tracking recovers after each push.
 #
 # Trajectory: from the world's start pose (the hanging forearm, f = 0 of its placement path)
