@@ -89,6 +89,10 @@ umvic_controller:
       # lambda_min 2.1 Nm/rad (docs/decisions/contact-impedance.md).
       contact:
         K_PM: [10.0, 2.0]     # Nm/rad (nominal 200 / 40)
+        # Nms/rad (nominal 15 / 3): the damping drops with the stiffness; with the nominal K_DM the
+        # soft hold creeps (slowest mode -1.6 /s, overdamped; a 5 Nm + 1 Nm load still moving 1.5e-3
+        # rad/s after 3 s), with 5 / 1.5 it settles in 2.2 s (-2.8 /s; test/test_umvic_tank.py)
+        K_DM: [5.0, 1.5]
         K_PJ: [10.0, 4.0]     # Nm/rad (nominal 300 / 80)
       wrench_source: observer # observer: the momentum observer below | topic: the wrench input
     observer:

@@ -70,7 +70,7 @@ def closed_loop(model, period, T_end, dt=DT, pulse=None, applied=True, tau_limit
     L, E, n_sat, w, t = np.zeros(N), np.zeros(N), 0, 0.0, 0.0
     for k in range(N):
         if gain_drop is not None and k == int(round(gain_drop[0] / dt)):
-            law.set_gain_targets({"K_PJ": gain_drop[1]}, t)
+            law.set_gain_targets(gain_drop[1], t)
         out = law.step(t, x.measured(), traj.sample(t))
         tau = np.clip(out.tau, -lim, lim)
         n_sat += bool(np.any(tau != out.tau))
@@ -119,13 +119,16 @@ def test_ledger_residual_is_the_sampling_error(model):
 
 
 def test_abrupt_gain_decrease_is_credited(model):
-    """K_PJ of e1, w1 drops to the contact set mid-motion under the pulse: V falls by the released
-    energy (measured 1.2e-5 J), the tank gains it, and the tank's end value of the interval is P with
+    """K_PM and K_PJ of e1, w1 drop to the shipped contact set mid-motion under the pulse: V falls by
+    the released energy, the tank gains it, and the tank's end value of the interval is P with
     the gains that held over it: the ledger (all damping credited: D_c = D) moves by less than 1e-10 J
     at the drop, 1e5 x less than an uncredited release."""
     cfg = shipped()
-    con = np.array(cfg["gains"]["K_PJ"], float)
-    con[3], con[5] = cfg["trigger"]["K_PJ_contact"]
+    con = {}
+    for g, v in cfg["trigger"]["contact"].items():
+        con[g] = np.array(cfg["gains"][g], float)
+        con[g][3], con[g][5] = v
+    assert {"K_PM", "K_PJ"} <= set(con)
     rise, E, n_sat, last = closed_loop(model, 8.0, 4.0, gain_drop=(3.0, con), pulse=(3.0, 4.0, PULSE[2]))
     k = int(round(3.0 / DT)) - 2  # rise[k]: the interval that ends at the step of the drop
     assert last["E_released"] > 1e-5
@@ -222,24 +225,25 @@ def static_solution(model, K_PM, K_PJ, q_d, tau_e):
 
 
 def rest_gains(contact, gains=None):
-    """config/umvic.yaml's gains (``gains`` overriding some), with the trigger's contact K_PJ on e1,
+    """config/umvic.yaml's gains (``gains`` overriding some), with the trigger's contact set on e1,
     w1 when ``contact``."""
     cfg = shipped()
     g = {k: np.array(cfg["gains"][k], float) for k in ("K_PM", "K_DM", "K_PJ", "K_DJ")}
     g.update({k: np.array(v, float) for k, v in (gains or {}).items()})
     if contact:
-        g["K_PJ"][3], g["K_PJ"][5] = cfg["trigger"]["K_PJ_contact"]
+        for k, v in cfg["trigger"]["contact"].items():
+            g[k][3], g[k][5] = v
     return g
 
 
 @pytest.mark.parametrize("contact", [False, True])
 def test_rest_under_constant_load(model, contact):
-    """Hold HOME with 5 Nm on e1 and 1 Nm on w1 from t = 0, nominal and contact gains (K_PJ e1/w1 of
-    the trigger): for t in [3, 5] s max |q'| <= 1e-4 rad/s and |q - q*| <= 1e-4 rad, q* the static
-    solution (e1 +11.95 / +23.11 mrad from home). Measured: max |q'| 2.8e-5 / 9.2e-6 rad/s, |q - q*|
-    2.2e-6 / 8.7e-7 rad, settled (both criteria) from 2.55 / 2.24 s; with K_DM 10/2 the nominal
-    case settles only at 3.24 s (1.7e-4 rad/s at 3 s); with the sign_l1 PSS (the former default) a
-    limit cycle, e1 over 10.2-14.2 / 18.7-27.2 mrad."""
+    """Hold HOME with 5 Nm on e1 and 1 Nm on w1 from t = 0, nominal and contact gains (the
+    trigger's contact set on e1/w1): for t in [3, 5] s max |q'| <= 1e-4 rad/s and |q - q*| <= 1e-4
+    rad, q* the static solution (e1 +11.95 / +150.33 mrad from home). Measured: max |q'| 2.8e-5 /
+    1.1e-5 rad/s, |q - q*| 2.2e-6 / 3.9e-6 rad, settled (both criteria) from 2.55 / 2.19 s; with
+    K_DM 10/2 the nominal case settles only at 3.24 s (1.7e-4 rad/s at 3 s), with the nominal K_DM
+    in the contact set at 4.6 s; with the sign_l1 PSS (the former default) a limit cycle."""
     gains = rest_gains(contact)
     qs = static_solution(model, gains["K_PM"], gains["K_PJ"], HOME, TAU_E)
     law = build_controller("umvic", model, params(gains={k: v.tolist() for k, v in gains.items()}, initial_scale=1.0))
