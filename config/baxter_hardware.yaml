@@ -22,7 +22,7 @@ umvic_controller:
       mode: state_triggered   # one step per /robot/joint_states (set robot/joint_state_publish_rate to 500)
       rate_hz: 500.0          # Hz, the joint_states rate Baxter is set to
       sync: latest            # joint_states and the endpoint wrench carry their own stamps
-      require_wrench: false   # step without a wrench (the contact trigger uses it when it comes)
+      require_wrench: false   # step without a wrench (the trigger uses the momentum observer, trigger.wrench_source)
       qos: ros2_control       # commands reliable keep-last 1 (a bridge or relay takes it), states best effort
     safety:
       # stop: publish nothing after hold_time; Baxter leaves torque mode 0.2 s after the last command

@@ -18,7 +18,7 @@ umvic_controller:
       mode: state_triggered   # one step, one command, per joint_states (the controller manager's rate)
       rate_hz: 1000.0         # Hz, the expected joint_states rate (the controller manager's update_rate)
       sync: latest            # step on each joint_states with the latest wrench (no shared stamps)
-      require_wrench: false   # ros2_control publishes no wrench: the contact trigger waits for one on `wrench`
+      require_wrench: false   # ros2_control publishes no wrench: the trigger uses the momentum observer (trigger.wrench_source)
       qos: ros2_control       # states best effort (matches any publisher), commands reliable keep-last 1
     safety:
       # a forward command controller holds its last command: stop would leave that torque applied
