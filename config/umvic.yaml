@@ -26,10 +26,9 @@ umvic_controller:
       # RMS error 1.6-2.0 mrad per joint; 150/60: 1.5-2.1 (no clear difference); 500/120 was
       # worse, 2.3-3.5 (the PSS must cancel the K_PJ terms' power; its noise-driven torque grows).
       K_PJ: [300.0, 300.0, 300.0, 300.0, 80.0, 80.0, 80.0]
-      # Link damping gain K_DJ (a_v1 K_DJ q_E'; its power is cancelled by the PSS, eq. 17). Kept at
-      # 5 with the sign_l1 PSS: 30 on s1 / e1 damps the s1-e1 link mode that rings after a push
-      # release, but with a bang-bang PSS a 20 ms state dropout then whips the wrist to 2.3 rad/s
-      # (docs/decisions/contact-impedance.md).
+      # Link damping gain K_DJ (a_v1 K_DJ q_E'; its power is cancelled by the PSS, eq. 17). 5 keeps
+      # the pHRI overshoot after a push release at 0.21 of the deflection (criterion 0.3); 30 on
+      # s1 / e1 damps the 1.83 Hz s1-e1 link mode further (docs/decisions/contact-impedance.md).
       K_DJ: [5.0, 5.0, 5.0, 5.0, 1.0, 1.0, 1.0]
       ramp_time: 2.0          # s, every gain increase ramps (quintic smoothstep) over this time
       initial_scale: 0.25     # at bring-up the gains start at 0.25 x the values above and ramp in; the
