@@ -42,8 +42,9 @@ controller_params:
   umvic:
     # The energy tank's budget (docs/decisions/energy-budget.md: reserve = the task's measured drawdown of
     # E_psi x 1.25, rounded up to 0.5 J). The reference runs on while the bar blocks the arm, so V becomes
-    # the stiffness energy 0.5 q_ES^T K_PJ q_ES: measured drawdown 4.80 J (IC1), 3.03 J (IC2, IC3; max V
-    # 4.69 / 2.97 J). config/umvic.yaml's 1 J would leave the floor acting.
+    # the stiffness energy 0.5 q_ES^T K_PJ q_ES: measured drawdown 4.80 J (IC1, nominal gains throughout),
+    # 0.53 J (IC2, IC3: the soft contact set; max V 4.69 / 0.43 J). One budget for the family, IC1's;
+    # config/umvic.yaml's 1 J would leave IC1's floor acting.
     E_psi0: 6.5                # J, 1.25 x 4.80 J rounded up
     E_psi_max: 6.5             # J
   trigger:

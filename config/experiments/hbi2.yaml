@@ -33,7 +33,7 @@ controller_params:
     fade_in: 2.0
   umvic:
     # The energy tank's budget (docs/decisions/energy-budget.md: reserve = the task's measured drawdown of
-    # E_psi x 1.25, rounded up to 0.5 J): measured drawdown 4.40 J (hbi1), 4.31 J (hbi2), the stiffness
-    # energy while the bar holds the hand (max V 4.35 / 4.20 J). esp (hbi3, hbi4) has no tank and ignores it.
-    E_psi0: 6.0                # J, 1.25 x 4.40 J rounded up
-    E_psi_max: 6.0             # J
+    # E_psi x 1.25, rounded up to 0.5 J): measured drawdown 0.68 J (hbi1), 0.82 J (hbi2), the stiffness
+    # energy while the bar holds the hand (max V 0.56 J). esp (hbi3, hbi4) has no tank and ignores it.
+    E_psi0: 1.5                # J, 1.25 x 0.82 J rounded up
+    E_psi_max: 1.5             # J
