@@ -93,10 +93,14 @@ def test_observer_section_refusals(arm):
     assert ok == ObserverConfig(50.0, True, "left_wrist", 1e-4)
     for bad, match in (({"K_O": 0.0}, r"observer\.K_O: 0 outside"), ({"K_O": 5000.0}, r"observer\.K_O"),
                        ({"spring_damping": 1}, r"observer\.spring_damping: 1 is not a bool"),
-                       ({"frame": "nope"}, r"observer\.frame: 'nope' is not a frame"),
                        ({"dls_damping": -1.0}, r"observer\.dls_damping"), ({"oops": 1}, r"observer\.oops: unknown")):
         with pytest.raises(ConfigError, match=match):
             load_config({"observer": bad}, arm, partial=True)
+    on = {"wrench_source": "observer", "K_PJ_contact": [50.0, 10.0]}
+    with pytest.raises(ConfigError, match=r"observer\.frame: 'nope' is not a frame"):
+        load_config({"trigger": on, "observer": {"frame": "nope"}}, arm, partial=True)
+    # a frame the trigger does not use (wrench_source: topic) is not looked up: another arm's file
+    assert load_config({"observer": {"frame": "nope"}}, arm, partial=True).observer.frame == "nope"
     with pytest.raises(ConfigError, match=r"observer\.K_O = 3000 rad/s exceeds loop\.rate_hz = 2000"):
         load_config({"trigger": {"wrench_source": "observer", "K_PJ_contact": [50.0, 10.0]},
                      "observer": {"K_O": 3000.0}}, arm, partial=True)

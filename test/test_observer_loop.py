@@ -13,17 +13,20 @@ simulator in lockstep (``trigger.wrench_source: observer``; config/umvic.yaml ot
 import numpy as np
 import pytest
 
-from umvic_ros.bench.stiffness import hold_pose_and_push
-from umvic_ros.experiments.config import load_experiment, merge
-from umvic_ros.experiments.harness import run_harness
-from umvic_ros.model import ArmModel
-from umvic_ros.params.loader import load_params_file
-from umvic_ros.paths import config_path
-from umvic_ros.runtime import topics as T
-from umvic_ros.runtime.inputs import JointSample, WrenchSample
-from umvic_ros.runtime.loop import ControlLoop
-from umvic_ros.sim import SeaArmSim
-from umvic_ros.sim.lockstep import SimCycle
+pytest.importorskip("mujoco")
+pytest.importorskip("rosbags")  # the harness records through the bag layer
+
+from umvic_ros.bench.stiffness import hold_pose_and_push  # noqa: E402
+from umvic_ros.experiments.config import load_experiment, merge  # noqa: E402
+from umvic_ros.experiments.harness import run_harness  # noqa: E402
+from umvic_ros.model import ArmModel  # noqa: E402
+from umvic_ros.params.loader import load_params_file  # noqa: E402
+from umvic_ros.paths import config_path  # noqa: E402
+from umvic_ros.runtime import topics as T  # noqa: E402
+from umvic_ros.runtime.inputs import JointSample, WrenchSample  # noqa: E402
+from umvic_ros.runtime.loop import ControlLoop  # noqa: E402
+from umvic_ros.sim import SeaArmSim  # noqa: E402
+from umvic_ros.sim.lockstep import SimCycle  # noqa: E402
 
 OBSERVER = {"trigger": {"wrench_source": "observer"}}
 DT = 5e-4

@@ -162,9 +162,12 @@ def test_what_a_step_waits_for(model):
 def test_the_gain_notes_of_one_set_are_one_line(model):
     cfg = make_loop(model).cfg
     notes = status.config_notes(cfg.warnings)
-    assert len(cfg.warnings) == 8 and len(notes) == 2
+    # the shipped file: 7 initial K_PJ band notes, 2 contact ones, 2 contact Gershgorin notes (one per joint)
+    assert len(cfg.warnings) == 11 and len(notes) == 4
     assert notes[0].startswith("initial (initial_scale = 0.25 x nominal) gains: K_PJ outside the paper's sufficient "
                                "band (29) for left_s0 75, left_s1 75")
+    assert notes[1].startswith("contact gains: K_PJ outside the paper's sufficient band (29) for left_e1 10, left_w1 4")
+    assert notes[2].startswith("contact gains: left_e1: c = ") and notes[3].startswith("contact gains: left_w1: c = ")
     assert status.config_notes(["something else"]) == ["something else"]
 
 

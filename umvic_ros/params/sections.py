@@ -82,11 +82,15 @@ def build_trigger(v, ctx, built) -> TriggerConfig:
 
 
 def build_observer(v, ctx, built) -> ObserverConfig:
-    """``observer`` -> ``ObserverConfig``; raises ``ConfigError`` for a frame the URDF does not have."""
-    try:
-        ctx.model.frame_id(v.frame)
-    except (KeyError, ValueError, IndexError) as e:
-        raise ConfigError(f"observer.frame: {v.frame!r} is not a frame of the URDF ({e})") from None
+    """``observer`` -> ``ObserverConfig``; raises ``ConfigError`` for a frame the URDF does not have
+    when the trigger acts on the observer (``trigger.wrench_source: observer``; another arm's
+    parameters need not name a frame they do not use)."""
+    trig = built.get("trigger")
+    if trig is not None and trig.wrench_source == "observer":
+        try:
+            ctx.model.frame_id(v.frame)
+        except (KeyError, ValueError, IndexError) as e:
+            raise ConfigError(f"observer.frame: {v.frame!r} is not a frame of the URDF ({e})") from None
     return ObserverConfig(v.K_O, v.spring_damping, v.frame, v.dls_damping)
 
 
