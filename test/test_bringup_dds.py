@@ -6,7 +6,7 @@
   (``pytest -s``).
 * config/ros2_control.yaml: a reliable, joint_states-only publisher with its own stamps and a
   reliable depth-1 subscriber on the remapped command topic /effort_controller/commands get
-  commands; the node's command publisher is RELIABLE keep-last 1.
+  commands; the node's command publisher is RELIABLE keep-last 1 and it reads joint_states only.
 * A best-effort command publisher (``loop.qos: realtime``) and that reliable subscriber: nothing
   is delivered and the node logs the incompatible QoS; rclpy's QoS override on the remapped
   name (``qos_overrides./effort_controller/commands.publisher.reliability``) repairs it.
@@ -140,10 +140,14 @@ def test_ros2_control_profile_delivers_to_a_reliable_depth_1_subscriber(side, tm
     try:
         wait_for(lambda: len(cmds) >= 300, 40.0, "300 commands on " + COMMANDS, ctl, log)
         infos = side.node.get_publishers_info_by_topic(COMMANDS)
+        readers = {t: [i.node_name for i in side.node.get_subscriptions_info_by_topic(t)]
+                   for t in ("/joint_states", "/motor_states", "/wrench")}
     finally:
         drv.stop()
         stop(ctl)
     assert len(infos) == 1
+    # joint_states only: th from the spring torque, the trigger on the observer (status.inputs_used)
+    assert readers == {"/joint_states": ["umvic_controller"], "/motor_states": [], "/wrench": []}, readers
     q = infos[0].qos_profile
     assert q.reliability == ReliabilityPolicy.RELIABLE and q.durability == DurabilityPolicy.VOLATILE
     with cmds.lock:
@@ -151,7 +155,7 @@ def test_ros2_control_profile_delivers_to_a_reliable_depth_1_subscriber(side, tm
     assert c.shape[1] == 7 and np.isfinite(c).all()
     assert np.abs(c[-1]).max() > 1.0  # holding the arm against gravity: th from the spring torque
     text = log.read_text()
-    assert "qos ros2_control" in text and "motor state from th = q + effort / K" in text
+    assert "qos ros2_control" in text and "motor state from th = q + effort / K" in text and "reads joint_states;" in text
 
 
 @pytest.mark.timeout(120)

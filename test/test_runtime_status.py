@@ -159,6 +159,19 @@ def test_what_a_step_waits_for(model):
     assert text.startswith("robot: the arm; joints ['left_s0'") and "SHADOW" in text
 
 
+def test_the_node_reads_the_inputs_the_parameters_use(model):
+    """status.inputs_used: what the node subscribes to (nodes/controller_node.py)."""
+    assert status.inputs_used(make_loop(model).cfg) == ("joint_states", "motor_states", "wrench")
+    spring = {"motor_state_source": "spring_torque", "loop.sync": "latest", "loop.require_wrench": False}
+    assert status.inputs_used(make_loop(model, **spring).cfg) == ("joint_states",)  # the observer's trigger
+    assert status.inputs_used(make_loop(model, **spring, **{"trigger.wrench_source": "topic"}).cfg) == \
+        ("joint_states", "wrench")
+    assert status.inputs_used(make_loop(model, **spring, **{"trigger.wrench_source": "topic",
+                                                            "trigger.enabled": False}).cfg) == ("joint_states",)
+    assert status.inputs_used(make_loop(model, **{"loop.require_wrench": False}).cfg) == \
+        ("joint_states", "motor_states")
+
+
 def test_the_gain_notes_of_one_set_are_one_line(model):
     cfg = make_loop(model).cfg
     notes = status.config_notes(cfg.warnings)

@@ -217,8 +217,11 @@ class ControllerNode(LifecycleNode):
         raw = lp.cfg.loop.raw_inputs
         rd = self.raw_reader = msgs.RawReader() if raw else None
         js, wr = (rd.joint_state, rd.wrench_stamped) if raw else (msgs.joint_sample, msgs.wrench_sample)
+        used = status.inputs_used(lp.cfg)
         for spec, fn, read in ((T.JOINT_STATES, "on_joint_state", js), (T.MOTOR_STATES, "on_motor_state", js),
                                (T.WRENCH, "on_wrench", wr)):
+            if spec.name not in used:
+                continue
             self._io.append(self.create_subscription(
                 msgs.msg_class(spec), spec.name, self._feeder(spec.name, fn, read, mono),
                 msgs.qos_profile(spec, mode, control=True), raw=raw, qos_overriding_options=qos_opts,

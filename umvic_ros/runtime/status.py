@@ -29,6 +29,17 @@ STALL_GRACE = 2.0
 INPUTS = ("joint_states", "motor_states", "wrench")
 
 
+def inputs_used(cfg) -> tuple[str, ...]:
+    """The input topics (of ``INPUTS``) the loop reads with ``cfg``: joint_states always;
+    motor_states with ``motor_state_source: motor_states``; the wrench when a step waits for it
+    (``loop.require_wrench``) or the contact trigger acts on it (``trigger.wrench_source: topic``
+    with trigger joints). The node subscribes to these only: on a robot that publishes spring
+    torques, with the observer as the trigger's source, that is joint_states alone."""
+    trig = cfg.trigger
+    wrench = cfg.loop.require_wrench or (trig.enabled and bool(trig.joints) and trig.wrench_source == "topic")
+    return tuple(k for k, use in zip(INPUTS, (True, cfg.motor_state_source == "motor_states", wrench)) if use)
+
+
 def waits_for(cfg) -> str:
     """What one state-triggered step needs (``loop.sync``, ``motor_state_source``,
     ``loop.require_wrench``), or what the timer mode steps with, as text."""
@@ -47,7 +58,8 @@ def waits_for(cfg) -> str:
 
 def summary(loop, robot: str) -> str:
     """The start-up line: robot (``robot``: where the description came from), joints, controller,
-    loop mode, sync, QoS, the motor-state source and what a step waits for."""
+    loop mode, sync, QoS, the motor-state source, the input topics it reads and what a step waits
+    for."""
     cfg = loop.cfg
     lp = cfg.loop
     src = "motor_states" if cfg.motor_state_source == "motor_states" else \
@@ -60,7 +72,8 @@ def summary(loop, robot: str) -> str:
     return (f"robot: {robot}; joints {list(loop.joints)}; controller {cfg.controller}; loop.mode {lp.mode}, "
             f"sync {lp.sync}, qos {loop.qos_mode}; motor state from {src}; terminal_action "
             f"{cfg.safety.terminal_action}, torque_rate_max {cfg.safety.torque_rate_max:g} Nm/s"
-            + "".join(f"; {e}" for e in extra) + f"; a step waits for {waits_for(cfg)}")
+            + "".join(f"; {e}" for e in extra) + f"; reads {', '.join(inputs_used(cfg))}"
+            + f"; a step waits for {waits_for(cfg)}")
 
 
 _BAND = re.compile(r"^(.*) gains: K_PJ of (\S+) = (\S+) outside the paper's sufficient band (\(\d+\))")
@@ -257,6 +270,6 @@ def exit_line(loop, received: Mapping[str, int]) -> str:
     return f"loop {json.dumps(loop.diagnostics()['loop'], sort_keys=True)}"
 
 
-__all__ = ["DIAG_ERROR", "DIAG_OK", "DIAG_WARN", "ERROR", "INFO", "INPUTS", "STALL_WARN_PERIOD", "StallWatch", "WARN",
+__all__ = ["DIAG_ERROR", "DIAG_OK", "DIAG_WARN", "ERROR", "INFO", "INPUTS", "inputs_used", "STALL_WARN_PERIOD", "StallWatch", "WARN",
            "config_notes", "diagnostic_parts", "exit_line", "incompatible_qos", "no_step_reason", "summary", "transition_lines",
            "waits_for"]
