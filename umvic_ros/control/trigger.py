@@ -39,8 +39,6 @@ from dataclasses import dataclass
 from typing import Mapping, Sequence
 
 import numpy as np
-#: the values of ``trigger.wrench_source``
-WRENCH_SOURCES: tuple[str, ...] = ("topic", "observer")
 
 
 @dataclass(frozen=True)

@@ -11,7 +11,7 @@ import os
 import sys
 
 from umvic_ros.bags.recording import PROFILES
-from umvic_ros.experiments.config import ExperimentError, experiment_names, load_experiment
+from umvic_ros.experiments.config import ExperimentError, load_experiment
 from umvic_ros.runtime.topics import MODES
 
 

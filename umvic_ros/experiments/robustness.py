@@ -15,9 +15,9 @@ Jobs are named by a key: ``NAME`` (the experiment file as shipped), ``NAME@CONTR
 * ``world=free``: the same experiment (same controller, same trajectory, same speed) in the
   ``free`` world: the impact claim compares the peak commanded wrist torque in the 50 ms after
   the first true contact with the same window of this run;
-* ``contact_K_PJ=A:B``, ``contact=P1:P2:J1:J2``, ``accel_source=S``: diagnostic runs only
-  (report/build.py ``DIAGNOSTICS``): the trigger's contact K_PJ of the trigger joints; their
-  contact K_PM (P) and K_PJ (J) (the shipped contact K_DM / K_DJ kept); esp's accel_source.
+* ``contact=P1:P2:J1:J2``, ``accel_source=S``: diagnostic runs only (report/build.py
+  ``DIAGNOSTICS``): the trigger joints' contact K_PM (P) and K_PJ (J) (the shipped contact K_DM /
+  K_DJ kept); esp's accel_source.
 
 A claim is **fragile** when its outcome (``holds``) differs in any of its variants from the
 shipped run. Variants are not tuning: the shipped files are what the table reports; the
@@ -102,8 +102,6 @@ def parse_key(key: str) -> tuple[str, dict]:
             kw["world_overrides"] = {"button": {"press_force": float(v)}}
         elif k == "world":
             kw["world"] = v
-        elif k == "contact_K_PJ":  # diagnostics only (report/build.py DIAGNOSTICS)
-            kw["controller_overrides"] = {"trigger": {"K_PJ_contact": [float(x) for x in v.split(":")]}}
         elif k == "contact":  # diagnostics only
             x = [float(y) for y in v.split(":")]
             h = len(x) // 2
@@ -112,7 +110,7 @@ def parse_key(key: str) -> tuple[str, dict]:
             kw["controller_overrides"] = {"esp": {"accel_source": v}}
         else:
             raise ValueError(f"job {key!r}: unknown variant {k!r} (threshold, seed, press_force, world, "
-                             f"contact_K_PJ, contact, accel_source)")
+                             f"contact, accel_source)")
     return name, kw
 
 

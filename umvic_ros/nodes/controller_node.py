@@ -45,7 +45,6 @@ import sys
 import threading
 import time
 
-import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.event_handler import SubscriptionEventCallbacks
@@ -67,7 +66,7 @@ from umvic_ros.runtime import status
 from umvic_ros.runtime import topics as T
 from umvic_ros.runtime.deadline import run_on_deadlines
 from umvic_ros.runtime.loop import WATCHDOG_PERIOD, ControlLoop
-from umvic_ros.runtime.safety import HOLD, START, TERMINAL, ramp_to_zero
+from umvic_ros.runtime.safety import START, ramp_to_zero
 
 NODE_NAME = "umvic_controller"
 #: s between two looks at the loop for the log (transitions, stalls)
@@ -149,10 +148,16 @@ class ControllerNode(LifecycleNode):
         self._stall.reset()
         self._seen = self.loop.safety.transition_count
         self.active = True
-        if self.loop.cfg.loop.mode == "timer":
+        lpc = self.loop.cfg.loop
+        if lpc.mode == "timer":
             self._stop = threading.Event()
             self.loop_thread = threading.Thread(target=self._timer_loop, name="umvic_loop", daemon=True)
             self.loop_thread.start()
+        elif (lpc.fifo_priority > 0 or lpc.cpu >= 0) and self.rt_status == "not requested":
+            # the steps run in the executor's callbacks, and so does this one (with autostart: the
+            # main thread, which then spins): this thread gets the loop's set-up, once
+            self.rt_status = "executor: " + set_realtime(lpc.fifo_priority, lpc.cpu)
+            print(f"{NODE_NAME}: realtime {self.rt_status}", file=sys.stderr, flush=True)  # umvic_bench loop reads it
         self.get_logger().info(f"active: commanding from the measured pose of the first valid state; a step waits "
                                f"for {status.waits_for(self.loop.cfg)}")
         return ret
@@ -176,8 +181,8 @@ class ControllerNode(LifecycleNode):
         return _OK
 
     def on_error(self, state):
-        """Back to unconfigured (commanding nothing)."""
-        self.active = False
+        """Back to unconfigured (commanding nothing): the timer-mode thread joined first."""
+        self._stop_loop()
         self._destroy_io()
         return _OK
 
@@ -371,11 +376,6 @@ def _make_node() -> ControllerNode:
 
 
 def _run(node: ControllerNode, executor) -> None:
-    lp = node.loop.cfg.loop if node.loop is not None else None
-    if lp is not None and lp.mode == "state_triggered" and (lp.fifo_priority > 0 or lp.cpu >= 0):
-        # the steps run in the executor's callbacks: this thread gets the loop's set-up
-        node.rt_status = "executor: " + set_realtime(lp.fifo_priority, lp.cpu)
-        print(f"{NODE_NAME}: realtime {node.rt_status}", file=sys.stderr, flush=True)
     spin_until_shutdown(executor)
 
 

@@ -245,6 +245,8 @@ class UmvicController(Controller):
         self._targets_set = True  # a gain decrease may come at the next update (reset, set_gain_targets)
         self._su_prev = getattr(self.gains, "suspended_updates", 0)
         self._held_prev = False
+        self._sus_prev.fill(False)  # the held-ramp ledger's suspension and rates of the last interval
+        self._dK_prev.fill(0.0)
         self.conversion.reset()
         self.pss.reset()
 
@@ -432,7 +434,7 @@ class UmvicController(Controller):
             if dK.any():
                 th_E, q_ES, dq_E = self.theta_E, self.q_ES, self.dq_E
                 kdm = float(dth_E @ (dK[1] * dth_E))
-                b -= float(self.dq_E @ (dK[2] * q_ES)) + float(dth_E @ (dK[0] * th_E)) + kdm
+                b -= float(dq_E @ (dK[2] * q_ES)) + float(dth_E @ (dK[0] * th_E)) + kdm
                 if self._inflow:
                     s_end += kdm
         # start of the next interval: the default command, then the floor if the tank needs it

@@ -267,7 +267,7 @@ class EnergyTank:
         r["E_out_shaping"] = self.E_out_shaping
         r["p_tank"] = self.p_tank
         r["psi_c"] = self.psi_c
-        r["pss_delivered_frac"] = self.int_sl / self.int_sse if self.int_sse > 0.0 else 1.0
+        r["pss_delivered_frac"] = self.delivered_fraction()
         if self._rare:
             self._rare = False
             r["E_released"] = self.E_released
