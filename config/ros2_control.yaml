@@ -18,8 +18,12 @@ umvic_controller:
       mode: state_triggered   # one step, one command, per joint_states (the controller manager's rate)
       rate_hz: 1000.0         # Hz, the expected joint_states rate (the controller manager's update_rate)
       sync: latest            # step on each joint_states with the latest wrench (no shared stamps)
-      require_wrench: false   # ros2_control publishes no wrench: the trigger uses the momentum observer (trigger.wrench_source)
+      require_wrench: false   # ros2_control publishes no wrench: a step does not wait for one
       qos: ros2_control       # states best effort (matches any publisher), commands reliable keep-last 1
     safety:
       # a forward command controller holds its last command: stop would leave that torque applied
       terminal_action: zero
+    trigger:
+      # the contact trigger on the momentum observer (from the joint_states effort; observer.frame
+      # names the hand of your URDF): no wrench topic needed, none subscribed
+      wrench_source: observer

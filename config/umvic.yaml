@@ -46,7 +46,7 @@ umvic_controller:
       # The energy tank (control/umvic/tank.py, docs/decisions/energy-tank.md): filled by the power the
       # law's damping dissipates, it pays what the bounded PSS does not deliver, so that V + E_psi never
       # rises beyond the port work; the budget is what the law may put into the arm beyond that.
-      E_psi0: 1.0             # J, the budget: free motion and pHRI need 0.14-0.64 J (docs/decisions/energy-budget.md);
+      E_psi0: 1.0             # J, the budget: free motion and pHRI need 0.14-0.28 J (docs/decisions/energy-budget.md);
                               # an experiment that needs more states its own (bar_button_ic*, hbi*)
       E_psi_max: 1.0          # J, upper bound of the tank (inflow beyond it is spilled, counted)
       tank_inflow: true       # credit the dissipation sigma Psi_c = sigma (q'^T D_c q' + th_e'^T (D_c + K_DM) th_e')

@@ -48,4 +48,4 @@ controller_params:
     E_psi0: 6.5                # J, 1.25 x 4.80 J rounded up
     E_psi_max: 6.5             # J
   trigger:
-    enabled: false             # IC1: fixed high gains (the trigger never changes K_PJ)
+    enabled: false             # IC1: fixed high gains (the trigger never changes the gains)
