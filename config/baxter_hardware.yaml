@@ -28,9 +28,9 @@ umvic_controller:
       # stop: publish nothing after hold_time; Baxter leaves torque mode 0.2 s after the last command
       # and holds its position (zero would drop the arm: Baxter's gravity compensation is suppressed)
       terminal_action: stop
-      # Nm/s: 0.5 Nm per 0.5 ms, 1 Nm per Baxter state at 500 Hz. Binds: the law's commands step by up to
-      # 21 Nm (shoulder) and 6.6 Nm (wrist) per step in the shipped simulations (tracking unchanged
-      # or better with this limit there, measured)
+      # Nm/s: 0.5 Nm per 0.5 ms, 1 Nm per Baxter state at 500 Hz. Binds at the contact trigger's abrupt
+      # gain decreases (up to 2.6 Nm in one step) and on ESP's fast changes; UMVIC's free-motion
+      # command moves at most 630 Nm/s (docs/decisions/torque-rate-limit.md, measured)
       torque_rate_max: 1000.0
     trajectory:
       home: []                # no homing move: hold the pose the arm is in at activation
