@@ -57,7 +57,7 @@ from std_srvs.srv import Trigger
 from umvic_ros.nodes import msgs
 from umvic_ros.nodes.declare import from_ros_value, ros_parameter
 from umvic_ros.nodes.outputs import Outputs, qos_overriding
-from umvic_ros.nodes.spin import run_node, set_realtime, spin_until_shutdown, wants_help
+from umvic_ros.nodes.spin import run_node, set_realtime, wants_help
 from umvic_ros.params.loader import ConfigError, load_config, load_params_file, nest
 from umvic_ros.params.robot import over_base, robot_model
 from umvic_ros.params.schema import RESERVED_PREFIXES, descriptors, help_text
@@ -375,10 +375,6 @@ def _make_node() -> ControllerNode:
     return node
 
 
-def _run(node: ControllerNode, executor) -> None:
-    spin_until_shutdown(executor)
-
-
 def _finish(node: ControllerNode) -> None:
     node._stop_loop()
     try:  # the loop's own statistics, once at exit (umvic_bench loop reads them), if it ever stepped
@@ -392,7 +388,7 @@ def main(args=None) -> int:
     if wants_help(sys.argv[1:] if args is None else args):
         print(help_text(NODE_NAME, "\n\n".join(__doc__.split("\n\n")[:2]), descriptors()), end="")
         return 0
-    return run_node(_make_node, args, run=_run, finish=_finish)
+    return run_node(_make_node, args, finish=_finish)
 
 
 __all__ = ["ConfigError", "ControllerNode", "NODE_NAME", "default_params", "main"]
