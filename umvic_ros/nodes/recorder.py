@@ -56,6 +56,18 @@ from umvic_ros.runtime import topics as T
 NODE_NAME = "umvic_recorder"
 
 
+def _reader_qos(spec, mode: str):
+    """The recorder's subscription QoS: the topic's (``msgs.qos_profile``), and in lockstep KEEP_ALL:
+    DDS's receive thread takes and acknowledges every sample whatever the Python side's backlog,
+    so a recorder that falls behind (a loaded machine) loses nothing; a KEEP_LAST reader loses the
+    oldest beyond its depth."""
+    q = qos_profile(spec, mode)
+    if mode == T.LOCKSTEP:
+        from rclpy.qos import HistoryPolicy
+
+        q.history = HistoryPolicy.KEEP_ALL
+    return q
+
 class TopicStats:
     """Per topic counters (see the module docstring for their meaning): ``received``,
     ``recorded``, ``repaired`` (re-serialized by the typestore), ``decimated`` (left out by the
@@ -150,7 +162,7 @@ class Recorder:
 
             self._repair[name] = repair
             self.subs.append(node.create_subscription(
-                cls, name, self._callback(name, name == T.CLOCK.name, "," not in spec.publisher, spec.stream), qos_profile(spec, mode), raw=True))
+                cls, name, self._callback(name, name == T.CLOCK.name, "," not in spec.publisher, spec.stream), _reader_qos(spec, mode), raw=True))
         self.writer = threading.Thread(target=self._write_loop, name="bag_writer", daemon=True)
         self.writer.start()
 
