@@ -183,3 +183,33 @@ def test_nominal_must_cover_the_contact_set():
 def test_contact_set_refusals_name_the_key(over, match):
     with pytest.raises(ConfigError, match=match):
         load_config({"trigger": {"joints": ["left_e1", "left_w1"], **over}}, MODEL, partial=True)
+
+
+def test_window_in_floats_equals_the_numpy_formulas_bit_for_bit():
+    """The window kept as Python floats gives the bits of the numpy formulation: running (3,) sum
+    with the oldest row subtracted, the row-wise resync every 16 windows, f_bar = sum / n - offset,
+    |f_bar| = np.linalg.norm; over 4000 samples of mixed magnitude, with a tare on the way."""
+    trig = make(window=60, enabled=False)
+    rng = np.random.default_rng(7)
+    W = 60
+    forces, times, s, count, head, off = np.zeros((W, 3)), np.zeros(W), np.zeros(3), 0, 0, np.zeros(3)
+    for k in range(4000):
+        f = rng.normal(0.0, 10.0 ** rng.uniform(-3, 3), 3)
+        t = k * 1e-3 + rng.uniform(0, 1e-4)
+        trig.update(t, np.r_[f, 0.0, 0.0, 0.0])
+        if count >= W:
+            s -= forces[head]
+        forces[head], times[head] = f, t
+        s += f
+        head, count = (head + 1) % W, count + 1
+        if count % (16 * W) == 0:
+            s = forces.sum(axis=0)
+        n = min(count, W)
+        want = float(np.linalg.norm(s / n - off))
+        assert trig.force_norm.hex() == want.hex(), k
+        if k == 2500:
+            off = s / n
+            assert trig.tare().tobytes() == off.tobytes()
+    assert trig.mean_force.tobytes() == (s / W - off).tobytes()
+    dt = (times[(head - 1) % W] - times[(head - W) % W]) / (W - 1)
+    assert trig.window_seconds().hex() == float(dt * W).hex()

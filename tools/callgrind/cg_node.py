@@ -98,6 +98,13 @@ def main():
         wrap(type(lp.limiter), "limit", "  TorqueLimiter.limit")
         wrap(type(lp.controller), "step", "  law.step")
         wrap(RL.ControlLoop, "prepare_next", "prepare_next")
+        from umvic_ros.runtime.contact import ContactSensing
+        from umvic_ros.runtime.inputs import InputSync
+        from umvic_ros.runtime.telemetry import Telemetry
+
+        wrap(InputSync, "joint_state", "  InputSync.joint_state (matching, guards)")
+        wrap(ContactSensing, "from_state", "  ContactSensing.from_state (observer)")
+        wrap(Telemetry, "step", "  Telemetry.step")
     step = cgctl.part("on_joint_state (= controller_compute_us: matching, _step)")
     pub = cgctl.part("publish refill (stamped JointState, Float64MultiArray)")
     JS = msgs.fill_joint_state(JointState(), lp.joints)
@@ -114,6 +121,8 @@ def main():
 
     for k in range(N):
         if k == a.skip:
+            if not a.step_only:
+                wrap(type(lp._reference()), "sample", "  reference sample (step, prepare_next)")
             cgctl.start()
         m, w, j = data[k]
         lp.on_motor_state(rd.joint_state(m), ns[k])

@@ -74,8 +74,11 @@ class ContactTrigger:
         self.cfg = cfg
         self.model_joints = tuple(model_joints)
         self.idx = np.array([self.model_joints.index(j) for j in cfg.joints], dtype=int)
-        self._forces = np.zeros((cfg.window, 3))
-        self._times = np.zeros(cfg.window)
+        # the window as Python floats (per sample: a handful of float operations instead of ~15
+        # small numpy calls; the same IEEE operations in the same order, so the same bits)
+        self._forces: list[tuple[float, float, float]] = [(0.0, 0.0, 0.0)] * cfg.window
+        self._times: list[float] = [0.0] * cfg.window
+        self._m = np.zeros(3)  # f_bar, for the norm (numpy's own: sqrt(dot(f_bar, f_bar)))
         self.offset = np.zeros(3)
         self.set_nominal(nominal)
         self.reset()
@@ -85,7 +88,7 @@ class ContactTrigger:
         """Clear the window and the contact state (targets back to nominal)."""
         self._count = 0  # samples seen since reset (window full when >= window)
         self._head = 0
-        self._sum = np.zeros(3)
+        self._sum = [0.0, 0.0, 0.0]
         self.active = False
         self._below_since: float | None = None
         self.force_norm = 0.0
@@ -110,13 +113,25 @@ class ContactTrigger:
             out[g] = k
         self.nominal = out
 
+    @property
+    def offset(self) -> np.ndarray:
+        """The tare offset (3,) N subtracted from the window mean (a copy; set it as a whole)."""
+        return np.array(self._off)
+
+    @offset.setter
+    def offset(self, value) -> None:
+        v = np.asarray(value, dtype=float).reshape(-1)
+        if v.shape != (3,):
+            raise ValueError(f"trigger offset needs 3 values, got {v.size}")
+        self._off = tuple(v.tolist())
+
     def tare(self) -> np.ndarray:
         """Take the current window mean of the raw force (N) as the offset subtracted from then
         on; returns it (3,). Without samples the offset is unchanged."""
         n = min(self._count, self.cfg.window)
         if n:
-            self.offset = self._sum / n
-        return self.offset.copy()
+            self.offset = np.array(self._sum) / n
+        return self.offset
 
     @property
     def restore_threshold(self) -> float:
@@ -133,7 +148,7 @@ class ContactTrigger:
         """f_bar (3,) N: the component-wise mean force over the window minus the tare offset
         (zeros before the first sample)."""
         n = min(self._count, self.cfg.window)
-        return (self._sum / n - self.offset) if n else np.zeros(3)
+        return (np.array(self._sum) / n - self.offset) if n else np.zeros(3)
 
     def window_seconds(self) -> float:
         """The window length in seconds at the measured wrench rate (NaN before 2 samples)."""
@@ -142,8 +157,7 @@ class ContactTrigger:
             return float("nan")
         newest = self._times[(self._head - 1) % self.cfg.window]
         oldest = self._times[(self._head - n) % self.cfg.window]
-        dt = (newest - oldest) / (n - 1)
-        return float(dt * self.cfg.window)
+        return (newest - oldest) / (n - 1) * self.cfg.window
 
     def targets(self) -> dict[str, np.ndarray]:
         """{gain name: (n,) array, model order} for every gain the contact set states: the
@@ -163,27 +177,42 @@ class ContactTrigger:
         Returns True when the contact state changed (then hand ``targets()`` to the
         controller). Non-finite samples or time going back are counted in ``rejected`` and
         ignored; ``events`` counts contact onsets."""
-        w = np.asarray(wrench, dtype=float).reshape(-1)
-        if w.size < 3 or not np.all(np.isfinite(w[:3])) or not math.isfinite(t) or (
-                self._t_last is not None and t < self._t_last):
+        w = wrench.tolist() if type(wrench) is np.ndarray and wrench.ndim == 1 and wrench.dtype == np.float64 \
+            else np.asarray(wrench, dtype=float).reshape(-1).tolist()
+        if len(w) < 3 or not math.isfinite(t) or (self._t_last is not None and t < self._t_last):
+            self.rejected += 1
+            return False
+        fx, fy, fz = w[0], w[1], w[2]
+        if not (math.isfinite(fx) and math.isfinite(fy) and math.isfinite(fz)):
             self.rejected += 1
             return False
         self._t_last = t
-        f = w[:3]
         W = self.cfg.window
+        h = self._head
+        s = self._sum
+        sx, sy, sz = s
         if self._count >= W:
-            self._sum -= self._forces[self._head]
-        self._forces[self._head] = f
-        self._times[self._head] = t
-        self._sum += f
-        self._head = (self._head + 1) % W
-        self._count += 1
-        if self._count % (16 * W) == 0:  # bound round-off drift of the running sum
-            self._sum = self._forces.sum(axis=0)
-        if not self.cfg.enabled or not self.window_full:
-            self.force_norm = float(np.linalg.norm(self.mean_force))
+            ox, oy, oz = self._forces[h]
+            sx -= ox
+            sy -= oy
+            sz -= oz
+        self._forces[h] = (fx, fy, fz)
+        self._times[h] = t
+        sx += fx
+        sy += fy
+        sz += fz
+        self._head = (h + 1) % W
+        self._count = c = self._count + 1
+        if c % (16 * W) == 0:  # bound round-off drift of the running sum (numpy's row-by-row sum)
+            sx, sy, sz = np.array(self._forces).sum(axis=0).tolist()
+        s[0], s[1], s[2] = sx, sy, sz
+        n = c if c < W else W
+        m = self._m
+        ox, oy, oz = self._off
+        m[0], m[1], m[2] = sx / n - ox, sy / n - oy, sz / n - oz
+        self.force_norm = norm = math.sqrt(m.dot(m))  # = np.linalg.norm(f_bar), the same bits
+        if not self.cfg.enabled or c < W:
             return False
-        self.force_norm = norm = float(np.linalg.norm(self.mean_force))
         if not self.active:
             if norm > self.cfg.force_threshold:
                 self.active = True
