@@ -79,6 +79,7 @@ class JointMatcher:
             raise ValueError(f"configured joints contain duplicates: {list(self.joints)}")
         self._wanted = set(self.joints)
         self._cache: dict[tuple[str, ...], np.ndarray] = {}
+        self._last: tuple | None = None  # (names object, idx, identity) of the last take
 
     def indices(self, names: Sequence[str]) -> np.ndarray:
         """Index of each configured joint in ``names``; raises InputError (missing/duplicate)."""
@@ -106,9 +107,31 @@ class JointMatcher:
 
     def take(self, names: Sequence[str], arrays: Sequence[Sequence[float]], fields: Sequence[str]) -> list[np.ndarray]:
         """The configured entries of each array (named ``fields`` in messages), in configured
-        order, validated (length, finite); raises InputError."""
-        idx = self.indices(names)
+        order, validated (length, finite); raises InputError. The arrays returned are rows of
+        one fresh (len(fields), n) block.
+
+        Per sample the common case costs one block copy and one sum: the names object of the
+        last sample (a reader that keeps its layout hands the same tuple) skips the lookup, names
+        in configured order skip the fancy index, and a finite sum of the block proves every
+        entry finite (a non-finite or overflowing sum takes the per-field checks below, which
+        raise what they always raised)."""
+        last = self._last
+        if last is not None and last[0] is names:
+            idx, ident = last[1], last[2]
+        else:
+            idx = self.indices(names)
+            ident = len(names) == len(self.joints) and bool(np.array_equal(idx, np.arange(len(idx))))
+            self._last = (names, idx, ident) if isinstance(names, tuple) else None
         n = len(names)
+        for a in arrays:
+            if len(a) != n:
+                return self._take_checked(idx, n, arrays, fields)
+        block = np.array(arrays, dtype=float) if ident else np.array(arrays, dtype=float)[:, idx]
+        if math.isfinite(sum(block.ravel().tolist())):
+            return list(block)
+        return self._take_checked(idx, n, arrays, fields)
+
+    def _take_checked(self, idx: np.ndarray, n: int, arrays, fields) -> list[np.ndarray]:
         out = []
         for f, a in zip(fields, arrays):
             if len(a) != n:
@@ -168,12 +191,17 @@ class SpringTorqueMotorEstimate:
 @dataclass
 class Bounds:
     """The guards' limits, per joint in model order: q within [q_lo, q_hi], |q'| <= vlim,
-    |th - q| <= dlim."""
+    |th - q| <= dlim (``rows``: the same per joint as floats, for ``guard_state``)."""
 
     q_lo: np.ndarray
     q_hi: np.ndarray
     vlim: np.ndarray
     dlim: np.ndarray
+    rows: tuple = ()  # (q_lo, q_hi, vlim, dlim) per joint as floats, made from the arrays
+
+    def __post_init__(self):
+        self.rows = tuple(zip(*(np.asarray(a, dtype=float).tolist() for a in (self.q_lo, self.q_hi, self.vlim,
+                                                                              self.dlim))))
 
 
 class InputSync:
@@ -254,9 +282,10 @@ class InputSync:
         entry = {"stamp": stamp, "w": None}
         try:
             w = np.array(s.wrench, dtype=float).reshape(-1)
-            if w.shape != (6,) or not np.all(np.isfinite(w)):
+            if w.shape != (6,) or not (math.isfinite(sum(w.tolist())) or np.all(np.isfinite(w))):
                 raise InputError("wrench_nonfinite", f"wrench has non-finite components {w.tolist()}")
-            fn = float(np.linalg.norm(w[:3]))
+            f = w[:3]
+            fn = math.sqrt(f.dot(f))  # np.linalg.norm's own formula: the same bits
             if fn > wrench_max:
                 raise InputError("wrench_too_large", f"wrench force {fn:.1f} N above safety.wrench_max")
             entry["w"] = w
@@ -303,7 +332,17 @@ class InputSync:
 def guard_state(q, dq, th, b: Bounds, names: Sequence[str], count, factors: tuple[float, float]) -> str | None:
     """The range guards: q within the URDF limits + margin, |q'| within velocity_factor x the
     limits, |th - q| within deflection_factor x tau_max / K. Returns the reason of a refusal
-    (counted) or None. ``factors`` = (velocity_factor, deflection_factor), for the message."""
+    (counted) or None. ``factors`` = (velocity_factor, deflection_factor), for the message.
+
+    The comparisons run on Python floats (the same IEEE values and comparisons as numpy's,
+    a NaN passing each as it does there); a refusal is then found and worded by numpy."""
+    rows = b.rows
+    for x, v, m, (lo, hi, vl, dl) in zip(q.tolist(), dq.tolist(), th.tolist(), rows):
+        if x < lo or x > hi or abs(v) > vl or abs(m - x) > dl:
+            break
+    else:
+        if len(rows) == len(q) == len(dq) == len(th):
+            return None
     out = (q < b.q_lo) | (q > b.q_hi)
     if out.any():
         count("state.position_out_of_limits")
