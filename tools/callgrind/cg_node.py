@@ -97,6 +97,8 @@ def main():
         wrap(RL, "pack_signals", "  pack_signals")
         wrap(type(lp.limiter), "limit", "  TorqueLimiter.limit")
         wrap(type(lp.controller), "step", "  law.step")
+        if hasattr(lp.controller, "applied"):
+            wrap(type(lp.controller), "applied", "  law.applied (the command sent, to the law)")
         wrap(RL.ControlLoop, "prepare_next", "prepare_next")
         from umvic_ros.runtime.contact import ContactSensing
         from umvic_ros.runtime.inputs import InputSync

@@ -126,6 +126,7 @@ class ControlLoop:
         self.joints = tuple(cfg.joints)
         mj = tuple(self.model.joint_names)
         self.cmd_from_model = np.array([mj.index(j) for j in self.joints], dtype=np.intp)
+        self._cmd_identity = self.joints == mj
         m = sf.position_margin
         self._bounds = Bounds(self.model.q_min - m, self.model.q_max + m,
                               sf.velocity_factor * np.asarray(self.model.dq_max),
@@ -136,6 +137,7 @@ class ControlLoop:
         self._state_triggered = lp.mode == "state_triggered"
         qos = lp.qos if lp.qos != "auto" else (T.LOCKSTEP if self._state_triggered else T.REALTIME)
         self.qos_mode = qos
+        self._decimation = lp.signal_decimation if lp.signal_decimation > 0 else (1 if qos == T.LOCKSTEP else 10)
         if hasattr(self, "limiter"):
             self.limiter.set_limits(self._lim, sf.torque_rate_max)
 
@@ -175,10 +177,7 @@ class ControlLoop:
 
     def signal_decimation(self) -> int:
         """Publish the signals every k-th step (``loop.signal_decimation``; 0: by QoS)."""
-        d = self.cfg.loop.signal_decimation
-        if d > 0:
-            return d
-        return 1 if self.qos_mode == T.LOCKSTEP else 10
+        return self._decimation
 
     # ------------------------------------------------------------------ inputs
     def on_joint_state(self, sample, recv_ns: int) -> Output | None:
@@ -330,12 +329,13 @@ class ControlLoop:
         except (ValueError, FloatingPointError) as e:  # the law refuses (e.g. non-finite torque)
             self.last_error = f"law: {e}"
             tau_law = np.full(self.n, np.nan)
-        if not np.isfinite(tau_law).all():
+        # a finite sum proves every entry finite; otherwise the element-wise check decides
+        if not math.isfinite(sum(tau_law.tolist())) and not np.isfinite(tau_law).all():
             self.count("law.nonfinite_output")
             self.valid_run = 0
             return self._unsafe(stamp_ns, t, dt, "law output non-finite")
         scale = self.cfg.torque_scale
-        tau = lim.limit(tau_law * scale, dt)
+        tau = lim.limit(tau_law * scale if scale != 1.0 else tau_law, dt)  # x 1.0 changes no bit
         if not self.cfg.shadow:  # the law's energy tank charges the command actually sent (control/umvic/tank.py)
             self.controller.applied(tau)
         self.t_prev = t
@@ -345,7 +345,8 @@ class ControlLoop:
                                                                       "targets", None),
                                getattr(getattr(self.controller, "options", None), "p_d", None), self.trigger,
                                self._timing_vector(), scale, self._lim)
-        return Output(stamp_ns, tau[self.cmd_from_model], not self.cfg.shadow, state.q, state.dq, sig)
+        return Output(stamp_ns, tau.copy() if self._cmd_identity else tau[self.cmd_from_model], not self.cfg.shadow,
+                      state.q, state.dq, sig)
 
     def prepare_next(self, stamp_ns: int) -> None:
         """Off the state-to-torque path, once the command for the state at ``stamp_ns`` is out
@@ -478,7 +479,7 @@ class ControlLoop:
 
     def _want_signals(self) -> bool:
         self._decim += 1
-        if self._decim >= self.signal_decimation():
+        if self._decim >= self._decimation:
             self._decim = 0
             return True
         return False

@@ -51,14 +51,16 @@ class TorqueLimiter:
         ``rate_max * dt`` (dt <= 0 counts as ``nominal_dt``); counts clamps and rate limits."""
         lim, neg = self.lim, self.neg_lim
         c = _clip(tau, neg, lim)
-        if (c != tau).any():
+        # equal bytes are equal values: the element-wise comparison only when the bytes differ
+        if c.tobytes() != tau.tobytes() and (c != tau).any():
             self.saturations += 1
-        if self.tau_prev is not None:
+        tp = self.tau_prev
+        if tp is not None:
             if dt <= 0.0:
                 dt = self.nominal_dt
             step = self.rate_max * dt
-            r = _clip(c, self.tau_prev - step, self.tau_prev + step)
-            if (r != c).any():
+            r = _clip(c, tp - step, tp + step)
+            if r.tobytes() != c.tobytes() and (r != c).any():
                 self.rate_limited += 1
             c = _clip(r, neg, lim)
         self.tau_prev = c
