@@ -1,7 +1,8 @@
 """The control loop's outputs over fixed state sequences against a stored expectation, bit for bit.
 
 Three runs of ``ControlLoop`` on the Spong plant of ``plant.py`` (messages as the node gets them),
-each 900 states at 2 kHz from rest, through the bring-up ramp:
+each 900 states at 2 kHz from rest, through the bring-up ramp, with the prepare-ahead after two of
+every three published commands (as the node does after publishing):
 
 * ``motor_states``: the shipped parameters (observer as the trigger's source);
 * ``topic_contact``: the wrench topic as the trigger's source with a 20 N push from state 300
@@ -100,6 +101,8 @@ def run(model, name: str, drive: np.ndarray | None = None) -> dict:
             h.update(_signal_vector(o.signals).tobytes())
             if o.publish:
                 tau[lp.cmd_from_model] = o.tau
+                if k % 3:  # the node prepares ahead after publishing; every third state without it
+                    lp.prepare_next(o.stamp_ns)
         if drive is not None:
             tau = drive[k]
         x = pl.step(x, tau)
