@@ -48,6 +48,8 @@ def main():
     ap.add_argument("--skip", type=int, default=4000)
     ap.add_argument("--n", type=int, default=400)
     ap.add_argument("--step-only", action="store_true", help="only the step part (no inner parts)")
+    ap.add_argument("--spring-torque", action="store_true",
+                    help="motor_state_source: spring_torque (motor state from joint_states; motor_states ignored)")
     a = ap.parse_args()
     if a.make_states:
         return make_states(a.make_states, a.experiment, a.duration)
@@ -63,11 +65,13 @@ def main():
     from umvic_ros.runtime import loop as RL
     from umvic_ros.runtime import topics as T
 
-    S = np.load(a.states)
+    S = dict(np.load(a.states))  # arrays in memory (an NpzFile reads the archive per access)
     names = [str(x) for x in S["names"]]
     exp = load_experiment(str(S["experiment"]))
     params = controller_parameters(exp)
     params.setdefault("loop", {}).update({"mode": "state_triggered", "qos": T.REALTIME})
+    if a.spring_torque:
+        params["motor_state_source"] = "spring_torque"
     model = ArmModel()
     lp = RL.ControlLoop.from_params(model, params, use_sim_time=True)
     from rclpy.serialization import serialize_message
@@ -100,6 +104,7 @@ def main():
         if hasattr(lp.controller, "applied"):
             wrap(type(lp.controller), "applied", "  law.applied (the command sent, to the law)")
         wrap(RL.ControlLoop, "prepare_next", "prepare_next")
+        wrap(type(lp.spring_est), "update", "  SpringTorqueMotorEstimate.update")
         from umvic_ros.runtime.contact import ContactSensing
         from umvic_ros.runtime.inputs import InputSync
         from umvic_ros.runtime.telemetry import Telemetry

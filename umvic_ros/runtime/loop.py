@@ -139,6 +139,11 @@ class ControlLoop:
         qos = lp.qos if lp.qos != "auto" else (T.LOCKSTEP if self._state_triggered else T.REALTIME)
         self.qos_mode = qos
         self._decimation = lp.signal_decimation if lp.signal_decimation > 0 else (1 if qos == T.LOCKSTEP else 10)
+        # what every state reads, looked up once per configuration (Config's attributes are a lookup)
+        self._require_wrench, self._wrench_max = lp.require_wrench, sf.wrench_max
+        self._scale, self._shadow, self._recovery_samples = cfg.torque_scale, cfg.shadow, sf.recovery_samples
+        self._factors = (sf.velocity_factor, sf.deflection_factor)
+        self._period_ns = int(round(1e9 / lp.rate_hz))
         if hasattr(self, "limiter"):
             self.limiter.set_limits(self._lim, sf.torque_rate_max)
 
@@ -200,7 +205,7 @@ class ControlLoop:
         """A wrench sample (``inputs.WrenchSample``, received at ``recv_ns``); queued for the
         trigger; an Output when it completes a state-triggered step."""
         with self.lock:
-            if not self.inputs.wrench(sample, self.cfg.safety.wrench_max):
+            if not self.inputs.wrench(sample, self._wrench_max):
                 return None
             return self._try_state_step()
 
@@ -234,7 +239,7 @@ class ControlLoop:
 
     def _try_state_step(self) -> Output | None:
         inp = self.inputs
-        if not self._state_triggered or not inp.ready(self._exact, self._use_ms, self.cfg.loop.require_wrench):
+        if not self._state_triggered or not inp.ready(self._exact, self._use_ms, self._require_wrench):
             return None
         inp.js_consumed = True
         t0 = time.perf_counter()
@@ -260,9 +265,7 @@ class ControlLoop:
             th, dth = ms["theta"], ms["dtheta"]
         else:
             th, dth = self.spring_est.update(self.t_of(js["stamp"]), q, dq, tau_s)
-        sf = self.cfg.safety
-        err = guard_state(q, dq, th, self._bounds, self.model.joint_names, self.count,
-                          (sf.velocity_factor, sf.deflection_factor))
+        err = guard_state(q, dq, th, self._bounds, self.model.joint_names, self.count, self._factors)
         if err is not None:
             return None, err
         wrench = None
@@ -311,7 +314,7 @@ class ControlLoop:
         if lim.tau_prev is None:  # bring-up: the rate limit starts from the measured torque
             js = self.inputs.js
             lim.tau_prev = np.clip(js["tau_s"], -self.tau_max, self.tau_max) if js else np.zeros(self.n)
-        recover = self.state in (HOLD, TERMINAL) and self.valid_run >= self.cfg.safety.recovery_samples
+        recover = self.state in (HOLD, TERMINAL) and self.valid_run >= self._recovery_samples
         if self.state == START or recover:
             try:
                 self._restart(t, state)
@@ -348,9 +351,9 @@ class ControlLoop:
             self.count("law.nonfinite_output")
             self.valid_run = 0
             return self._unsafe(stamp_ns, t, dt, "law output non-finite")
-        scale = self.cfg.torque_scale
+        scale = self._scale
         tau = lim.limit(tau_law * scale if scale != 1.0 else tau_law, dt)  # x 1.0 changes no bit
-        if not self.cfg.shadow:  # the law's energy tank charges the command actually sent (control/umvic/tank.py)
+        if not self._shadow:  # the law's energy tank charges the command actually sent (control/umvic/tank.py)
             self.controller.applied(tau)
         self.t_prev = t
         sig = None
@@ -359,7 +362,7 @@ class ControlLoop:
                                                                       "targets", None),
                                getattr(getattr(self.controller, "options", None), "p_d", None), self.trigger,
                                self._timing_vector(), scale, self._lim)
-        return Output(stamp_ns, tau.copy() if self._cmd_identity else tau[self.cmd_from_model], not self.cfg.shadow,
+        return Output(stamp_ns, tau.copy() if self._cmd_identity else tau[self.cmd_from_model], not self._shadow,
                       state.q, state.dq, sig)
 
     def prepare_next(self, stamp_ns: int) -> None:
@@ -373,7 +376,7 @@ class ControlLoop:
             prepare = getattr(self.controller, "prepare", None)
             if prepare is None or self.state != RUN or not self._state_triggered:
                 return
-            t = self.t_of(stamp_ns + int(round(1e9 / self.cfg.loop.rate_hz)))
+            t = self.t_of(stamp_ns + self._period_ns)
             try:
                 prepare(t, self._sample(self._reference(), t))
                 self.count("prepare.ahead")
