@@ -182,7 +182,13 @@ class SpringTorqueMotorEstimate:
         else:
             dt = t - self._t
             a = math.exp(-dt / self.T)
-            self._ddelta = a * self._ddelta + (1.0 - a) * (delta - self._delta) / dt
+            # a d + ((1 - a) (delta - delta_prev)) / dt, in place: the same operations, the same bits
+            tmp = np.subtract(delta, self._delta, out=self._delta)  # the previous delta is not needed after
+            tmp *= 1.0 - a
+            tmp /= dt
+            dd = self._ddelta
+            dd *= a
+            dd += tmp
         self._t = t
         self._delta = delta
         return q + delta, dq + self._ddelta
