@@ -112,21 +112,29 @@ def pack_signals(record: dict, ref, tau_law: np.ndarray, tau: np.ndarray, gain_t
     views[21][:] = tau
     views[22][:] = np.abs(tau_law * torque_scale) > torque_limit
     views[23][:] = tau_law
-    tc = trigger.cfg
     return {
         "q_d": (views[0], views[1], views[2]),
         "theta_d": (views[3], views[4], views[5]),
         "tau_pss": (views[6], views[7], views[8]),
         "gains": [(views[9 + 3 * i], views[10 + 3 * i], views[11 + 3 * i]) for i in range(4)],
-        "energy": [_num(record, k, T.ENERGY_ABSENT.get(k, 0.0)) for k in T.ENERGY_NAMES],
-        "contact": [float(trigger.active), trigger.force_norm, tc.force_threshold, trigger.restore_threshold,
-                    float(tc.window), _nan0(trigger.window_seconds()), float(trigger.events)],
-        "timing": timing,
+        **_named_vectors(record, trigger, timing),
         "tau": (views[21], views[22], views[23]),
     }
 
 
+def _named_vectors(record: dict, trigger, timing: list[float]) -> dict:
+    """The ``energy``, ``contact`` and ``timing`` named vectors of ``pack_signals``."""
+    tc = trigger.cfg
+    return {
+        "energy": [_num(record, k, T.ENERGY_ABSENT.get(k, 0.0)) for k in T.ENERGY_NAMES],
+        "contact": [float(trigger.active), trigger.force_norm, tc.force_threshold, trigger.restore_threshold,
+                    float(tc.window), _nan0(trigger.window_seconds()), float(trigger.events)],
+        "timing": timing,
+    }
+
+
 def _num(record: dict, key: str, absent: float = 0.0) -> float:
+    """record[key] as a float: ``absent`` when missing or not a number, 0 when not finite."""
     v = record.get(key)
     try:
         f = float(v)
@@ -145,28 +153,16 @@ def _pack_signals_each(record: dict, ref, tau_law: np.ndarray, tau: np.ndarray, 
         v = record.get(key)
         return default if v is None else np.array(v, dtype=float).reshape(-1)
 
-    def num(key, absent=0.0):
-        v = record.get(key)
-        try:
-            f = float(v)
-        except (TypeError, ValueError):
-            return absent
-        return f if math.isfinite(f) else 0.0
-
     gains = []
     for k in T.GAIN_NAMES:
         tgt = getattr(gain_targets, k, None)
         gains.append((arr(k), arr("d" + k), z if tgt is None else np.asarray(tgt, dtype=float)))
     pd = z if p_d is None or np.shape(p_d) != (n,) else np.asarray(p_d, dtype=float)
-    tc = trigger.cfg
     return {
         "q_d": (ref.q.copy(), ref.dq.copy(), ref.ddq.copy()),
         "theta_d": (arr("theta_d"), arr("dtheta_d"), arr("ddtheta_d")),
         "tau_pss": (pd, -arr("dtheta_E"), arr("tau_pss")),
         "gains": gains,
-        "energy": [num(k, T.ENERGY_ABSENT.get(k, 0.0)) for k in T.ENERGY_NAMES],
-        "contact": [float(trigger.active), trigger.force_norm, tc.force_threshold, trigger.restore_threshold,
-                    float(tc.window), _nan0(trigger.window_seconds()), float(trigger.events)],
-        "timing": timing,
+        **_named_vectors(record, trigger, timing),
         "tau": (tau, (np.abs(tau_law * torque_scale) > torque_limit).astype(float), tau_law.copy()),
     }
