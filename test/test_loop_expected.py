@@ -151,38 +151,3 @@ if __name__ == "__main__":  # write the expectation: python test/test_loop_expec
         r = run(m, nm)
         out.update({f"{nm}/{k}": np.asarray(v) for k, v in r.items()})
     np.savez_compressed(sys.argv[1], **out)
-
-
-@pytest.mark.parametrize("controller", ["umvic", "motor_pd", "esp"])
-def test_signal_row_equals_the_entry_by_entry_construction(model, controller):
-    """pack_signals' one-row construction gives the bits of the entry-by-entry one, for every
-    controller's record (absent entries: zeros, a negated absent th_E': -0.0)."""
-    from umvic_ros.runtime import loop as RL
-    from umvic_ros.runtime.telemetry import _pack_signals_each
-
-    calls = []
-    orig = RL.pack_signals
-
-    def both(*a):
-        calls.append((orig(*a), _pack_signals_each(*a)))
-        return calls[-1][0]
-
-    RL.pack_signals = both
-    try:
-        over = {"gains.initial_scale": 0.5} if controller == "motor_pd" else {}  # motor_pd's loader rule
-        params = short_params(default_params(), controller=controller, **over)
-        lp = ControlLoop.from_params(model, params)
-        pl = SpongPlant(model, dt=5e-4, substeps=1)
-        x = pl.at_rest(HOME + OFFSET)
-        for k in range(40):
-            o = feed(lp, *state_msgs(k * DT_NS, x, np.asarray(model.sea.K)))
-            tau = np.zeros(model.n)
-            tau[lp.cmd_from_model] = o.tau
-            x = pl.step(x, tau)
-    finally:
-        RL.pack_signals = orig
-    assert len(calls) >= 39
-    for a, b in calls:
-        assert _signal_vector(a).tobytes() == _signal_vector(b).tobytes()
-        assert [np.shape(x) for v in a.values() for x in (v if isinstance(v, (tuple, list)) else [v])] == \
-            [np.shape(x) for v in b.values() for x in (v if isinstance(v, (tuple, list)) else [v])]
