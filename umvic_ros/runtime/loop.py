@@ -54,7 +54,7 @@ from umvic_ros.runtime import topics as T
 from umvic_ros.runtime.contact import ContactSensing
 from umvic_ros.runtime.inputs import Bounds, InputError, InputSync, JointMatcher, SpringTorqueMotorEstimate, guard_state
 from umvic_ros.runtime.reference import (REFERENCE_JUMP_DQ, REFERENCE_JUMP_Q, HoldTrajectory, JointTrajectoryReference,
-                                         ReferenceSample)
+                                         LastSample, ReferenceSample)
 from umvic_ros.runtime.safety import HOLD, MODE_CODE, RUN, START, TERMINAL, SafetyStates, TorqueLimiter
 from umvic_ros.runtime.telemetry import Telemetry, pack_signals
 
@@ -113,7 +113,7 @@ class ControlLoop:
         self.last_error = ""
         self._decim = 0
         self._last_watchdog_wall: int | None = None
-        self._sampled: tuple | None = None  # (source, t, Reference) of the last sample taken (_sample)
+        self._samples = LastSample()  # prepare_next's sample, reused by the step at that t
 
     @classmethod
     def from_params(cls, model, params: Mapping, use_sim_time: bool = False) -> "ControlLoop":
@@ -220,11 +220,11 @@ class ControlLoop:
                 return
             t = self.t_prev
             t0 = t if sample.stamp_ns == 0 else self.t_of(sample.stamp_ns)
-            current = self._sample(self.ext_traj or self.traj, t)
+            current = self._samples.take(self.ext_traj or self.traj, t)
             m = self.model
             try:
                 new = JointTrajectoryReference(sample, self.inputs.matcher, t0, current, m.q_min, m.q_max, m.dq_max)
-                r = self._sample(new, t)
+                r = self._samples.take(new, t)
                 jump_q = float(np.abs(r.q - current.q).max())
                 jump_dq = float(np.abs(r.dq - current.dq).max())
                 if jump_q > REFERENCE_JUMP_Q or jump_dq > REFERENCE_JUMP_DQ:
@@ -285,14 +285,6 @@ class ControlLoop:
     def _reference(self):
         return self.hold_ref or self.ext_traj or self.traj
 
-    def _sample(self, src, t: float):
-        """``src.sample(t)``, remembered: a trajectory may return the same object for every t (its
-        buffers overwritten by the next call), so the step reuses the sample of ``prepare_next``
-        only when the last sample the loop took is that one (same source, same t)."""
-        ref = src.sample(t)
-        self._sampled = (src, t, ref)
-        return ref
-
     def _step(self, stamp_ns: int, t: float | None = None) -> Output:
         """One control step for the state with ``stamp_ns`` (t defaults to its time)."""
         if t is None:
@@ -334,12 +326,7 @@ class ControlLoop:
                 self.count("task.refused")
                 self.last_error = f"task: second trajectory refused, trajectory 1 goes on: {e}"
                 self.traj = self.traj.first
-        src = self._reference()
-        last = self._sampled
-        if last is not None and last[0] is src and last[1] == t and not hasattr(src, "observe"):
-            ref = last[2]  # prepare_next sampled this reference at this t (nothing sampled it since)
-        else:
-            ref = self._sample(src, t)
+        ref = self._samples.at(self._reference(), t)
         try:
             out = self.controller.step(t, state, ref)
             tau_law = np.array(out.tau, dtype=float)
@@ -378,7 +365,7 @@ class ControlLoop:
                 return
             t = self.t_of(stamp_ns + self._period_ns)
             try:
-                prepare(t, self._sample(self._reference(), t))
+                prepare(t, self._samples.take(self._reference(), t))
                 self.count("prepare.ahead")
             except (ValueError, FloatingPointError, KeyError) as e:  # the step computes it again
                 self.count("prepare.failed")

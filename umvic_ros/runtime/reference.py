@@ -183,3 +183,28 @@ class JointTrajectoryReference:
         d3q = 6 * c[3] + s * (24 * c[4] + s * 60 * c[5])
         d4q = 24 * c[4] + s * 120 * c[5]
         return Reference(q, dq, ddq, d3q, d4q)
+
+
+class LastSample:
+    """The last reference sample the loop took. A trajectory may return the same object for
+    every t (its buffers overwritten by the next call), so a sample can be reused only while it
+    is the last one taken: ``take`` samples and remembers, ``at`` reuses the remembered sample
+    of the same source at the same t (not for sources with ``observe``, task trajectories that
+    may switch between samples) or takes a new one."""
+
+    def __init__(self) -> None:
+        """Nothing taken yet."""
+        self.last: tuple | None = None  # (source, t, Reference)
+
+    def take(self, src, t: float) -> Reference:
+        """``src.sample(t)`` (t in s), remembered."""
+        ref = src.sample(t)
+        self.last = (src, t, ref)
+        return ref
+
+    def at(self, src, t: float) -> Reference:
+        """``src.sample(t)``: the remembered one when it is that, else ``take``."""
+        last = self.last
+        if last is not None and last[0] is src and last[1] == t and not hasattr(src, "observe"):
+            return last[2]
+        return self.take(src, t)
