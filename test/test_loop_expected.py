@@ -1,4 +1,4 @@
-"""The control loop's outputs over fixed state sequences against a stored expectation, bit for bit.
+"""The control loop's outputs over fixed state sequences against a stored expectation.
 
 Three runs of ``ControlLoop`` on the Spong plant of ``plant.py`` (messages as the node gets them),
 each 900 states at 2 kHz from rest, through the bring-up ramp, with the prepare-ahead after two of
@@ -13,16 +13,18 @@ every three published commands (as the node does after publishing):
   with the realtime QoS (signals every 10th state).
 
 The plant is driven with the STORED commands, so that the states are the same whatever the code
-under test outputs; the loop's commands (bytes), publish flags, every signal except the
-wall-clock entries of ``~/timing`` (period, compute, state age, stamp age), the counters and the
-limiter's and trigger's counts must equal the stored ones exactly. The expectation
-(test/data/loop_expected.npz) is written by ``python test/test_loop_expected.py OUT.npz`` with the
-code before a change on the path; a change of the per-state path that keeps the outputs keeps it.
+under test outputs and a difference cannot grow along the run. The publish flags, the counters
+and the limiter's and trigger's counts must equal the stored ones exactly; the commands and every
+signal except the wall-clock entries of ``~/timing`` (period, compute, state age, stamp age)
+within RTOL = 1e-9 (relative) or ATOL = 1e-12: rounding from another CPU's SIMD or BLAS path is
+~1e-16 relative, a change of what the loop computes is many orders above (on the machine that
+wrote the file the outputs are bit for bit the same). The expectation (test/data/loop_expected.npz)
+is written by ``python test/test_loop_expected.py OUT.npz`` with the code before a change on the
+path; a change of the per-state path that keeps the outputs keeps it.
 """
 
 from __future__ import annotations
 
-import hashlib
 import json
 from pathlib import Path
 
@@ -40,6 +42,7 @@ STEPS = 900
 DT_NS = 500_000
 OFFSET = np.array([0.05, -0.05, 0.05, 0.1, 0.05, 0.1, 0.05])
 PUSH = np.array([20.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+RTOL, ATOL = 1e-9, 1e-12
 
 RUNS = {
     "motor_states": {},
@@ -82,7 +85,8 @@ def _hook(name: str, k: int, js, ms, ws):
 
 def run(model, name: str, drive: np.ndarray | None = None) -> dict:
     """One run: {"tau": (STEPS, n) commands (NaN rows where none), "publish": (STEPS,),
-    "signals": sha256 of the signal vectors, "counts": JSON of the counters}. ``drive``: the
+    "signals": the signal vectors end to end, "signal_sizes": their lengths, "counts": JSON of the
+    counters}. ``drive``: the
     plant's commands (model order; None: the loop's own)."""
     params = short_params(default_params(), **RUNS[name])
     lp = ControlLoop.from_params(model, params)
@@ -91,14 +95,15 @@ def run(model, name: str, drive: np.ndarray | None = None) -> dict:
     K = np.asarray(model.sea.K)
     taus = np.full((STEPS, model.n), np.nan)
     publish = np.zeros(STEPS, dtype=bool)
-    h = hashlib.sha256()
+    sig = []
     for k in range(STEPS):
         o = feed(lp, *_hook(name, k, *state_msgs(k * DT_NS, x, K)))
         tau = np.zeros(model.n)
         if o is not None:
             taus[k] = o.tau
             publish[k] = o.publish
-            h.update(_signal_vector(o.signals).tobytes())
+            if o.signals:
+                sig.append(_signal_vector(o.signals))
             if o.publish:
                 tau[lp.cmd_from_model] = o.tau
                 if k % 3:  # the node prepares ahead after publishing; every third state without it
@@ -108,7 +113,8 @@ def run(model, name: str, drive: np.ndarray | None = None) -> dict:
         x = pl.step(x, tau)
     counts = dict(lp.counts, saturated=lp.limiter.saturations, rate_limited=lp.limiter.rate_limited,
                   events=lp.trigger.events, state=lp.state)
-    return {"tau": taus, "publish": publish, "signals": h.hexdigest(), "counts": json.dumps(counts, sort_keys=True)}
+    return {"tau": taus, "publish": publish, "signals": np.concatenate(sig) if sig else np.zeros(0),
+            "signal_sizes": np.array([len(v) for v in sig]), "counts": json.dumps(counts, sort_keys=True)}
 
 
 @pytest.fixture(scope="module")
@@ -126,10 +132,11 @@ def test_loop_outputs_equal_the_stored_expectation(model, name):
     drive[:, idx] = np.where(ok[:, None], np.nan_to_num(tau), 0.0)
     got = run(model, name, drive)
     assert np.array_equal(got["publish"], ok)
-    diff = np.nanmax(np.abs(got["tau"] - tau)) if got["tau"].shape == tau.shape else np.inf
-    assert got["tau"].tobytes() == tau.tobytes(), f"commands differ, max {diff:.3g} Nm"
+    np.testing.assert_allclose(got["tau"], tau, rtol=RTOL, atol=ATOL, equal_nan=True, err_msg="commands")
     assert got["counts"] == str(exp[f"{name}/counts"])
-    assert got["signals"] == str(exp[f"{name}/signals"])
+    sig = exp[f"{name}/signals"]
+    assert np.array_equal(got["signal_sizes"], exp[f"{name}/signal_sizes"])
+    np.testing.assert_allclose(got["signals"], sig, rtol=RTOL, atol=ATOL, equal_nan=True, err_msg="signals")
 
 
 def test_the_runs_cover_what_they_say(model):
