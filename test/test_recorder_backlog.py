@@ -2,8 +2,8 @@
 
 A reliable KEEP_LAST 1000 writer (the lockstep QoS of every topic) sends 3000 joint_states while
 the recorder's node is not spun at all (its Python side as starved as it gets; DDS's own threads
-still run). The recorder's KEEP_ALL reader holds and acknowledges every sample: once spun it
-records all 3000 with ``lost`` 0. A KEEP_LAST 1000 reader beside it on the same node, under the
+still run). The recorder's lockstep reader (``LOCKSTEP_READER_DEPTH``) holds and acknowledges
+every sample: once spun it records all 3000 with ``lost`` 0. A KEEP_LAST 1000 reader beside it on the same node, under the
 same conditions, keeps only the newest 1000: the backlog the test creates is real.
 """
 

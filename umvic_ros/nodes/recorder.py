@@ -56,16 +56,19 @@ from umvic_ros.runtime import topics as T
 NODE_NAME = "umvic_recorder"
 
 
+#: the recorder's reader depth in lockstep: 50 s of a 2 kHz topic behind before the oldest goes
+LOCKSTEP_READER_DEPTH = 100_000
+
+
 def _reader_qos(spec, mode: str):
-    """The recorder's subscription QoS: the topic's (``msgs.qos_profile``), and in lockstep KEEP_ALL:
-    DDS's receive thread takes and acknowledges every sample whatever the Python side's backlog,
-    so a recorder that falls behind (a loaded machine) loses nothing; a KEEP_LAST reader loses the
-    oldest beyond its depth."""
+    """The recorder's subscription QoS: the topic's (``msgs.qos_profile``), and in lockstep KEEP_LAST
+    ``LOCKSTEP_READER_DEPTH``: DDS's receive thread takes and acknowledges every sample whatever
+    the Python side's backlog, so a recorder that falls behind the loop (a loaded machine, or a
+    loop faster than the recorder) loses nothing; with the topic's depth (1000) it lost the oldest
+    beyond it, and KEEP_ALL lost more (Fast DDS's resource limits; docs/decisions/recorder.md)."""
     q = qos_profile(spec, mode)
     if mode == T.LOCKSTEP:
-        from rclpy.qos import HistoryPolicy
-
-        q.history = HistoryPolicy.KEEP_ALL
+        q.depth = LOCKSTEP_READER_DEPTH
     return q
 
 class TopicStats:

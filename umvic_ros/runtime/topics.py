@@ -14,8 +14,8 @@ Modes (the ``mode`` argument, the sim node's ``mode`` parameter and the controll
 
 * ``lockstep``: every topic RELIABLE, KEEP_LAST with depth ``LOCKSTEP_DEPTH``. In lockstep at
   most one state and one command are in flight, so the control path never drops one; the
-  recorder, which is not in the loop, reads with KEEP_ALL (nodes/recorder.py), so a recorder
-  far behind loses nothing either.
+  recorder, which is not in the loop, reads with a far deeper queue (nodes/recorder.py), so a
+  recorder far behind loses nothing either.
 * ``realtime``: the 2 kHz streams (states, wrench, commands, signals) BEST_EFFORT with a short
   queue (a late sample is worth less than the next one: the control path's own subscriptions
   keep only the newest, ``CONTROL_DEPTH``); low-rate topics stay RELIABLE.
