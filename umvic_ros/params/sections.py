@@ -82,15 +82,7 @@ def build_trigger(v, ctx, built) -> TriggerConfig:
 
 
 def build_observer(v, ctx, built) -> ObserverConfig:
-    """``observer`` -> ``ObserverConfig``; raises ``ConfigError`` for a frame the URDF does not have
-    when the trigger acts on the observer (``trigger.wrench_source: observer``; another arm's
-    parameters need not name a frame they do not use)."""
-    trig = built.get("trigger")
-    if trig is not None and trig.wrench_source == "observer":
-        try:
-            ctx.model.frame_id(v.frame)
-        except (KeyError, ValueError, IndexError) as e:
-            raise ConfigError(f"observer.frame: {v.frame!r} is not a frame of the URDF ({e})") from None
+    """``observer`` -> ``ObserverConfig`` (its frame is checked with the trigger: ``check_observer``)."""
     return ObserverConfig(v.K_O, v.spring_damping, v.frame, v.dls_damping)
 
 
@@ -180,10 +172,18 @@ def check_contact_alias(cfg) -> list[str]:
 
 
 def check_observer(cfg) -> list[str]:
-    """``observer.K_O`` / ``loop.rate_hz`` <= 1 (the discrete observer's pole 1 - K_O dt stays in
-    [0, 1): no alternating residual) when the trigger acts on the observer; raises ``ConfigError``."""
+    """When the trigger acts on the observer: ``observer.frame`` is a frame of the URDF (another
+    arm's parameters need not name a frame they do not use), and ``observer.K_O`` /
+    ``loop.rate_hz`` <= 1 (the discrete observer's pole 1 - K_O dt stays in [0, 1): no
+    alternating residual); raises ``ConfigError``."""
     trig, obs, lp = cfg.section("trigger"), cfg.section("observer"), cfg.section("loop")
-    if trig is None or obs is None or lp is None or trig.wrench_source != "observer":
+    if trig is None or obs is None or trig.wrench_source != "observer":
+        return []
+    try:
+        cfg.model.frame_id(obs.frame)
+    except (KeyError, ValueError, IndexError) as e:
+        raise ConfigError(f"observer.frame: {obs.frame!r} is not a frame of the URDF ({e})") from None
+    if lp is None:
         return []
     if obs.K_O > lp.rate_hz:
         raise ConfigError(f"observer.K_O = {obs.K_O:g} rad/s exceeds loop.rate_hz = {lp.rate_hz:g}: the discrete "
