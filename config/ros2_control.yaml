@@ -17,7 +17,7 @@ umvic_controller:
     loop:
       mode: state_triggered   # one step, one command, per joint_states (the controller manager's rate)
       rate_hz: 1000.0         # Hz, the expected joint_states rate (the controller manager's update_rate)
-      sync: latest            # step on each joint_states with the latest wrench (no shared stamps)
+      sync: latest            # step on each joint_states (no shared stamps)
       require_wrench: false   # ros2_control publishes no wrench: a step does not wait for one
       qos: ros2_control       # states best effort (matches any publisher), commands reliable keep-last 1
     safety:
