@@ -429,6 +429,48 @@ def test_prepare_ahead_gives_the_same_torques_and_is_used(model, base):
     assert ahead.counts["prepare.ahead"] == 999 and "prepare.failed" not in ahead.counts
 
 
+@pytest.mark.parametrize("source", ["topic", "observer"])
+def test_the_contact_decision_on_a_state_shapes_the_gains_from_the_next_step(model, base, source):
+    """Sensing runs after the command (ControlLoop._settle): the law's K_PJ of e1 first drops at
+    the step after the one whose state made the trigger fire, with the wrench topic and with the
+    observer as the source; and the commands are the same bit for bit whether the caller settles
+    each step after publishing (prepare_next), by reading the signals, or not at all (the next
+    step does it first)."""
+    params = short_params(base, **{"trigger.hold_time": 0.02, "trigger.wrench_source": source,
+                                   "trigger.contact": {"K_PJ": [20.0, 4.0]}})
+    e1 = JOINTS.index("left_e1")
+    F = np.array([20.0, 0.0, 0.0])
+
+    def run(mode):
+        lp = ControlLoop.from_params(model, params)
+        pl = SpongPlant(model, dt=5e-4, substeps=1)
+        x = pl.at_rest(HOME)
+        K = np.asarray(model.sea.K)
+        taus, active, kpj = [], [], []
+        for k in range(1800):
+            push = 1500 <= k < 1700
+            w = np.concatenate([F, np.zeros(3)]) if push and source == "topic" else np.zeros(6)
+            o = feed(lp, *state_msgs(k * DT_NS, x, K, wrench=w))
+            taus.append(o.tau.copy())
+            if mode == "prepare":
+                lp.prepare_next(o.stamp_ns)
+            if mode != "none":
+                kpj.append(o.signals["gains"][2][0][e1])
+                active.append(lp.trigger.active)
+            tau_e = model.frame_jacobian(x.q, "left_hand")[:3].T @ F if push and source == "observer" else None
+            x = pl.step(x, o.tau, tau_e)
+        return np.array(taus), np.array(active), np.array(kpj)
+
+    tau_p, active, kpj = run("prepare")
+    k_c = int(np.argmax(active))
+    assert active[k_c] and 1500 <= k_c < 1560, k_c
+    k_g = 1400 + int(np.argmax(kpj[1400:] < kpj[1400] - 1e-9))  # nominal from the end of the bring-up
+    assert k_g == k_c + 1, (k_c, k_g)
+    tau_s, active_s, kpj_s = run("signals")
+    assert np.array_equal(tau_p, tau_s) and np.array_equal(active, active_s) and np.array_equal(kpj, kpj_s)
+    assert np.array_equal(tau_p, run("none")[0])
+
+
 @pytest.mark.parametrize("shadow", [False, True])
 def test_the_command_sent_goes_back_to_the_law(model, base, shadow):
     """torque_scale 0.9: every command sent differs from the law's torque, and the loop hands each

@@ -318,10 +318,12 @@ class InputSync:
             return False
         return True
 
-    def take_wrenches(self):
-        """The queued (stamp, wrench) samples, oldest first, removed from the queue."""
+    def take_wrenches(self, n: int | None = None):
+        """The queued (stamp, wrench) samples, oldest first (at most ``n``; None: all), removed
+        from the queue."""
         q = self.wr_queue
-        while q:
+        n = len(q) if n is None else min(n, len(q))
+        for _ in range(n):
             yield q.popleft()
 
     def state_period(self) -> float:

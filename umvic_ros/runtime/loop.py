@@ -4,7 +4,7 @@
     out = loop.on_motor_state(sample, recv_ns)             # state-triggered: an Output when a
     out = loop.on_wrench(sample, recv_ns)                  # step ran (joint_states completes the
     out = loop.on_joint_state(sample, recv_ns)             # set under loop.sync: exact)
-    loop.prepare_next(out.stamp_ns)                        # after publishing: the next reference
+    loop.prepare_next(out.stamp_ns)                        # after publishing: sensing, signals, next reference
     out = loop.watchdog(ros_ns, wall_ns)                   # state-triggered: stale state
     out = loop.timer_step(ros_ns, wall_ns)                 # timer mode
 
@@ -22,7 +22,10 @@ samples restarts the law from the measured pose (gains ramp in). A non-finite la
 invalid state. Every valid state also goes to the contact trigger's force source
 (``runtime/contact.py``: the momentum observer with ``trigger.wrench_source: observer``, else
 the wrench samples); a change of the contact state hands the trigger's gain targets (the
-contact set) to the controller. The first valid state starts the law there, with the parameter trajectory from
+contact set) to the controller. That sensing, and the packing of the step's signals, run after
+the command is out (``prepare_next``; else when ``Output.signals`` is read or the next step
+begins): the contact decision taken on the state at step k shapes the gains from step k + 1
+(docs/decisions/sensing-after-command.md). The first valid state starts the law there, with the parameter trajectory from
 that pose; the rate limit starts from the measured spring torque. ``torque_scale`` multiplies
 the command; ``shadow`` publishes nothing but the signals. The command after scale, clamp and
 rate limit goes back to the law (``Controller.applied``: UMVIC's energy tank charges what was
@@ -36,8 +39,8 @@ from __future__ import annotations
 import math
 import threading
 import time
-from dataclasses import dataclass
-from typing import Any, Mapping
+from dataclasses import dataclass, field
+from typing import Any, Callable, Mapping
 
 import numpy as np
 
@@ -49,14 +52,14 @@ from umvic_ros.control.trigger import ContactTrigger
 from umvic_ros.params import load_config
 from umvic_ros.params.loader import Config, ConfigError
 from umvic_ros.params.sections import torque_limit
-from umvic_ros.params.update import changed_gains, updated
 from umvic_ros.runtime import topics as T
 from umvic_ros.runtime.contact import ContactSensing
 from umvic_ros.runtime.inputs import Bounds, InputError, InputSync, JointMatcher, SpringTorqueMotorEstimate, guard_state
 from umvic_ros.runtime.reference import (REFERENCE_JUMP_DQ, REFERENCE_JUMP_Q, HoldTrajectory, JointTrajectoryReference,
                                          LastSample, ReferenceSample)
 from umvic_ros.runtime.safety import HOLD, MODE_CODE, RUN, START, TERMINAL, SafetyStates, TorqueLimiter
-from umvic_ros.runtime.telemetry import Telemetry, pack_signals
+from umvic_ros.runtime.telemetry import Telemetry, diagnostics, pack_signals
+from umvic_ros.runtime.update import apply_update
 
 #: s, period of the state-triggered mode's staleness watchdog (the node's timer)
 WATCHDOG_PERIOD = 0.005
@@ -65,16 +68,25 @@ WATCHDOG_PERIOD = 0.005
 @dataclass
 class Output:
     """One step's result: ``tau`` in command (``joints``) order; ``publish`` False: send nothing;
-    q, q' of the state used (model order, None without one); ``signals`` (None: none this step);
-    ``stamped`` False for watchdog outputs (no state to stamp them with)."""
+    q, q' of the state used (model order, None without one); ``signals`` (None: none this step;
+    packed off the command's path, on first reading at the latest); ``stamped`` False for
+    watchdog outputs (no state to stamp them with)."""
 
     stamp_ns: int
     tau: np.ndarray
     publish: bool
     q: np.ndarray | None
     dq: np.ndarray | None
-    signals: dict | None
+    packed_signals: dict | None
     stamped: bool = True
+    settle: Callable[[], None] | None = field(default=None, repr=False, compare=False)
+
+    @property
+    def signals(self) -> dict | None:
+        """The step's signals ({signal: value}, ``telemetry.pack_signals``) or None."""
+        if self.settle is not None:
+            self.settle()  # the loop's work after the command: sensing, then these signals
+        return self.packed_signals
 
 
 class ControlLoop:
@@ -114,6 +126,10 @@ class ControlLoop:
         self._decim = 0
         self._last_watchdog_wall: int | None = None
         self._samples = LastSample()  # prepare_next's sample, reused by the step at that t
+        self._due: tuple | None = None  # the last step's work after its command (_settle)
+        self._sensed: tuple | None = None
+        self._sig_args: tuple | None = None
+        self._applied: np.ndarray | None = None
 
     @classmethod
     def from_params(cls, model, params: Mapping, use_sim_time: bool = False) -> "ControlLoop":
@@ -274,8 +290,9 @@ class ControlLoop:
         return MeasuredState(q, dq, th, dth, wrench), None
 
     # ------------------------------------------------------------------ the step
-    def _consume_wrench(self) -> None:
-        if self.sensing.from_topic(self.trigger, self.inputs.take_wrenches(), self.t_of):
+    def _consume_wrench(self, n: int | None = None) -> None:
+        """The first ``n`` queued wrench samples (None: all) to the trigger."""
+        if self.sensing.from_topic(self.trigger, self.inputs.take_wrenches(n), self.t_of):
             self._apply_gain_targets(self.trigger.targets())
 
     def _apply_gain_targets(self, targets: dict) -> None:
@@ -286,11 +303,42 @@ class ControlLoop:
         return self.hold_ref or self.ext_traj or self.traj
 
     def _step(self, stamp_ns: int, t: float | None = None) -> Output:
-        """One control step for the state with ``stamp_ns`` (t defaults to its time)."""
+        """One control step for the state with ``stamp_ns`` (t defaults to its time); its
+        sensing and signals are left to ``_settle``."""
+        self._settle()  # the previous step's, if nothing did it after its command
+        self._sensed = self._sig_args = self._applied = None
+        n_wrenches = len(self.inputs.wr_queue)  # those in before this state: whenever _settle runs
+        out = self._compute(stamp_ns, t)
+        self._due = (out, n_wrenches, self._applied, self._sensed, self._sig_args)
+        if self._sig_args is not None:
+            out.settle = self._settle
+        return out
+
+    def _settle(self) -> None:
+        """The last step's work after its command: the command sent back to the law
+        (``Controller.applied``), its wrench samples and (valid state) its observer update to the
+        contact trigger, a change of contact handing the trigger's targets to the controller
+        (applied from the next step), then its signals."""
+        with self.lock:
+            due = self._due
+            if due is None:
+                return
+            self._due = None
+            out, n_wrenches, applied, sensed, sig_args = due
+            if applied is not None:
+                self.controller.applied(applied)
+            self._consume_wrench(n_wrenches)
+            if sensed is not None and self.sensing.from_state(self.trigger, *sensed):
+                self._apply_gain_targets(self.trigger.targets())
+            out.settle = None
+            if sig_args is not None:
+                out.packed_signals = pack_signals(*sig_args, self.trigger, self._timing_vector(), self._scale,
+                                                  self._lim)
+
+    def _compute(self, stamp_ns: int, t: float | None) -> Output:
         if t is None:
             t = self.t_of(stamp_ns)
         state, err = self._assemble(t)
-        self._consume_wrench()
         dt = 0.0 if self.t_prev is None else min(max(t - self.t_prev, 0.0), 0.1)
         self.steps += 1
         if err is not None:
@@ -300,8 +348,7 @@ class ControlLoop:
         self.valid_run += 1
         self.q_last = state.q
         self.last_valid = state
-        if self.sensing.from_state(self.trigger, t, state, self.inputs.js["tau_s"]):
-            self._apply_gain_targets(self.trigger.targets())
+        self._sensed = (t, state, self.inputs.js["tau_s"])
         lim = self.limiter
         if lim.tau_prev is None:  # bring-up: the rate limit starts from the measured torque
             js = self.inputs.js
@@ -341,25 +388,25 @@ class ControlLoop:
         scale = self._scale
         tau = lim.limit(tau_law * scale if scale != 1.0 else tau_law, dt)  # x 1.0 changes no bit
         if not self._shadow:  # the law's energy tank charges the command actually sent (control/umvic/tank.py)
-            self.controller.applied(tau)
+            self._applied = tau
         self.t_prev = t
-        sig = None
         if self._want_signals():
-            sig = pack_signals(out.record, ref, tau_law, tau, getattr(getattr(self.controller, "gains", None),
-                                                                      "targets", None),
-                               getattr(getattr(self.controller, "options", None), "p_d", None), self.trigger,
-                               self._timing_vector(), scale, self._lim)
+            self._sig_args = (out.record, ref, tau_law, tau, getattr(getattr(self.controller, "gains", None),
+                                                                     "targets", None),
+                              getattr(getattr(self.controller, "options", None), "p_d", None))
         return Output(stamp_ns, tau.copy() if self._cmd_identity else tau[self.cmd_from_model], not self._shadow,
-                      state.q, state.dq, sig)
+                      state.q, state.dq, None)
 
     def prepare_next(self, stamp_ns: int) -> None:
-        """Off the state-to-torque path, once the command for the state at ``stamp_ns`` is out
-        (state-triggered mode): the law's reference-only part (``prepare``: th_d, th_d', th_d''
+        """Off the state-to-torque path, once the command for the state at ``stamp_ns`` is out:
+        that step's sensing and signals (``_settle``), then (state-triggered mode) the law's
+        reference-only part (``prepare``: th_d, th_d', th_d''
         and tau_MD's reference part) for the next expected state, one nominal period
         (1 / loop.rate_hz) later. The law uses it only when that state comes at exactly that
         time with the same reference (its cache compares them): a late, early or dropped state,
         or a changed reference, costs time, never a different torque."""
         with self.lock:
+            self._settle()
             prepare = getattr(self.controller, "prepare", None)
             if prepare is None or self.state != RUN or not self._state_triggered:
                 return
@@ -456,6 +503,7 @@ class ControlLoop:
                 if self.state == RUN:
                     self.count("state.stale")
                 self.steps += 1
+                self._settle()
                 self._consume_wrench()
                 dt = 0.0 if self.t_prev is None else min(t - self.t_prev, 0.1)
                 out = self._unsafe(js["stamp"], t, dt, "stale", wall_ns=wall_now_ns)
@@ -526,73 +574,16 @@ class ControlLoop:
     # ------------------------------------------------------------------ parameters
     def try_update(self, changes: Mapping[str, Any]) -> str | None:
         """Validate a runtime update (flat names, per-joint arrays in ``joints`` order) with the
-        loader and apply it. Returns the reason of a refusal, or None when applied."""
+        loader and apply it (``runtime.update.apply_update``). Returns the reason of a refusal,
+        or None when applied."""
         with self.lock:
-            try:
-                cfg = updated(self.cfg, changes)
-            except (ValueError, KeyError, TypeError) as e:
-                return str(e)
-            old = self.cfg
-            p_d_changed = any(k.startswith("umvic.p_d") for k in changes)
-            if self.state != RUN or p_d_changed:  # a new law (p_d cannot change in place)
-                try:
-                    ctrl = make_controller(cfg.controller, self.model, cfg)
-                except (ValueError, KeyError) as e:
-                    return str(e)
-            self._configure(cfg)
-            if self.state != RUN:  # not running: the next (re)start uses the new controller
-                self.controller = ctrl
-            trig_changed = any(k.startswith("trigger.") for k in changes)
-            if trig_changed:
-                events = self.trigger.events
-                self.trigger = ContactTrigger(cfg.trigger, self.model.joint_names, self._nominal_gains())
-                self.trigger.events = events
-            else:
-                self.trigger.set_nominal(self._nominal_gains())
-            targets = changed_gains(old, cfg)
-            contact = self.trigger.targets()
-            if trig_changed:  # a gain the new contact set leaves out goes back to nominal
-                targets = {**self._nominal_gains(), **contact}
-            elif any(k in targets for k in contact):
-                targets.update(contact)
-            if targets:
-                try:
-                    self._apply_gain_targets(targets)
-                except (ValueError, KeyError) as e:  # the controller's own gain rules
-                    return str(e)
-            if p_d_changed and self.state == RUN:  # restart the new law at the last valid state
-                if self.last_valid is not None and self.t_prev is not None:
-                    ctrl.reset(self.t_prev, self.last_valid)
-                self.controller = ctrl
-            return None
+            return apply_update(self, changes)
 
     # ------------------------------------------------------------------ diagnostics
     def diagnostics(self) -> dict[str, dict[str, str]]:
-        """{"loop", "trigger", "inputs"}: text key-values for /diagnostics."""
+        """{"loop", "trigger", "inputs"}: text key-values for /diagnostics (``telemetry.diagnostics``)."""
         with self.lock:
-            tel, lim = self.telemetry, self.limiter
-            loop = {
-                "mode": self.cfg.loop.mode, "state": self.state, "steps": str(self.steps),
-                "missed_deadlines": str(tel.missed), "cycles": str(tel.cycles),
-                "missed_pct": f"{100.0 * tel.missed / max(tel.cycles + tel.missed, 1):.3f}",
-                **tel.percentiles_ms(),
-                "state_period_ms": f"{self.inputs.state_period() * 1e3:.4f}",
-                "stale_timeout_s": f"{self.stale_timeout():.4f}",
-                "saturated_steps": str(lim.saturations), "rate_limited_steps": str(lim.rate_limited),
-                "shadow": str(self.cfg.shadow), "torque_scale": str(self.cfg.torque_scale),
-            }
-            wr_dt = self.inputs.wrench_period()
-            tr, tc = self.trigger, self.cfg.trigger
-            trig = {
-                "active": str(tr.active), "events": str(tr.events), "force_norm_N": f"{tr.force_norm:.4f}",
-                "force_threshold_N": str(tc.force_threshold), "window_samples": str(tc.window),
-                "window_s": f"{tr.window_seconds():.6f}",
-                "wrench_rate_hz": f"{(1.0 / wr_dt) if wr_dt > 0 else float('nan'):.2f}",
-                "rejected_samples": str(tr.rejected), **self.sensing.diagnostics(),
-            }
-            inputs = {k: str(v) for k, v in sorted(self.counts.items())}
-            inputs["last_error"] = self.last_error
-            return {"loop": loop, "trigger": trig, "inputs": inputs}
+            return diagnostics(self)
 
 
 __all__ = ["ConfigError", "ControlLoop", "Output", "WATCHDOG_PERIOD"]

@@ -4,7 +4,8 @@
 the age of the state used (wall now - its receive time) and the stamp age (ROS now - its stamp,
 timer mode), and the last 4000 of each for the diagnostics' percentiles. ``pack_signals`` turns
 a step's record into the arrays the node publishes as ``~/q_d``, ``~/theta_d``, ``~/tau_pss``,
-``~/gains``, ``~/energy``, ``~/contact``, ``~/timing``, ``~/tau``.
+``~/gains``, ``~/energy``, ``~/contact``, ``~/timing``, ``~/tau``. ``diagnostics`` gives a
+loop's /diagnostics key-values.
 """
 
 from __future__ import annotations
@@ -110,3 +111,31 @@ def pack_signals(record: dict, ref, tau_law: np.ndarray, tau: np.ndarray, gain_t
         "timing": timing,
         "tau": (tau, (np.abs(tau_law * torque_scale) > torque_limit).astype(float), tau_law.copy()),
     }
+
+
+def diagnostics(lp) -> dict[str, dict[str, str]]:
+    """{"loop", "trigger", "inputs"}: text key-values for /diagnostics of ``lp`` (a
+    ``runtime.loop.ControlLoop``; the caller holds its lock)."""
+    tel, lim = lp.telemetry, lp.limiter
+    loop = {
+        "mode": lp.cfg.loop.mode, "state": lp.state, "steps": str(lp.steps),
+        "missed_deadlines": str(tel.missed), "cycles": str(tel.cycles),
+        "missed_pct": f"{100.0 * tel.missed / max(tel.cycles + tel.missed, 1):.3f}",
+        **tel.percentiles_ms(),
+        "state_period_ms": f"{lp.inputs.state_period() * 1e3:.4f}",
+        "stale_timeout_s": f"{lp.stale_timeout():.4f}",
+        "saturated_steps": str(lim.saturations), "rate_limited_steps": str(lim.rate_limited),
+        "shadow": str(lp.cfg.shadow), "torque_scale": str(lp.cfg.torque_scale),
+    }
+    wr_dt = lp.inputs.wrench_period()
+    tr, tc = lp.trigger, lp.cfg.trigger
+    trig = {
+        "active": str(tr.active), "events": str(tr.events), "force_norm_N": f"{tr.force_norm:.4f}",
+        "force_threshold_N": str(tc.force_threshold), "window_samples": str(tc.window),
+        "window_s": f"{tr.window_seconds():.6f}",
+        "wrench_rate_hz": f"{(1.0 / wr_dt) if wr_dt > 0 else float('nan'):.2f}",
+        "rejected_samples": str(tr.rejected), **lp.sensing.diagnostics(),
+    }
+    inputs = {k: str(v) for k, v in sorted(lp.counts.items())}
+    inputs["last_error"] = lp.last_error
+    return {"loop": loop, "trigger": trig, "inputs": inputs}
