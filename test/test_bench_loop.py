@@ -99,7 +99,11 @@ def test_bench_loop_and_lockstep_json(tmp_path, ros_domain):
     assert loop["controller_compute_over_step"] == pytest.approx(cc["p50"] / law["p50"], abs=0.01)
     assert 0 < loop["machine_noise_us"]["p50"] <= loop["machine_noise_us"]["p99"]
 
-    ls = _bench(["lockstep", "--duration", "0.5"], tmp_path, "lockstep", 150)
+    ls = _bench(["lockstep", "--duration", "0.5", "--lean", "--inputs", "spring_torque"], tmp_path, "lockstep", 150)
+    assert ls["setup"]["lean"] is True and ls["setup"]["inputs"] == "spring_torque"
+    # the controller of the DDS run read joint_states alone (its configure line says what it reads)
+    log = (tmp_path / "lockstep" / "umvic_controller.log").read_text(errors="replace")
+    assert "reads joint_states" in log and "reads joint_states," not in log, log[-2000:]
     for part in ("dds", "in_process"):
         d = ls[part]
         assert d["steps"] == 1000, (part, d)

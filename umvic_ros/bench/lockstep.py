@@ -12,6 +12,9 @@
   both processes pinned to CPU N (a lockstep step is a ping-pong between them: on one CPU
   the hand-over needs no cross-CPU wake-up; figures: docs/decisions/lockstep.md).
   ``--keep-warm`` (with ``--cpu``): a SCHED_IDLE busy loop on that CPU (``loop.keep_warm``).
+  ``--inputs spring_torque``: the controller reads joint_states alone (th, th' from the spring
+  torque, no wrench required; the observer is the trigger's source), as on a robot that
+  publishes spring torques (config/ros2_control.yaml); the in-process run is unchanged.
 * ``in_process``: the ROS-free harness (``experiments.harness.run_harness``: the same
   ``ControlLoop`` and ``SeaArmSim``, same world and parameters, messages as plain objects),
   ``steps_per_s`` = steps / wall time of its stepping loop (set-up and metrics excluded).
@@ -39,10 +42,11 @@ LEAN_CLOCK_DECIMATION = 20
 LEAN_SIGNAL_DECIMATION = 10
 
 
-def run_dds(exp, domain: int, out: Path, timeout: float, cpu: int = -1, lean: bool = False) -> dict:
+def run_dds(exp, domain: int, out: Path, timeout: float, cpu: int = -1, lean: bool = False,
+            inputs: str = "motor_states") -> dict:
     """The ``dds`` figures: sim and controller as two processes in ROS domain ``domain``
-    (parameter files and logs in ``out``), ``cpu`` >= 0 pins both to that CPU, ``lean`` as
-    ``--lean``.
+    (parameter files and logs in ``out``), ``cpu`` >= 0 pins both to that CPU, ``lean`` and
+    ``inputs`` as ``--lean`` and ``--inputs``.
 
     Returns:
         {steps, sim_time_s, steps_per_s (the simulator's own figure), realtime_multiple,
@@ -70,6 +74,11 @@ def run_dds(exp, domain: int, out: Path, timeout: float, cpu: int = -1, lean: bo
     if lean:  # the law reads none of these (staleness on sim time tolerates a lagging /clock)
         sim_params.update(truth_decimation=0, clock_decimation=LEAN_CLOCK_DECIMATION)
         ctl_params.setdefault("loop", {})["signal_decimation"] = LEAN_SIGNAL_DECIMATION
+    if inputs == "spring_torque":  # joint_states alone (runtime/status.py inputs_used)
+        ctl_params["motor_state_source"] = "spring_torque"
+        ctl_params.setdefault("loop", {})["require_wrench"] = False
+        ctl_params.setdefault("trigger", {})["wrench_source"] = "observer"
+        sim_params["start_topics"] = ["joint_states"]
     ctl_file = _write_params(out / f"{CONTROLLER_NODE}.yaml", CONTROLLER_NODE, ctl_params)
     sim_file = _write_params(out / f"{SIM_NODE}.yaml", SIM_NODE, sim_params)
     env = ros_env(domain)
@@ -146,7 +155,7 @@ def run(args) -> dict:
     load0 = loadavg()
     warm = [keep_warm(args.cpu)] if args.keep_warm and args.cpu >= 0 else []
     try:
-        dds = run_dds(exp, args.domain, out, args.timeout, args.cpu, args.lean)
+        dds = run_dds(exp, args.domain, out, args.timeout, args.cpu, args.lean, args.inputs)
     finally:
         for w in warm:
             w.kill()
@@ -154,7 +163,7 @@ def run(args) -> dict:
     inproc = run_in_process(exp)
     return {"dds": dds, "in_process": inproc,
             "setup": {"experiment": exp.name, "world": exp.world, "duration_s": exp.duration,
-                      "domain": args.domain, "cpu": args.cpu, "lean": args.lean, "keep_warm": args.keep_warm, "loadavg_start": load0, "loadavg_end": loadavg(), "out": str(out)}}
+                      "domain": args.domain, "cpu": args.cpu, "lean": args.lean, "inputs": args.inputs, "keep_warm": args.keep_warm, "loadavg_start": load0, "loadavg_end": loadavg(), "out": str(out)}}
 
 
 def add_parser(sub) -> None:
@@ -172,6 +181,8 @@ def add_parser(sub) -> None:
                    help="with --cpu: a SCHED_IDLE busy loop on that CPU during the DDS run (bench/loop.py keep_warm)")
     p.add_argument("--cpu", type=int, default=-1,
                    help="pin both DDS processes to this CPU (lockstep is a ping-pong: no cross-CPU wake-ups)")
+    p.add_argument("--inputs", choices=("motor_states", "spring_torque"), default="motor_states",
+                   help="DDS run: spring_torque makes the controller read joint_states alone (module docstring)")
     p.add_argument("--out", help="directory for parameters and logs (default: a new temp dir)")
 
     p.set_defaults(func=lambda a: print_json(run(a), a.json))

@@ -19,7 +19,7 @@ Modes (parameter ``mode``):
   and controller give the same run however fast DDS is. Commands with other stamps are counted
   and ignored. The first state is published once the controller's subscriptions and its
   command publisher are matched (``min_subscribers``: subscriptions needed on each state
-  topic, default 1); while it waits, it says every 5 s what is missing. A state whose command
+  topic of ``start_topics``, default 1 on all three); while it waits, it says every 5 s what is missing. A state whose command
   has not come after ``resend_after`` s of wall time (default 1.0; 0: never) is published
   again, same stamp and content (counted: ``resends``; the controller ignores the repeats of
   what it already has). Why: docs/decisions/lockstep.md.
@@ -115,6 +115,10 @@ class SimNode(Node):
         # lockstep starts once each state topic has this many subscriptions (a test or a
         # recorder next to the controller gets the first state too)
         self.min_subscribers = max(int(v["min_subscribers"]), 1)
+        self.start_topics = tuple(v["start_topics"])
+        known = (T.JOINT_STATES.name, T.MOTOR_STATES.name, T.WRENCH.name)
+        if not self.start_topics or any(x not in known for x in self.start_topics):
+            raise SystemExit(f"{NODE_NAME}: start_topics {list(self.start_topics)} must name some of {list(known)}")
         self.resend_after = float(v["resend_after"])  # s of wall time; 0: never
         # realtime loop set-up and telemetry (module docstring)
         self.cpu, self.fifo_priority = int(v["cpu"]), int(v["fifo_priority"])
@@ -329,9 +333,10 @@ class SimNode(Node):
 
     def _waiting_for(self) -> str:
         """What the lockstep start still lacks ("" when nothing): ``min_subscribers``
-        subscriptions on each state topic and a command publisher."""
+        subscriptions on each state topic of ``start_topics`` and a command publisher."""
         m = self.min_subscribers
-        have = {topic.name: pub.get_subscription_count() for pub, _, topic in self._state_out}
+        have = {topic.name: pub.get_subscription_count() for pub, _, topic in self._state_out
+                if topic.name in self.start_topics}
         miss = [f"{k} subscriptions {v}/{m}" for k, v in have.items() if v < m]
         if self.count_publishers(T.TORQUE_COMMAND_STAMPED.name) == 0:
             miss.append(f"a {T.TORQUE_COMMAND_STAMPED.name} publisher")

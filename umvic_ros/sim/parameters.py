@@ -35,6 +35,8 @@ SIM_PARAMETERS: tuple[P, ...] = (
       unit="s"),
     P("min_subscribers", "integer", 1, "lockstep: publish the first state once each state topic has this many "
       "subscriptions (2 with a recorder beside the controller)"),
+    P("start_topics", "string_array", ["joint_states", "motor_states", "wrench"], "lockstep: the state topics "
+      "min_subscribers counts (a controller that reads joint_states alone: [joint_states])"),
     P("resend_after", "double", 1.0, "lockstep: publish a state again when its command is this late (wall time; "
       "0: never)", unit="s"),
     P("cpu", "integer", -1, "realtime: CPU affinity of the loop (executor) thread (-1: none)"),
