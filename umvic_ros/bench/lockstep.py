@@ -11,7 +11,10 @@
   20th step, no ``sim/truth``, the controller's ``~/`` signals every 10th step. ``--cpu N``:
   both processes pinned to CPU N (a lockstep step is a ping-pong between them: on one CPU
   the hand-over needs no cross-CPU wake-up; figures: docs/decisions/lockstep.md).
-  ``--keep-warm`` (with ``--cpu``): a SCHED_IDLE busy loop on that CPU (``loop.keep_warm``).
+  ``--sim-cpu A --controller-cpu B`` (instead of ``--cpu``): each process pinned to its own CPU,
+  so that the controller's work after its command (sensing, signals, the next reference) runs
+  while the simulator steps. ``--keep-warm`` (with pinning): a SCHED_IDLE busy loop on each
+  pinned CPU (``loop.keep_warm``).
   ``--inputs spring_torque``: the controller reads joint_states alone (th, th' from the spring
   torque, no wrench required; the observer is the trigger's source), as on a robot that
   publishes spring torques (config/ros2_control.yaml); the in-process run is unchanged.
@@ -43,9 +46,10 @@ LEAN_SIGNAL_DECIMATION = 10
 
 
 def run_dds(exp, domain: int, out: Path, timeout: float, cpu: int = -1, lean: bool = False,
-            inputs: str = "motor_states") -> dict:
+            inputs: str = "motor_states", controller_cpu: int | None = None) -> dict:
     """The ``dds`` figures: sim and controller as two processes in ROS domain ``domain``
-    (parameter files and logs in ``out``), ``cpu`` >= 0 pins both to that CPU, ``lean`` and
+    (parameter files and logs in ``out``), ``cpu`` >= 0 pins the simulator to that CPU and the
+    controller to ``controller_cpu`` (None: the same CPU; -1: not pinned), ``lean`` and
     ``inputs`` as ``--lean`` and ``--inputs``.
 
     Returns:
@@ -83,13 +87,14 @@ def run_dds(exp, domain: int, out: Path, timeout: float, cpu: int = -1, lean: bo
     sim_file = _write_params(out / f"{SIM_NODE}.yaml", SIM_NODE, sim_params)
     env = ros_env(domain)
     procs = []
-    mk = (lambda *a: RtProc(*a, 0, cpu)) if cpu >= 0 else Proc  # noqa: E731
+    ctl_cpu = cpu if controller_cpu is None else controller_cpu
+    mk = (lambda c: (lambda *a: RtProc(*a, 0, c)) if c >= 0 else Proc)  # noqa: E731
     try:
-        ctl = mk(CONTROLLER_NODE, node_command("umvic_controller", "umvic_ros.nodes.controller_node")
+        ctl = mk(ctl_cpu)(CONTROLLER_NODE, node_command("umvic_controller", "umvic_ros.nodes.controller_node")
                  + ["--ros-args", "--params-file", str(ctl_file), "-p", "use_sim_time:=true"],
                  out / f"{CONTROLLER_NODE}.log", env)
         procs.append(ctl)
-        sim = mk(SIM_NODE, node_command("sea_arm_sim", "umvic_ros.nodes.sim_node")
+        sim = mk(cpu)(SIM_NODE, node_command("sea_arm_sim", "umvic_ros.nodes.sim_node")
                  + ["--ros-args", "--params-file", str(sim_file)], out / f"{SIM_NODE}.log", env)
         procs.append(sim)
         t0 = {p.name: cpu_ticks(p.pid) for p in procs}
@@ -153,9 +158,18 @@ def run(args) -> dict:
     out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="umvic_bench_lockstep_"))
     out.mkdir(parents=True, exist_ok=True)
     load0 = loadavg()
-    warm = [keep_warm(args.cpu)] if args.keep_warm and args.cpu >= 0 else []
+    if args.cpu >= 0 and (args.sim_cpu is not None or args.controller_cpu is not None):
+        raise SystemExit("umvic_bench lockstep: --cpu pins both processes; not with --sim-cpu / --controller-cpu")
+    if args.cpu >= 0:
+        cpus = (args.cpu, None)
+    elif args.sim_cpu is not None or args.controller_cpu is not None:
+        cpus = (-1 if args.sim_cpu is None else args.sim_cpu, -1 if args.controller_cpu is None else args.controller_cpu)
+    else:
+        cpus = (-1, None)
+    pinned = sorted({c for c in cpus if c is not None and c >= 0})
+    warm = [keep_warm(c) for c in pinned] if args.keep_warm else []
     try:
-        dds = run_dds(exp, args.domain, out, args.timeout, args.cpu, args.lean, args.inputs)
+        dds = run_dds(exp, args.domain, out, args.timeout, cpus[0], args.lean, args.inputs, cpus[1])
     finally:
         for w in warm:
             w.kill()
@@ -163,7 +177,10 @@ def run(args) -> dict:
     inproc = run_in_process(exp)
     return {"dds": dds, "in_process": inproc,
             "setup": {"experiment": exp.name, "world": exp.world, "duration_s": exp.duration,
-                      "domain": args.domain, "cpu": args.cpu, "lean": args.lean, "inputs": args.inputs, "keep_warm": args.keep_warm, "loadavg_start": load0, "loadavg_end": loadavg(), "out": str(out)}}
+                      "domain": args.domain, "cpu": args.cpu, "sim_cpu": cpus[0],
+                      "controller_cpu": cpus[0] if cpus[1] is None else cpus[1], "lean": args.lean,
+                      "inputs": args.inputs, "keep_warm": args.keep_warm, "loadavg_start": load0,
+                      "loadavg_end": loadavg(), "out": str(out)}}
 
 
 def add_parser(sub) -> None:
@@ -178,9 +195,11 @@ def add_parser(sub) -> None:
     p.add_argument("--lean", action="store_true",
                    help="DDS run without what only a recorder needs per step (module docstring)")
     p.add_argument("--keep-warm", action="store_true",
-                   help="with --cpu: a SCHED_IDLE busy loop on that CPU during the DDS run (bench/loop.py keep_warm)")
+                   help="with pinning: a SCHED_IDLE busy loop on each pinned CPU during the DDS run (bench/loop.py keep_warm)")
     p.add_argument("--cpu", type=int, default=-1,
                    help="pin both DDS processes to this CPU (lockstep is a ping-pong: no cross-CPU wake-ups)")
+    p.add_argument("--sim-cpu", type=int, default=None, help="pin the simulator to this CPU (not with --cpu)")
+    p.add_argument("--controller-cpu", type=int, default=None, help="pin the controller to this CPU (not with --cpu)")
     p.add_argument("--inputs", choices=("motor_states", "spring_torque"), default="motor_states",
                    help="DDS run: spring_torque makes the controller read joint_states alone (module docstring)")
     p.add_argument("--out", help="directory for parameters and logs (default: a new temp dir)")

@@ -1,5 +1,6 @@
 """The controller node's outputs: the command and signal publishers and their messages, built
-once and refilled every step (rclpy copies on publish).
+once and refilled every step: as CDR bytes refilled in place (``msgs.Cdr*`` templates: no
+message setters, no conversion, no serialisation per message), else as messages.
 
     out = Outputs(node, loop, qos_opts, on_incompatible)   # lifecycle publishers of the node
     out.publish(step_output)                                # torque_command_stamped, torque_command, signals
@@ -61,9 +62,17 @@ class Outputs:
         self._msg_stamped = msgs.fill_joint_state(self.JointState(), loop.joints)
         self._sig_msgs: dict = {}
         self._gain_names: dict = {}
+        try:
+            self._cdr_stamped = msgs.CdrJointState(self.JointState, loop.joints)
+            self._cdr_cmd = msgs.CdrFloat64Array(msgs.msg_class(T.FLOAT64_ARRAY), len(loop.joints))
+        except ValueError:  # not a plain CDR layout here: messages
+            self._cdr_stamped = self._cdr_cmd = None
 
     def command(self, tau) -> None:
         """Publish ``tau`` (command order, Nm) on torque_command only."""
+        if self._cdr_cmd is not None and len(tau) == self._cdr_cmd.data.size:
+            self.pub_cmd.publish(self._cdr_cmd.fill(tau))
+            return
         m = self._msg_cmd
         m.data = msgs.f64_array(tau)
         self.pub_cmd.publish(m)
@@ -76,12 +85,17 @@ class Outputs:
             return
         if out.publish:
             if out.stamped:
-                js = self._msg_stamped
-                msgs.set_stamp_ns(js.header.stamp, out.stamp_ns)
                 idx = self.loop.cmd_from_model
-                msgs.set_joint_arrays(js, self._zeros if out.q is None else out.q[idx],
-                                      self._zeros if out.dq is None else out.dq[idx], out.tau)
-                self.pub_cmd_stamped.publish(js)
+                q = self._zeros if out.q is None else out.q[idx]
+                dq = self._zeros if out.dq is None else out.dq[idx]
+                c = self._cdr_stamped
+                if c is not None and len(out.tau) == len(q) == c.size:
+                    self.pub_cmd_stamped.publish(c.fill(out.stamp_ns, q, dq, out.tau))
+                else:
+                    js = self._msg_stamped
+                    msgs.set_stamp_ns(js.header.stamp, out.stamp_ns)
+                    msgs.set_joint_arrays(js, q, dq, out.tau)
+                    self.pub_cmd_stamped.publish(js)
             self.command(out.tau)
             self.loop.prepare_next(out.stamp_ns)  # the next state's reference part, while the sim steps
         if out.signals:
@@ -90,8 +104,15 @@ class Outputs:
     def _send(self, key: str, names, stamp_ns: int, p, v, e) -> None:
         m = self._sig_msgs.get(key)
         if m is None or m[0] != names:
-            m = self._sig_msgs[key] = (names, msgs.fill_joint_state(self.JointState(), names))
+            try:
+                t = msgs.CdrJointState(self.JointState, names)
+            except ValueError:  # not a plain CDR layout here: a message
+                t = msgs.fill_joint_state(self.JointState(), names)
+            m = self._sig_msgs[key] = (names, t)
         m = m[1]
+        if isinstance(m, msgs.CdrJointState):
+            self.pub_sig[key].publish(m.fill(stamp_ns, p, v, e))
+            return
         msgs.set_stamp_ns(m.header.stamp, stamp_ns)
         msgs.set_joint_arrays(m, p, v, e)
         self.pub_sig[key].publish(m)

@@ -130,6 +130,7 @@ class ControlLoop:
         self._sensed: tuple | None = None
         self._sig_args: tuple | None = None
         self._applied: np.ndarray | None = None
+        self._last_out: Output | None = None  # the last state-triggered step's (lockstep re-answer)
 
     @classmethod
     def from_params(cls, model, params: Mapping, use_sim_time: bool = False) -> "ControlLoop":
@@ -203,9 +204,16 @@ class ControlLoop:
 
     # ------------------------------------------------------------------ inputs
     def on_joint_state(self, sample, recv_ns: int) -> Output | None:
-        """A joint_states sample (``inputs.JointSample``); an Output when a step ran."""
+        """A joint_states sample (``inputs.JointSample``); an Output when a step ran. Lockstep QoS:
+        a repeat of the state last answered (the simulator resends a state whose command has not
+        come, e.g. sent before its reader matched) gets that command again (``command.resent``)."""
         with self.lock:
             if not self.inputs.joint_state(sample, recv_ns):
+                last = self._last_out
+                if (self.qos_mode == T.LOCKSTEP and last is not None and last.publish
+                        and last.stamp_ns == sample.stamp_ns):
+                    self.count("command.resent")
+                    return Output(last.stamp_ns, last.tau, True, last.q, last.dq, None, last.stamped)
                 return None
             return self._try_state_step()
 
@@ -260,7 +268,7 @@ class ControlLoop:
         inp.js_consumed = True
         t0 = time.perf_counter()
         js = inp.js
-        out = self._step(js["stamp"])
+        out = self._last_out = self._step(js["stamp"])
         self.telemetry.step(t0, js["recv"], js["stamp"], time.monotonic_ns(), None)
         return out
 
@@ -303,8 +311,7 @@ class ControlLoop:
         return self.hold_ref or self.ext_traj or self.traj
 
     def _step(self, stamp_ns: int, t: float | None = None) -> Output:
-        """One control step for the state with ``stamp_ns`` (t defaults to its time); its
-        sensing and signals are left to ``_settle``."""
+        """One step for the state with ``stamp_ns`` (t: its time); sensing, signals: ``_settle``."""
         self._settle()  # the previous step's, if nothing did it after its command
         self._sensed = self._sig_args = self._applied = None
         n_wrenches = len(self.inputs.wr_queue)  # those in before this state: whenever _settle runs
@@ -315,10 +322,9 @@ class ControlLoop:
         return out
 
     def _settle(self) -> None:
-        """The last step's work after its command: the command sent back to the law
-        (``Controller.applied``), its wrench samples and (valid state) its observer update to the
-        contact trigger, a change of contact handing the trigger's targets to the controller
-        (applied from the next step), then its signals."""
+        """The last step's work after its command: the command sent back to the law (``applied``),
+        its wrench samples and (valid state) its observer update to the trigger (a change of contact
+        hands its targets to the controller, applied from the next step), then its signals."""
         with self.lock:
             due = self._due
             if due is None:
