@@ -226,3 +226,10 @@ def test_raw_reader_reads_what_rclpy_serialises():
     with pytest.raises(Exception):
         r.joint_state(data[: len(data) // 2])
     assert r.fallbacks == 1
+
+
+def test_lockstep_cpu_and_split_pinning_are_exclusive():
+    """``--cpu`` pins both processes; with ``--sim-cpu`` / ``--controller-cpu`` it is refused."""
+    r = subprocess.run([sys.executable, "-m", "umvic_ros.bench.cli", "lockstep", "--cpu", "0", "--sim-cpu", "1"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode != 0 and "--cpu pins both processes" in r.stderr, r.stderr[-2000:]
