@@ -471,28 +471,6 @@ def test_the_contact_decision_on_a_state_shapes_the_gains_from_the_next_step(mod
     assert np.array_equal(tau_p, run("none")[0])
 
 
-@pytest.mark.parametrize("qos", ["lockstep", "realtime"])
-def test_a_resent_state_gets_its_command_again_in_lockstep(model, base, qos):
-    """The lockstep simulator resends a state whose command has not come (a command published
-    before its reader matched is lost): the loop answers a repeat of the state it last answered
-    with the same command, no step and no signals; an older state, or any repeat with the
-    realtime QoS, gets nothing."""
-    lp = ControlLoop.from_params(model, short_params(base, **{"loop.qos": qos}))
-    pl = SpongPlant(model, dt=5e-4, substeps=1)
-    x = pl.at_rest(HOME + OFFSET)
-    K = np.asarray(model.sea.K)
-    outs = [feed(lp, *state_msgs(k * DT_NS, x, K)) for k in range(3)]
-    assert all(o is not None and o.publish for o in outs) and lp.steps == 3
-    again = feed(lp, *state_msgs(2 * DT_NS, x, K))
-    if qos == "lockstep":
-        assert again is not None and again.publish and again.stamp_ns == outs[-1].stamp_ns
-        assert np.array_equal(again.tau, outs[-1].tau) and again.signals is None
-        assert lp.counts["command.resent"] == 1 and lp.steps == 3
-    else:
-        assert again is None and "command.resent" not in lp.counts
-    assert feed(lp, *state_msgs(1 * DT_NS, x, K)) is None and lp.steps == 3
-
-
 @pytest.mark.parametrize("shadow", [False, True])
 def test_the_command_sent_goes_back_to_the_law(model, base, shadow):
     """torque_scale 0.9: every command sent differs from the law's torque, and the loop hands each

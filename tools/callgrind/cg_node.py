@@ -113,18 +113,17 @@ def main():
         wrap(ContactSensing, "from_state", "  ContactSensing.from_state (observer)")
         wrap(Telemetry, "step", "  Telemetry.step")
     step = cgctl.part("on_joint_state (= controller_compute_us: matching, _step)")
-    pub = cgctl.part("publish refill (stamped JointState, Float64MultiArray)")
-    JS = msgs.fill_joint_state(JointState(), lp.joints)
-    F = Float64MultiArray()
+    pub = cgctl.part("publish refill (stamped JointState, Float64MultiArray CDR templates)")
+    JS = msgs.CdrJointState(JointState, lp.joints)  # as nodes/outputs.py refills them
+    F = msgs.CdrFloat64Array(Float64MultiArray, len(lp.joints))
     zeros = np.zeros(len(lp.joints))
     idx = lp.cmd_from_model
 
     def publish(o):
         if o is None or not o.publish:
             return
-        msgs.set_stamp_ns(JS.header.stamp, o.stamp_ns)
-        msgs.set_joint_arrays(JS, zeros if o.q is None else o.q[idx], zeros if o.dq is None else o.dq[idx], o.tau)
-        F.data = msgs.f64_array(o.tau)
+        JS.fill(o.stamp_ns, zeros if o.q is None else o.q[idx], zeros if o.dq is None else o.dq[idx], o.tau)
+        F.fill(o.tau)
 
     for k in range(N):
         if k == a.skip:

@@ -283,6 +283,7 @@ class ControllerNode(LifecycleNode):
 
     def _watchdog(self):
         if self.active and self.context.ok():  # (a timer may still fire while SIGINT shuts rclpy down)
+            self.out.retry_unsent()
             self.out.publish(self.loop.watchdog(self.get_clock().now().nanoseconds, time.monotonic_ns()))
 
     def _timer_loop(self):

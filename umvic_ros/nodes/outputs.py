@@ -5,6 +5,7 @@ message setters, no conversion, no serialisation per message), else as messages.
     out = Outputs(node, loop, qos_opts, on_incompatible)   # lifecycle publishers of the node
     out.publish(step_output)                                # torque_command_stamped, torque_command, signals
     out.command(tau)                                        # torque_command only (unstamped)
+    out.retry_unsent()                                      # lockstep: a stamped command no reader got
     out.entities                                            # what to destroy at cleanup
 
 Layouts of the signals: ``runtime/topics.py``.
@@ -62,6 +63,7 @@ class Outputs:
         self._msg_stamped = msgs.fill_joint_state(self.JointState(), loop.joints)
         self._sig_msgs: dict = {}
         self._gain_names: dict = {}
+        self._unsent: bytes | None = None  # lockstep: the stamped command written while no reader matched
         try:
             self._cdr_stamped = msgs.CdrJointState(self.JointState, loop.joints)
             self._cdr_cmd = msgs.CdrFloat64Array(msgs.msg_class(T.FLOAT64_ARRAY), len(loop.joints))
@@ -90,16 +92,33 @@ class Outputs:
                 dq = self._zeros if out.dq is None else out.dq[idx]
                 c = self._cdr_stamped
                 if c is not None and len(out.tau) == len(q) == c.size:
-                    self.pub_cmd_stamped.publish(c.fill(out.stamp_ns, q, dq, out.tau))
+                    data = c.fill(out.stamp_ns, q, dq, out.tau)
                 else:
+                    from rclpy.serialization import serialize_message
+
                     js = self._msg_stamped
                     msgs.set_stamp_ns(js.header.stamp, out.stamp_ns)
-                    msgs.set_joint_arrays(js, q, dq, out.tau)
-                    self.pub_cmd_stamped.publish(js)
+                    data = serialize_message(msgs.set_joint_arrays(js, q, dq, out.tau))
+                # lockstep (volatile, reliable): a command written while no reader has matched
+                # reaches none, and the simulator would wait for it for ever; kept for retry_unsent
+                unmatched = self.loop.qos_mode == T.LOCKSTEP and self.pub_cmd_stamped.get_subscription_count() == 0
+                self.pub_cmd_stamped.publish(data)
+                self._unsent = data if unmatched else None
             self.command(out.tau)
             self.loop.prepare_next(out.stamp_ns)  # the next state's reference part, while the sim steps
         if out.signals:
             self._signals(out)
+
+    def retry_unsent(self) -> bool:
+        """Lockstep: publish again the last stamped command if it was written while no reader
+        had matched and one has now (counted: ``command.republished``). Returns whether it did."""
+        if self._unsent is None or self.pub_cmd_stamped.get_subscription_count() == 0:
+            return False
+        data, self._unsent = self._unsent, None
+        self.pub_cmd_stamped.publish(data)
+        with self.loop.lock:
+            self.loop.count("command.republished")
+        return True
 
     def _send(self, key: str, names, stamp_ns: int, p, v, e) -> None:
         m = self._sig_msgs.get(key)

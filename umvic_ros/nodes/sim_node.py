@@ -22,8 +22,8 @@ Modes (parameter ``mode``):
   topic of ``start_topics``, default 1 on all three); while it waits, it says every 5 s what
   is missing. A state whose command has not come after ``resend_after`` s of wall time
   (default 1.0; 0: never) is published again, same stamp and content (counted: ``resends``;
-  the controller answers a repeat of the state it last answered with the same command and
-  ignores other repeats). Why: docs/decisions/lockstep.md.
+  the controller ignores the repeats of what it already has, and publishes again a command it
+  wrote before a reader had matched). Why: docs/decisions/lockstep.md.
 * ``realtime`` (best effort): steps at ``rate_hz`` on absolute wall-clock deadlines with the
   latest ``torque_command`` (Float64MultiArray in the order of the ``joints`` parameter; or a
   stamped command, by name, if that is what arrives), and publishes the state after each step.

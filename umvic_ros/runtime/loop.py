@@ -130,7 +130,6 @@ class ControlLoop:
         self._sensed: tuple | None = None
         self._sig_args: tuple | None = None
         self._applied: np.ndarray | None = None
-        self._last_out: Output | None = None  # the last state-triggered step's (lockstep re-answer)
 
     @classmethod
     def from_params(cls, model, params: Mapping, use_sim_time: bool = False) -> "ControlLoop":
@@ -204,16 +203,9 @@ class ControlLoop:
 
     # ------------------------------------------------------------------ inputs
     def on_joint_state(self, sample, recv_ns: int) -> Output | None:
-        """A joint_states sample (``inputs.JointSample``); an Output when a step ran. Lockstep QoS:
-        a repeat of the state last answered (the simulator resends a state whose command has not
-        come, e.g. sent before its reader matched) gets that command again (``command.resent``)."""
+        """A joint_states sample (``inputs.JointSample``); an Output when a step ran."""
         with self.lock:
             if not self.inputs.joint_state(sample, recv_ns):
-                last = self._last_out
-                if (self.qos_mode == T.LOCKSTEP and last is not None and last.publish
-                        and last.stamp_ns == sample.stamp_ns):
-                    self.count("command.resent")
-                    return Output(last.stamp_ns, last.tau, True, last.q, last.dq, None, last.stamped)
                 return None
             return self._try_state_step()
 
@@ -268,7 +260,7 @@ class ControlLoop:
         inp.js_consumed = True
         t0 = time.perf_counter()
         js = inp.js
-        out = self._last_out = self._step(js["stamp"])
+        out = self._step(js["stamp"])
         self.telemetry.step(t0, js["recv"], js["stamp"], time.monotonic_ns(), None)
         return out
 
