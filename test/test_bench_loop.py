@@ -27,7 +27,11 @@ def _bench(args, tmp_path, name, timeout):
     out = tmp_path / f"{name}.json"
     cmd = [sys.executable, "-m", "umvic_ros.bench.cli", *args, "--json", str(out), "--out", str(tmp_path / name),
            "--domain", os.environ["ROS_DOMAIN_ID"]]
-    r = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+    try:
+        r = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+    except BaseException:  # a timeout: the nodes the bench started (own sessions) would outlive it
+        subprocess.run(["pkill", "-KILL", "-f", str(tmp_path / name)], check=False)
+        raise
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-4000:]
     return json.loads(out.read_text())
 
