@@ -74,7 +74,8 @@ def run_dds(exp, domain: int, out: Path, timeout: float, cpu: int = -1, lean: bo
 
     ctl_params = controller_parameters(exp)
     sim_params = _sim_parameters(exp, list(ctl_params["joints"]))
-    sim_params["min_subscribers"] = 1  # no recorder here
+    sim_params["min_subscribers"] = 1  # no recorder here, and so no pacing on it
+    sim_params["pace_topic"] = ""
     if lean:  # the law reads none of these (staleness on sim time tolerates a lagging /clock)
         sim_params.update(truth_decimation=0, clock_decimation=LEAN_CLOCK_DECIMATION)
         ctl_params.setdefault("loop", {})["signal_decimation"] = LEAN_SIGNAL_DECIMATION

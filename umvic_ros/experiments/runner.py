@@ -193,6 +193,8 @@ def _sim_parameters(exp: Experiment, joints: Sequence[str]) -> dict:
         # the lockstep sim publishes its first state once the controller AND the recorder
         # subscribe each state topic, so the recorder cannot miss the start of a run
         params.setdefault("min_subscribers", 2)
+        # and runs at most pace_lead s of sim time ahead of what the recorder has taken
+        params.setdefault("pace_topic", T.RECORDER_PROGRESS)
     return params
 
 

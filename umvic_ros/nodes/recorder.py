@@ -28,6 +28,11 @@ sample, so topics with several publishers (``/diagnostics``) get no such count. 
 profile leaves out by decimation are counted as ``decimated``, not lost. The statistics go to
 the bag (``custom_data['recorder']``) and, with ``--stats``, to a JSON file.
 
+Lockstep: every 50 ms the recorder publishes ``/umvic_recorder/progress`` (rosgraph_msgs/Clock),
+the oldest of the latest stamps it has taken on each stamped stream; the lockstep simulator
+started by the experiment runner paces on it (its ``pace_topic``), so it never runs further
+ahead of the recorder than ``pace_lead`` (docs/decisions/recorder.md).
+
 Stopping: SIGINT or SIGTERM (or ``--duration`` seconds of sim time on ``/clock``, or
 ``--idle-timeout`` wall seconds without any stream message once recording started) ends
 subscription intake after a drain: the recorder keeps taking messages until no message of a
@@ -58,6 +63,11 @@ NODE_NAME = "umvic_recorder"
 
 #: the recorder's reader depth in lockstep: 50 s of a 2 kHz topic behind before the oldest goes
 LOCKSTEP_READER_DEPTH = 100_000
+#: lockstep: the recorder publishes how far it has taken the stamped streams (rosgraph_msgs/Clock,
+#: the oldest of their latest stamps) every PROGRESS_PERIOD s; the simulator paces on it
+PROGRESS_TOPIC = T.RECORDER_PROGRESS
+PROGRESS_PERIOD = 0.05
+_STAMP_FIRST = ("sensor_msgs/msg/JointState", "geometry_msgs/msg/WrenchStamped", "rosgraph_msgs/msg/Clock")
 
 
 def _reader_qos(spec, mode: str):
@@ -152,6 +162,7 @@ class Recorder:
         self._closing = threading.Event()
         self.last_rx = 0.0          # monotonic time of the last sample of a stream topic
         self.clock_ns = -1          # latest /clock (sim time)
+        self.taken_ns: dict[str, int] = {}  # lockstep pacing: the latest stamp taken per stamped stream
         self.error: BaseException | None = None
         self.subs = []
         for spec in specs:
@@ -164,15 +175,35 @@ class Recorder:
                 return from_ros_message(deserialize_message(raw, cls), type_name)
 
             self._repair[name] = repair
+            stamped = spec.stream and spec.type_name in _STAMP_FIRST
             self.subs.append(node.create_subscription(
-                cls, name, self._callback(name, name == T.CLOCK.name, "," not in spec.publisher, spec.stream), _reader_qos(spec, mode), raw=True))
+                cls, name, self._callback(name, name == T.CLOCK.name, "," not in spec.publisher, spec.stream, stamped),
+                _reader_qos(spec, mode), raw=True))
+        self.pub_progress = None
+        if mode == T.LOCKSTEP:  # how far the streams are taken: the lockstep sim's pace_topic
+            self.pub_progress = node.create_publisher(msg_class(T.CLOCK), PROGRESS_TOPIC, qos_profile(T.CLOCK, mode))
+            self._progress_msg = msg_class(T.CLOCK)()
+            node.create_timer(PROGRESS_PERIOD, self._publish_progress)
         self.writer = threading.Thread(target=self._write_loop, name="bag_writer", daemon=True)
         self.writer.start()
 
-    def _callback(self, topic: str, is_clock: bool, single: bool, stream: bool):
+    def progress_ns(self) -> int | None:
+        """The oldest of the latest stamps taken on each stamped stream (ns; None before any)."""
+        v = list(self.taken_ns.values())
+        return min(v) if v else None
+
+    def _publish_progress(self) -> None:
+        p = self.progress_ns()
+        if p is not None:
+            m = self._progress_msg
+            m.clock.sec, m.clock.nanosec = divmod(p, 1_000_000_000)
+            self.pub_progress.publish(m)
+
+    def _callback(self, topic: str, is_clock: bool, single: bool, stream: bool, stamped: bool = False):
         stats = self.stats[topic]
         queue = self.queue
         wake = self._wake
+        taken = self.taken_ns
 
         def cb(data: bytes, info: dict):
             if stream:
@@ -185,10 +216,13 @@ class Recorder:
                     stats.seq_max[0] = seq
                 if 0 not in stats.seq_min:
                     stats.seq_min[0] = seq
-            if is_clock and len(data) >= 12:
-                sec = int.from_bytes(data[4:8], "little", signed=True)
-                nsec = int.from_bytes(data[8:12], "little")
-                self.clock_ns = sec * 1_000_000_000 + nsec
+            if (is_clock or stamped) and len(data) >= 12:  # the stamp first (little-endian CDR)
+                ns = int.from_bytes(data[4:8], "little", signed=True) * 1_000_000_000 \
+                    + int.from_bytes(data[8:12], "little")
+                if is_clock:
+                    self.clock_ns = ns
+                if stamped:
+                    taken[topic] = ns
             queue.append((topic, t_ns, data))
             wake.set()
 

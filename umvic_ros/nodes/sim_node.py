@@ -23,7 +23,10 @@ Modes (parameter ``mode``):
   is missing. A state whose command has not come after ``resend_after`` s of wall time
   (default 1.0; 0: never) is published again, same stamp and content (counted: ``resends``;
   the controller ignores the repeats of what it already has, and publishes again a command it
-  wrote before a reader had matched). Why: docs/decisions/lockstep.md.
+  wrote before a reader had matched). With ``pace_topic`` (the experiment runner gives it the
+  recorder's ``~/progress``), a state more than ``pace_lead`` s of sim time ahead of that
+  progress waits for it (``paced``; none before the first progress message). Why:
+  docs/decisions/lockstep.md, docs/decisions/recorder.md.
 * ``realtime`` (best effort): steps at ``rate_hz`` on absolute wall-clock deadlines with the
   latest ``torque_command`` (Float64MultiArray in the order of the ``joints`` parameter; or a
   stamped command, by name, if that is what arrives), and publishes the state after each step.
@@ -80,7 +83,7 @@ from rclpy.node import Node
 from umvic_ros.nodes.declare import ros_parameter
 from umvic_ros.nodes.msgs import (CdrClock, CdrFloat64Array, CdrJointState, CdrWrenchStamped, RawReader,
                                   fill_float64_array, fill_joint_state, msg_class, qos_profile, set_joint_arrays,
-                                  set_stamp_ns, wrench_fill)
+                                  set_stamp_ns, stamp_to_ns, wrench_fill)
 from umvic_ros.nodes.spin import run_node, set_realtime, spin_until_shutdown, wants_help
 from umvic_ros.params.schema import help_text
 from umvic_ros.runtime import topics as T
@@ -121,6 +124,9 @@ class SimNode(Node):
         if not self.start_topics or any(x not in known for x in self.start_topics):
             raise SystemExit(f"{NODE_NAME}: start_topics {list(self.start_topics)} must name some of {list(known)}")
         self.resend_after = float(v["resend_after"])  # s of wall time; 0: never
+        self.pace_topic, self.pace_lead = str(v["pace_topic"]), float(v["pace_lead"])
+        self.pace_ns: int | None = None  # the recorder's progress (None: none heard yet, no pacing)
+        self.paced = False  # a state held back until the recorder's progress lets it go
         # realtime loop set-up and telemetry (module docstring)
         self.cpu, self.fifo_priority = int(v["cpu"]), int(v["fifo_priority"])
         self.spin_us = float(v["spin_us"])
@@ -207,6 +213,9 @@ class SimNode(Node):
                                      qos_profile(T.TORQUE_COMMAND, mode, control=True))
         self.create_timer(1.0, self._diagnostics)
         self.rt_status = "not requested"
+        if mode == T.LOCKSTEP and self.pace_topic:
+            self.create_subscription(msg_class(T.CLOCK), self.pace_topic, self._on_progress,
+                                     qos_profile(T.CLOCK, mode))
         if mode == T.LOCKSTEP:
             self._start_timer = self.create_timer(0.05, self._lockstep_start)
             if self.resend_after > 0:
@@ -293,9 +302,26 @@ class SimNode(Node):
             return True
         return False
 
+    def _ahead(self) -> bool:
+        """Lockstep with ``pace_topic``: whether the next state is more than ``pace_lead`` ahead of
+        the recorder's progress (never before the first progress message)."""
+        return self.pace_ns is not None and self.sim.time - self.pace_ns * 1e-9 > self.pace_lead
+
+    def _on_progress(self, msg):
+        with self.lock:
+            self.pace_ns = stamp_to_ns(msg.clock)
+            if self.paced and not self._ahead() and not self.stopped and not self.done.is_set():
+                self.paced = False
+                self._advance()
+
     def _advance(self):
         """Lockstep: publish the next state; while a step gets no command (a dropout),
-        step on with the missing-command torque."""
+        step on with the missing-command torque. With ``pace_topic``, a state that would run more
+        than ``pace_lead`` ahead of the recorder waits for its progress (``paced`` holds)."""
+        if self._ahead():
+            self.paced = True
+            self.counts["paced"] = self.counts.get("paced", 0) + 1
+            return
         while not self._publish_state():
             self._apply(None, missing=True)
             if self._finished():

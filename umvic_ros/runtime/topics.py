@@ -63,6 +63,9 @@ MODES = (LOCKSTEP, REALTIME)
 #: the QoS profiles of ``qos_fields`` (the controller's ``loop.qos`` besides ``auto``)
 QOS_MODES = MODES + (ROS2_CONTROL,)
 
+#: lockstep: the recorder's progress (rosgraph_msgs/Clock: the oldest of the latest stamps it has
+#: taken on each stamped stream), which the simulator paces on (its ``pace_topic``)
+RECORDER_PROGRESS = "/umvic_recorder/progress"
 #: queue depth of every topic in lockstep (far more than can be in flight)
 LOCKSTEP_DEPTH = 1000
 #: queue depth of the best-effort streams in realtime

@@ -37,6 +37,9 @@ SIM_PARAMETERS: tuple[P, ...] = (
       "subscriptions (2 with a recorder beside the controller)"),
     P("start_topics", "string_array", ["joint_states", "motor_states", "wrench"], "lockstep: the state topics "
       "min_subscribers counts (a controller that reads joint_states alone: [joint_states])"),
+    P("pace_topic", "string", "", "lockstep: a rosgraph_msgs/Clock topic with how far a recorder has taken the "
+      "streams (the recorder's ~/progress); the next state waits while it is more than pace_lead ahead (\"\": off)"),
+    P("pace_lead", "double", 0.2, "lockstep: how far the published state may run ahead of pace_topic", unit="s"),
     P("resend_after", "double", 1.0, "lockstep: publish a state again when its command is this late (wall time; "
       "0: never)", unit="s"),
     P("cpu", "integer", -1, "realtime: CPU affinity of the loop (executor) thread (-1: none)"),
