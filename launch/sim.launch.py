@@ -62,6 +62,10 @@ def generate_launch_description():
                  # lockstep: the first state once the controller AND the recorder subscribe
                  "min_subscribers": ParameterValue(PythonExpression(["2 if '", record, "' == 'true' else 1"]),
                                                    value_type=int),
+                 # lockstep with the recorder: at most pace_lead ahead of what it has taken
+                 # (docs/decisions/recorder.md)
+                 "pace_topic": ParameterValue(PythonExpression(
+                     [f"'/{RECORDER_NODE}/progress' if '", record, "' == 'true' else ''"]), value_type=str),
              }]),
         Node(package=PKG, executable="umvic_controller", name=CONTROLLER_NODE, output="screen",
              parameters=[arg("params"), {
