@@ -9,7 +9,7 @@ import pytest
 
 pytest.importorskip("hypothesis")  # rosdep key python3-hypothesis (test_depend); skipped where it is not installed
 
-from hypothesis import HealthCheck, event, given, settings
+from hypothesis import HealthCheck, event, example, given, settings
 from hypothesis import strategies as st
 
 from nodes_support import HOME, JOINTS, as_sample, feed, short_params, state_msgs
@@ -197,13 +197,19 @@ def limiter(tau, prev, dt, lim=LIM, rate=RATE):
 @pytest.mark.timeout(600)
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(evs=events, seed=st.integers(0, 2 ** 16))
+# a command clamped at the torque limit (q at the guard's edge) and a stamp jump on the next step:
+# the tank charges the clamped command sent, so the core must be told it too (found by Hypothesis)
+@example(evs=[(0, "q_edge", 0, 0.0, math.nan)] + [(55, "q_edge", 0, 0.0, math.nan), (56, "stamp_jump", 0, 0.0, math.nan)],
+         seed=0)
 def test_valid_input_gives_the_core_output_and_invalid_input_the_safe_behaviour(evs, seed):
     """Per step: the loop runs the law exactly when the input allows it (valid now, and running
     or recovery_samples valid samples since the last invalid one); then its command equals the
-    core (a separate instance, restarted where the loop restarts: from the measured pose) through
-    the limiter; otherwise the command is g(q_last) or zero through the rate limit."""
+    core (a separate instance, restarted where the loop restarts: from the measured pose, and
+    told the command sent, as the loop tells its law: ``applied``) through the limiter; otherwise
+    the command is g(q_last) or zero through the rate limit."""
     lp = ControlLoop.from_params(MODEL, PARAMS_EQ)
     core = build_controller("umvic", MODEL, PARAMS_EQ)
+    assert tuple(lp.joints) == tuple(MODEL.joint_names)  # commands in model order (core.applied below)
     cfg = load_config(PARAMS_EQ, MODEL)
     pl = SpongPlant(MODEL, dt=DT, substeps=1)
     rng = np.random.default_rng(seed)
@@ -250,6 +256,7 @@ def test_valid_input_gives_the_core_output_and_invalid_input_the_safe_behaviour(
             # bring-up: the rate limit starts from the measured spring torque (joint_states effort)
             p0 = prev if prev is not None else np.clip(eff, -LIM, LIM)
             np.testing.assert_allclose(o.tau, limiter(tau, p0, dt), rtol=0, atol=1e-9, err_msg=f"step {k} {kinds}")
+            core.applied(np.asarray(o.tau))  # the tank charges the command sent (command order = model order here)
             n_run += 1
         else:
             assert lp.state in (HOLD, TERMINAL, "start")

@@ -101,7 +101,8 @@ def test_a_command_without_a_twin_goes_at_the_latest_sim_time_and_is_counted():
 
 def test_receive_log_time_keeps_the_receive_time_and_decimates_by_stamp():
     lt = R.LogTime(T.ALL_TOPICS, NODE, "receive")
-    assert lt.take(name(T.JOINT_STATES), 999, js(5 * STEP)) == [("/joint_states", 999, 5 * STEP, js(5 * STEP))]
+    raw = js(5 * STEP)  # one serialization: rclpy leaves CDR padding bytes uninitialised, two may differ there
+    assert lt.take(name(T.JOINT_STATES), 999, raw) == [("/joint_states", 999, 5 * STEP, raw)]
     assert lt.take(name(T.TORQUE_COMMAND), 1000, cmd())[0][:3] == ("/torque_command", 1000, 1000)
     with pytest.raises(ValueError, match="log_time 'wall'"):
         R.LogTime(T.ALL_TOPICS, NODE, "wall")
