@@ -89,6 +89,20 @@ class Output:
         return self.packed_signals
 
 
+@dataclass
+class _AfterCommand:
+    """One step's work left for after its command (``ControlLoop._settle``): the wrench samples
+    queued before its state, the command sent (None: nothing goes back to the law), the valid
+    state for the observer (t, MeasuredState, tau_s), the signals' arguments (None: no signals
+    this step), and the step's Output."""
+
+    n_wrenches: int
+    applied: np.ndarray | None = None
+    sensed: tuple | None = None
+    sig_args: tuple | None = None
+    out: Output | None = None
+
+
 class ControlLoop:
     """The node's logic without rclpy (module docstring). Thread-safe: every entry point takes
     ``lock``."""
@@ -126,10 +140,7 @@ class ControlLoop:
         self._decim = 0
         self._last_watchdog_wall: int | None = None
         self._samples = LastSample()  # prepare_next's sample, reused by the step at that t
-        self._due: tuple | None = None  # the last step's work after its command (_settle)
-        self._sensed: tuple | None = None
-        self._sig_args: tuple | None = None
-        self._applied: np.ndarray | None = None
+        self._due: _AfterCommand | None = None  # the last step's work after its command (_settle)
 
     @classmethod
     def from_params(cls, model, params: Mapping, use_sim_time: bool = False) -> "ControlLoop":
@@ -305,11 +316,10 @@ class ControlLoop:
     def _step(self, stamp_ns: int, t: float | None = None) -> Output:
         """One step for the state with ``stamp_ns`` (t: its time); sensing, signals: ``_settle``."""
         self._settle()  # the previous step's, if nothing did it after its command
-        self._sensed = self._sig_args = self._applied = None
-        n_wrenches = len(self.inputs.wr_queue)  # those in before this state: whenever _settle runs
-        out = self._compute(stamp_ns, t)
-        self._due = (out, n_wrenches, self._applied, self._sensed, self._sig_args)
-        if self._sig_args is not None:
+        due = _AfterCommand(len(self.inputs.wr_queue))  # the wrenches in before this state
+        due.out = out = self._compute(stamp_ns, t, due)
+        self._due = due
+        if due.sig_args is not None:
             out.settle = self._settle
         return out
 
@@ -322,18 +332,18 @@ class ControlLoop:
             if due is None:
                 return
             self._due = None
-            out, n_wrenches, applied, sensed, sig_args = due
-            if applied is not None:
-                self.controller.applied(applied)
-            self._consume_wrench(n_wrenches)
-            if sensed is not None and self.sensing.from_state(self.trigger, *sensed):
+            if due.applied is not None:
+                self.controller.applied(due.applied)
+            self._consume_wrench(due.n_wrenches)
+            if due.sensed is not None and self.sensing.from_state(self.trigger, *due.sensed):
                 self._apply_gain_targets(self.trigger.targets())
-            out.settle = None
-            if sig_args is not None:
-                out.packed_signals = pack_signals(*sig_args, self.trigger, self._timing_vector(), self._scale,
-                                                  self._lim)
+            due.out.settle = None
+            if due.sig_args is not None:
+                due.out.packed_signals = pack_signals(*due.sig_args, self.trigger, self._timing_vector(),
+                                                      self._scale, self._lim)
 
-    def _compute(self, stamp_ns: int, t: float | None) -> Output:
+    def _compute(self, stamp_ns: int, t: float | None, due: "_AfterCommand") -> Output:
+        """The state-to-torque part of ``_step``; what ``_settle`` does after it goes into ``due``."""
         if t is None:
             t = self.t_of(stamp_ns)
         state, err = self._assemble(t)
@@ -346,7 +356,7 @@ class ControlLoop:
         self.valid_run += 1
         self.q_last = state.q
         self.last_valid = state
-        self._sensed = (t, state, self.inputs.js["tau_s"])
+        due.sensed = (t, state, self.inputs.js["tau_s"])
         lim = self.limiter
         if lim.tau_prev is None:  # bring-up: the rate limit starts from the measured torque
             js = self.inputs.js
@@ -386,23 +396,23 @@ class ControlLoop:
         scale = self._scale
         tau = lim.limit(tau_law * scale if scale != 1.0 else tau_law, dt)  # x 1.0 changes no bit
         if not self._shadow:  # the law's energy tank charges the command actually sent (control/umvic/tank.py)
-            self._applied = tau
+            due.applied = tau
         self.t_prev = t
         if self._want_signals():
-            self._sig_args = (out.record, ref, tau_law, tau, getattr(getattr(self.controller, "gains", None),
-                                                                     "targets", None),
-                              getattr(getattr(self.controller, "options", None), "p_d", None))
+            due.sig_args = (out.record, ref, tau_law, tau, getattr(getattr(self.controller, "gains", None),
+                                                                   "targets", None),
+                            getattr(getattr(self.controller, "options", None), "p_d", None))
         return Output(stamp_ns, tau.copy() if self._cmd_identity else tau[self.cmd_from_model], not self._shadow,
                       state.q, state.dq, None)
 
     def prepare_next(self, stamp_ns: int) -> None:
         """Off the state-to-torque path, once the command for the state at ``stamp_ns`` is out:
         that step's sensing and signals (``_settle``), then (state-triggered mode) the law's
-        reference-only part (``prepare``: th_d, th_d', th_d''
-        and tau_MD's reference part) for the next expected state, one nominal period
-        (1 / loop.rate_hz) later. The law uses it only when that state comes at exactly that
-        time with the same reference (its cache compares them): a late, early or dropped state,
-        or a changed reference, costs time, never a different torque."""
+        reference-only part (``prepare``: th_d, th_d', th_d'' and tau_MD's reference part) for
+        the next expected state, one nominal period (1 / loop.rate_hz) later. The law uses it
+        only when that state comes at exactly that time with the same reference (its cache
+        compares them): a late, early or dropped state, or a changed reference, costs time,
+        never a different torque."""
         with self.lock:
             self._settle()
             prepare = getattr(self.controller, "prepare", None)
