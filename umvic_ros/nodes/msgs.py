@@ -309,8 +309,7 @@ class _Template:
 
 
 class CdrJointState(_Template):
-    """A sensor_msgs/JointState with fixed ``names`` (``size`` of them) as CDR bytes:
-    ``fill(stamp_ns, p, v, e)``."""
+    """A sensor_msgs/JointState with fixed ``names`` as CDR bytes: ``fill(stamp_ns, p, v, e)``."""
 
     def __init__(self, msg_class, names: Sequence[str]):
         """Args: msg_class: the JointState class; names: the joint names (not empty). Raises
@@ -322,7 +321,6 @@ class CdrJointState(_Template):
         msg = fill_joint_state(msg_class(), names, *marks)
         super().__init__(msg, msg.header.stamp)
         self._p, self._v, self._e = (self._view(m) for m in marks)
-        self.size = n
 
     def fill(self, stamp_ns: int, position, velocity, effort) -> bytes:
         """The message with this stamp (ns) and arrays (len(names) values each), as bytes."""

@@ -60,15 +60,13 @@ class Outputs:
         self.JointState = msgs.msg_class(T.JOINT_STATE)
         self._zeros = np.zeros(len(loop.joints))
         self._msg_cmd = msgs.msg_class(T.FLOAT64_ARRAY)()
-        self._msg_stamped = msgs.fill_joint_state(self.JointState(), loop.joints)
-        self._sig_msgs: dict = {}
+        self._joint_states: dict = {}  # key -> (names, CdrJointState or JointState message)
         self._gain_names: dict = {}
         self._unsent: bytes | None = None  # lockstep: the stamped command written while no reader matched
         try:
-            self._cdr_stamped = msgs.CdrJointState(self.JointState, loop.joints)
             self._cdr_cmd = msgs.CdrFloat64Array(msgs.msg_class(T.FLOAT64_ARRAY), len(loop.joints))
-        except ValueError:  # not a plain CDR layout here: messages
-            self._cdr_stamped = self._cdr_cmd = None
+        except ValueError:  # not a plain CDR layout here: a message
+            self._cdr_cmd = None
 
     def command(self, tau) -> None:
         """Publish ``tau`` (command order, Nm) on torque_command only."""
@@ -88,22 +86,18 @@ class Outputs:
         if out.publish:
             if out.stamped:
                 idx = self.loop.cmd_from_model
-                q = self._zeros if out.q is None else out.q[idx]
-                dq = self._zeros if out.dq is None else out.dq[idx]
-                c = self._cdr_stamped
-                if c is not None and len(out.tau) == len(q) == c.size:
-                    data = c.fill(out.stamp_ns, q, dq, out.tau)
-                else:
-                    from rclpy.serialization import serialize_message
-
-                    js = self._msg_stamped
-                    msgs.set_stamp_ns(js.header.stamp, out.stamp_ns)
-                    data = serialize_message(msgs.set_joint_arrays(js, q, dq, out.tau))
+                data = self._joint_state(T.TORQUE_COMMAND_STAMPED.name, self.loop.joints, out.stamp_ns,
+                                         self._zeros if out.q is None else out.q[idx],
+                                         self._zeros if out.dq is None else out.dq[idx], out.tau)
                 # lockstep (volatile, reliable): a command written while no reader has matched
                 # reaches none, and the simulator would wait for it for ever; kept for retry_unsent
                 unmatched = self.loop.qos_mode == T.LOCKSTEP and self.pub_cmd_stamped.get_subscription_count() == 0
                 self.pub_cmd_stamped.publish(data)
-                self._unsent = data if unmatched else None
+                self._unsent = None
+                if unmatched:
+                    from rclpy.serialization import serialize_message
+
+                    self._unsent = data if isinstance(data, bytes) else serialize_message(data)
             self.command(out.tau)
             self.loop.prepare_next(out.stamp_ns)  # the next state's reference part, while the sim steps
         if out.signals:
@@ -120,21 +114,24 @@ class Outputs:
             self.loop.count("command.republished")
         return True
 
-    def _send(self, key: str, names, stamp_ns: int, p, v, e) -> None:
-        m = self._sig_msgs.get(key)
+    def _joint_state(self, key: str, names, stamp_ns: int, p, v, e):
+        """JointState ``key`` (one per topic, made again when its names change) with this stamp
+        and these arrays: the CDR bytes of its template, else the refilled message."""
+        m = self._joint_states.get(key)
         if m is None or m[0] != names:
             try:
                 t = msgs.CdrJointState(self.JointState, names)
             except ValueError:  # not a plain CDR layout here: a message
                 t = msgs.fill_joint_state(self.JointState(), names)
-            m = self._sig_msgs[key] = (names, t)
-        m = m[1]
-        if isinstance(m, msgs.CdrJointState):
-            self.pub_sig[key].publish(m.fill(stamp_ns, p, v, e))
-            return
-        msgs.set_stamp_ns(m.header.stamp, stamp_ns)
-        msgs.set_joint_arrays(m, p, v, e)
-        self.pub_sig[key].publish(m)
+            m = self._joint_states[key] = (names, t)
+        t = m[1]
+        if isinstance(t, msgs.CdrJointState):
+            return t.fill(stamp_ns, p, v, e)
+        msgs.set_stamp_ns(t.header.stamp, stamp_ns)
+        return msgs.set_joint_arrays(t, p, v, e)
+
+    def _send(self, key: str, names, stamp_ns: int, p, v, e) -> None:
+        self.pub_sig[key].publish(self._joint_state(key, names, stamp_ns, p, v, e))
 
     def _signals(self, out: Output) -> None:
         s, idx, names, st = out.signals, self.loop.cmd_from_model, self.loop.joints, out.stamp_ns
