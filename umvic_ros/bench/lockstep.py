@@ -45,12 +45,11 @@ LEAN_CLOCK_DECIMATION = 20
 LEAN_SIGNAL_DECIMATION = 10
 
 
-def run_dds(exp, domain: int, out: Path, timeout: float, cpu: int = -1, lean: bool = False,
-            inputs: str = "motor_states", controller_cpu: int | None = None) -> dict:
+def run_dds(exp, domain: int, out: Path, timeout: float, sim_cpu: int = -1, lean: bool = False,
+            inputs: str = "motor_states", controller_cpu: int = -1) -> dict:
     """The ``dds`` figures: sim and controller as two processes in ROS domain ``domain``
-    (parameter files and logs in ``out``), ``cpu`` >= 0 pins the simulator to that CPU and the
-    controller to ``controller_cpu`` (None: the same CPU; -1: not pinned), ``lean`` and
-    ``inputs`` as ``--lean`` and ``--inputs``.
+    (parameter files and logs in ``out``), each pinned to its CPU when >= 0 (``sim_cpu``,
+    ``controller_cpu``), ``lean`` and ``inputs`` as ``--lean`` and ``--inputs``.
 
     Returns:
         {steps, sim_time_s, steps_per_s (the simulator's own figure), realtime_multiple,
@@ -88,14 +87,15 @@ def run_dds(exp, domain: int, out: Path, timeout: float, cpu: int = -1, lean: bo
     sim_file = _write_params(out / f"{SIM_NODE}.yaml", SIM_NODE, sim_params)
     env = ros_env(domain)
     procs = []
-    ctl_cpu = cpu if controller_cpu is None else controller_cpu
-    mk = (lambda c: (lambda *a: RtProc(*a, 0, c)) if c >= 0 else Proc)  # noqa: E731
+    def mk(cpu, *a):
+        return RtProc(*a, 0, cpu) if cpu >= 0 else Proc(*a)
+
     try:
-        ctl = mk(ctl_cpu)(CONTROLLER_NODE, node_command("umvic_controller", "umvic_ros.nodes.controller_node")
+        ctl = mk(controller_cpu, CONTROLLER_NODE, node_command("umvic_controller", "umvic_ros.nodes.controller_node")
                  + ["--ros-args", "--params-file", str(ctl_file), "-p", "use_sim_time:=true"],
                  out / f"{CONTROLLER_NODE}.log", env)
         procs.append(ctl)
-        sim = mk(cpu)(SIM_NODE, node_command("sea_arm_sim", "umvic_ros.nodes.sim_node")
+        sim = mk(sim_cpu, SIM_NODE, node_command("sea_arm_sim", "umvic_ros.nodes.sim_node")
                  + ["--ros-args", "--params-file", str(sim_file)], out / f"{SIM_NODE}.log", env)
         procs.append(sim)
         t0 = {p.name: cpu_ticks(p.pid) for p in procs}
@@ -162,15 +162,13 @@ def run(args) -> dict:
     if args.cpu >= 0 and (args.sim_cpu is not None or args.controller_cpu is not None):
         raise SystemExit("umvic_bench lockstep: --cpu pins both processes; not with --sim-cpu / --controller-cpu")
     if args.cpu >= 0:
-        cpus = (args.cpu, None)
-    elif args.sim_cpu is not None or args.controller_cpu is not None:
-        cpus = (-1 if args.sim_cpu is None else args.sim_cpu, -1 if args.controller_cpu is None else args.controller_cpu)
+        sim_cpu = ctl_cpu = args.cpu
     else:
-        cpus = (-1, None)
-    pinned = sorted({c for c in cpus if c is not None and c >= 0})
-    warm = [keep_warm(c) for c in pinned] if args.keep_warm else []
+        sim_cpu = -1 if args.sim_cpu is None else args.sim_cpu
+        ctl_cpu = -1 if args.controller_cpu is None else args.controller_cpu
+    warm = [keep_warm(c) for c in sorted({sim_cpu, ctl_cpu}) if c >= 0] if args.keep_warm else []
     try:
-        dds = run_dds(exp, args.domain, out, args.timeout, cpus[0], args.lean, args.inputs, cpus[1])
+        dds = run_dds(exp, args.domain, out, args.timeout, sim_cpu, args.lean, args.inputs, ctl_cpu)
     finally:
         for w in warm:
             w.kill()
@@ -178,8 +176,8 @@ def run(args) -> dict:
     inproc = run_in_process(exp)
     return {"dds": dds, "in_process": inproc,
             "setup": {"experiment": exp.name, "world": exp.world, "duration_s": exp.duration,
-                      "domain": args.domain, "cpu": args.cpu, "sim_cpu": cpus[0],
-                      "controller_cpu": cpus[0] if cpus[1] is None else cpus[1], "lean": args.lean,
+                      "domain": args.domain, "cpu": args.cpu, "sim_cpu": sim_cpu,
+                      "controller_cpu": ctl_cpu, "lean": args.lean,
                       "inputs": args.inputs, "keep_warm": args.keep_warm, "loadavg_start": load0,
                       "loadavg_end": loadavg(), "out": str(out)}}
 

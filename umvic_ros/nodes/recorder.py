@@ -63,9 +63,8 @@ NODE_NAME = "umvic_recorder"
 
 #: the recorder's reader depth in lockstep: 50 s of a 2 kHz topic behind before the oldest goes
 LOCKSTEP_READER_DEPTH = 100_000
-#: lockstep: the recorder publishes how far it has taken the stamped streams (rosgraph_msgs/Clock,
-#: the oldest of their latest stamps) every PROGRESS_PERIOD s; the simulator paces on it
-PROGRESS_TOPIC = T.RECORDER_PROGRESS
+#: lockstep: every PROGRESS_PERIOD s the recorder publishes how far it has taken the stamped streams
+#: on ``topics.RECORDER_PROGRESS``; the simulator paces on it
 PROGRESS_PERIOD = 0.05
 _STAMP_FIRST = ("sensor_msgs/msg/JointState", "geometry_msgs/msg/WrenchStamped", "rosgraph_msgs/msg/Clock")
 
@@ -181,7 +180,8 @@ class Recorder:
                 _reader_qos(spec, mode), raw=True))
         self.pub_progress = None
         if mode == T.LOCKSTEP:  # how far the streams are taken: the lockstep sim's pace_topic
-            self.pub_progress = node.create_publisher(msg_class(T.CLOCK), PROGRESS_TOPIC, qos_profile(T.CLOCK, mode))
+            self.pub_progress = node.create_publisher(msg_class(T.CLOCK), T.RECORDER_PROGRESS,
+                                                      qos_profile(T.CLOCK, mode))
             self._progress_msg = msg_class(T.CLOCK)()
             node.create_timer(PROGRESS_PERIOD, self._publish_progress)
         self.writer = threading.Thread(target=self._write_loop, name="bag_writer", daemon=True)
