@@ -227,6 +227,33 @@ def test_switch_happens_on_the_controllers_fk_and_keeps_the_reference_c4(arm):
     np.testing.assert_allclose(traj.sample(t).dq, num, rtol=1e-5, atol=1e-8)
 
 
+def test_the_loops_reference_sample_is_reused_until_the_task_switches(arm):
+    """runtime.reference.LastSample: the sample prepared for t serves the step at t (no second
+    sample) while the task trajectory has not switched; once it has, a sample taken before the
+    switch is not served (the task's ``revision``)."""
+    pytest.importorskip("mujoco")
+    from umvic_ros.runtime.reference import LastSample
+    from umvic_ros.sim.worlds import load_world
+
+    w = load_world("bar_button", arm)
+    first = WaypointTrajectory(w.path(0.0), 0.0, times=[4.0], waypoints=[w.path(0.85)])
+    traj = with_task(_task_cfg(arm).task, arm, first)
+    calls = []
+    sample = traj.sample
+    traj.sample = lambda t: (calls.append(t), sample(t))[1]
+    ls = LastSample()
+    ts, t = 2.0, 2.2
+    q1 = ls.take(traj, t).q.copy()  # trajectory 1 at t, before any switch
+    assert traj.observe(1.0, w.path(0.6)) is False
+    assert ls.at(traj, t) is traj.ref and calls == [t]  # not switched: reused, not sampled again
+    assert traj.observe(ts, w.path(0.7)) is True
+    q2 = ls.at(traj, t).q.copy()
+    assert calls == [t, t]  # switched: sampled again
+    assert np.abs(q2 - q1).max() > 1e-6  # inside the blend q_d at t is no longer trajectory 1's
+    np.testing.assert_array_equal(q2, sample(t).q)
+    assert ls.at(traj, t) is traj.ref and len(calls) == 2  # and reused again after the switch
+
+
 def test_task_config_is_validated(arm):
     with pytest.raises(ConfigError, match="bar_normal"):
         _task_cfg(arm, bar_normal=[0.0, 0.0, 0.0])

@@ -89,11 +89,18 @@ class SwitchedTrajectory:
         self.t_switch: float | None = None
         self._D = np.zeros((5, self.n))
         self.ref = Reference(*self._D)
+        self._frame_id = model.frame_id(task.frame)  # a name lookup per step otherwise
 
     @property
     def switched(self) -> bool:
         """Whether trajectory 2 has started (``t_switch`` is then its start time, s)."""
         return self.second is not None
+
+    @property
+    def revision(self) -> int:
+        """0 before the switch, 1 after: a sample for some t taken before the switch is not the
+        sample for that t after it (``runtime.reference.LastSample``)."""
+        return 0 if self.second is None else 1
 
     def observe(self, t: float, q: np.ndarray) -> bool:
         """Test the rule on the measured q (n,) rad, model order, at time t (s); start trajectory
@@ -104,7 +111,7 @@ class SwitchedTrajectory:
         """
         if self.second is not None:
             return False
-        p, _ = self.model.frame_pose(q, self.task.frame)
+        p, _ = self.model.frame_pose(q, self._frame_id)
         if not self.task.bar_passed(p):
             return False
         q_start = np.array(self.first.sample(t).q, dtype=float)

@@ -189,22 +189,23 @@ class LastSample:
     """The last reference sample the loop took. A trajectory may return the same object for
     every t (its buffers overwritten by the next call), so a sample can be reused only while it
     is the last one taken: ``take`` samples and remembers, ``at`` reuses the remembered sample
-    of the same source at the same t (not for sources with ``observe``, task trajectories that
-    may switch between samples) or takes a new one."""
+    of the same source at the same t, or takes a new one. A source whose samples may change for
+    the same t (a task trajectory that switches on what it ``observe``s) has a ``revision``
+    that changes when they do; a sample taken under another revision is not reused."""
 
     def __init__(self) -> None:
         """Nothing taken yet."""
-        self.last: tuple | None = None  # (source, t, Reference)
+        self.last: tuple | None = None  # (source, t, Reference, revision)
 
     def take(self, src, t: float) -> Reference:
         """``src.sample(t)`` (t in s), remembered."""
         ref = src.sample(t)
-        self.last = (src, t, ref)
+        self.last = (src, t, ref, getattr(src, "revision", None))
         return ref
 
     def at(self, src, t: float) -> Reference:
         """``src.sample(t)``: the remembered one when it is that, else ``take``."""
         last = self.last
-        if last is not None and last[0] is src and last[1] == t and not hasattr(src, "observe"):
+        if last is not None and last[0] is src and last[1] == t and last[3] == getattr(src, "revision", None):
             return last[2]
         return self.take(src, t)
