@@ -23,8 +23,8 @@ ROOT = Path(__file__).resolve().parent.parent
 #: no rosdep key in rosdistro (rosdep/python.yaml, base.yaml): pip only, optional on a robot PC
 PIP_ONLY = ("mujoco", "rosbags", "mcap", "mcap_ros2")
 #: what a robot PC may lack besides them: the test packages with a rosdep key (test_depend, not
-#: installed by `rosdep install --dependency-types exec`) and scipy
-BLOCKED = PIP_ONLY + ("hypothesis", "scipy")
+#: installed by `rosdep install --dependency-types exec`)
+BLOCKED = PIP_ONLY + ("hypothesis",)
 #: imported top-level name -> the rosdep key that provides it (package.xml must declare it)
 ROSDEP_KEYS = {
     "numpy": "python3-numpy", "yaml": "python3-yaml", "pinocchio": "pinocchio",
