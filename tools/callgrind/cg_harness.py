@@ -74,7 +74,11 @@ def main():
             wrap_attr(ControlLoop, nm, f"ControlLoop.{nm}")
         for nm in ("_step", "_assemble", "_consume_wrench"):
             wrap_attr(ControlLoop, nm, f"  ControlLoop.{nm}")
-        wrap_attr(RL, "pack_signals", "  pack_signals")
+        if hasattr(RL, "pack_signals"):  # checkouts before telemetry.SignalPacker
+            wrap_attr(RL, "pack_signals", "  pack_signals")
+        else:
+            from umvic_ros.runtime.telemetry import SignalPacker
+            wrap_attr(SignalPacker, "pack", "  pack_signals")
         from umvic_ros.runtime.safety import TorqueLimiter
         wrap_attr(TorqueLimiter, "limit", "  TorqueLimiter.limit")
         from umvic_ros.control.umvic.law import UmvicController

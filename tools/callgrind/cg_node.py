@@ -98,7 +98,11 @@ def main():
         wrap(RL.ControlLoop, "on_wrench", "ControlLoop.on_wrench")
         wrap(RL.ControlLoop, "_assemble", "  _assemble (guards, MeasuredState)")
         wrap(RL.ControlLoop, "_consume_wrench", "  _consume_wrench (trigger)")
-        wrap(RL, "pack_signals", "  pack_signals")
+        if hasattr(RL, "pack_signals"):  # checkouts before telemetry.SignalPacker
+            wrap(RL, "pack_signals", "  pack_signals")
+        else:
+            from umvic_ros.runtime.telemetry import SignalPacker
+            wrap(SignalPacker, "pack", "  pack_signals")
         wrap(type(lp.limiter), "limit", "  TorqueLimiter.limit")
         wrap(type(lp.controller), "step", "  law.step")
         if hasattr(lp.controller, "applied"):

@@ -37,6 +37,7 @@ from umvic_ros.bags.run import Run
 from umvic_ros.experiments.config import CONTROLLER_NODE, Experiment, controller_parameters, run_meta
 from umvic_ros.runtime import topics as T
 from umvic_ros.runtime.inputs import JointSample, WrenchSample
+from umvic_ros.runtime.telemetry import JOINT_SIGNALS, VECTOR_SIGNALS, signal_layout
 from umvic_ros.sim.truth import TRUTH_SIZE
 
 #: files written per run besides metrics.json: the law's torque per step (for windowed
@@ -65,23 +66,30 @@ def _series(stamp: np.ndarray, names, p: np.ndarray, v: np.ndarray, e: np.ndarra
 
 
 class _Signals:
-    """The controller's ``~/`` signals of every step, one preallocated row per signal (model
-    order, as ``Output.signals`` gives them), and which steps carried each; ``series`` puts
-    them in command order with the layouts the node publishes (``nodes/controller_node.py``)."""
+    """The controller's ``~/`` signals of every step, one preallocated row of the flat signal
+    vector per step (``telemetry.signal_layout``, model order), and which steps carried each
+    signal; ``series`` puts them in command order with the layouts the node publishes
+    (``nodes/outputs.py``)."""
 
-    JOINT = ("q_d", "theta_d", "tau_pss", "tau")
-    VECTORS = (("energy", T.ENERGY_NAMES), ("contact", T.CONTACT_NAMES), ("timing", T.TIMING_NAMES))
+    JOINT = JOINT_SIGNALS
+    VECTORS = VECTOR_SIGNALS
 
     def __init__(self, n_steps: int, n: int):
         self.n = n
-        w = {k: 3 * n for k in self.JOINT}
-        w["gains"] = 3 * len(T.GAIN_NAMES) * n  # gain-major: K_PM (p, v, e), K_DM (p, v, e), ...
-        w.update({k: len(labels) for k, labels in self.VECTORS})
-        self.rows = {k: np.zeros((n_steps, width)) for k, width in w.items()}
-        self.have = {k: np.zeros(n_steps, dtype=bool) for k in w}
+        self.layout = lay = signal_layout(n)
+        self.flat = np.zeros((n_steps, lay["width"].stop))
+        keys = self.JOINT + ("gains",) + tuple(k for k, _ in self.VECTORS)
+        self.rows = {k: self.flat[:, lay[k]] for k in keys}  # column views of ``flat``
+        self.have = {k: np.zeros(n_steps, dtype=bool) for k in keys}
 
     def add(self, k: int, sg: dict) -> None:
-        """Record step ``k``'s signal dict (only the keys it has)."""
+        """Record step ``k``'s signals (only the keys it has): a RUN step's flat vector at once."""
+        flat = getattr(sg, "flat", None)
+        if flat is not None:
+            self.flat[k] = flat
+            for h in self.have.values():
+                h[k] = True
+            return
         rows, have = self.rows, self.have
         for key, v in sg.items():
             if key == "gains":

@@ -58,7 +58,7 @@ from umvic_ros.runtime.inputs import Bounds, InputError, InputSync, JointMatcher
 from umvic_ros.runtime.reference import (REFERENCE_JUMP_DQ, REFERENCE_JUMP_Q, HoldTrajectory, JointTrajectoryReference,
                                          LastSample, ReferenceSample)
 from umvic_ros.runtime.safety import HOLD, MODE_CODE, RUN, START, TERMINAL, SafetyStates, TorqueLimiter
-from umvic_ros.runtime.telemetry import Telemetry, diagnostics, pack_signals
+from umvic_ros.runtime.telemetry import SignalPacker, Telemetry, diagnostics
 from umvic_ros.runtime.update import apply_update
 
 #: s, period of the state-triggered mode's staleness watchdog (the node's timer)
@@ -83,7 +83,7 @@ class Output:
 
     @property
     def signals(self) -> dict | None:
-        """The step's signals ({signal: value}, ``telemetry.pack_signals``) or None."""
+        """The step's signals ({signal: value}: ``telemetry.Signals`` of a RUN step) or None."""
         if self.settle is not None:
             self.settle()  # the loop's work after the command: sensing, then these signals
         return self.packed_signals
@@ -140,6 +140,7 @@ class ControlLoop:
         self._decim = 0
         self._last_watchdog_wall: int | None = None
         self._samples = LastSample()  # prepare_next's sample, reused by the step at that t
+        self._packer = SignalPacker(self.n)
         self._due: _AfterCommand | None = None  # the last step's work after its command (_settle)
 
     @classmethod
@@ -339,8 +340,8 @@ class ControlLoop:
                 self._apply_gain_targets(self.trigger.targets())
             due.out.settle = None
             if due.sig_args is not None:
-                due.out.packed_signals = pack_signals(*due.sig_args, self.trigger, self._timing_vector(),
-                                                      self._scale, self._lim)
+                due.out.packed_signals = self._packer.pack(*due.sig_args, self.trigger, self._timing_vector(),
+                                                           self._scale, self._lim)
 
     def _compute(self, stamp_ns: int, t: float | None, due: "_AfterCommand") -> Output:
         """The state-to-torque part of ``_step``; what ``_settle`` does after it goes into ``due``."""
