@@ -357,3 +357,49 @@ if __name__ == "__main__":  # figures of docs/decisions/energy-tank.md
         g = over.pop("gains", None)
         for contact in (False, True):
             print(json.dumps(_rest_figures(arm, contact, gains=g, **over)), flush=True)
+
+
+def test_held_ramp_correction_is_the_formula_through_holds(model):
+    """The held-ramp correction of the ledger (``_held_rates_correction``), which skips its
+    products when the same ramps are held as over the last interval, returns what its formula
+    gives on every step of a bring-up ramp (slow reference, the gains ramping in over 1 s) in
+    which the V.C suspension holds ramps and toggles."""
+    plant = SpongPlant(model, dt=DT, substeps=2)
+    traj = reference(model, 8.0)
+    law = build_controller("umvic", model, params(initial_scale=0.25))
+    real = law._held_rates_correction
+    n = model.n
+    prev = {"sus": np.zeros((4, n), dtype=bool), "dK": np.zeros((4, n)), "su": 0, "held": False}
+    seen = {"held": 0, "toggles": 0, "nonzero": 0}
+
+    def checked(dKg):
+        g = law.gains
+        su, sus, dKn = g.suspended_updates, g.suspended.copy(), dKg.array.copy()
+        held_now = su != prev["su"]
+        want = 0.0
+        if held_now or prev["held"]:
+            dd = dKn - np.where(prev["sus"], 0.0, np.where(sus, prev["dK"], dKn))
+            th_E, q_ES = law.theta_E, law.q_ES
+            want = 0.5 * (float(th_E @ (dd[0] * th_E)) + float(q_ES @ (dd[2] * q_ES)))
+            seen["toggles"] += not np.array_equal(sus, prev["sus"])
+            prev["sus"] = sus
+        seen["held"] += bool(sus.any())
+        seen["nonzero"] += want != 0.0
+        prev.update(dK=dKn, su=su, held=held_now)
+        got = real(dKg)
+        assert got == want, (got, want)
+        return got
+
+    law._held_rates_correction = checked
+    x = plant.at_rest(Q0)
+    law.reset(0.0, x.measured())
+    t = 0.0
+    for _ in range(int(round(1.5 / DT))):
+        out = law.step(t, x.measured(), traj.sample(t))
+        tau = np.clip(out.tau, -model.sea.tau_max, model.sea.tau_max)
+        law.applied(tau)
+        x = plant.step(x, tau, np.zeros(n))
+        t += DT
+        law.prepare(t, traj.sample(t))
+    # steps that take the shortcut (held, no toggle), and toggles where the correction is not 0
+    assert seen["held"] - seen["toggles"] > 100 and seen["toggles"] >= 3 and seen["nonzero"] >= 3, seen

@@ -432,7 +432,10 @@ class GainSchedule:
             at_rest = [abs(a) <= re and abs(b) <= re for a, b in zip(theta_E.tolist(), q_ES.tolist())]
             held = False
             for gi in range(1, len(gs)):
-                if all(at_rest[c] for c in self._g_cols[gi]):  # every entry of the group may ramp
+                for c in self._g_cols[gi]:
+                    if not at_rest[c]:
+                        break
+                else:  # every entry of the group may ramp
                     ok[gi] = True
                     continue
                 members = self._g_members[gi]

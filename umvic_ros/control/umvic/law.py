@@ -465,8 +465,10 @@ class UmvicController(Controller):
         su = g.suspended_updates
         held_now = su != self._su_prev
         corr = 0.0
-        if held_now or self._held_prev:
-            sus_now = g.suspended
+        sus_now = g.suspended
+        # no toggle (the same entries held as over the last interval, whose K' is 0 on both sides):
+        # dKn - dKe is 0 everywhere, and so is the correction
+        if (held_now or self._held_prev) and sus_now.tobytes() != self._sus_prev.tobytes():
             dKn = dKg.array
             dKe = np.where(self._sus_prev, 0.0, np.where(sus_now, self._dK_prev, dKn))
             dd = dKn - dKe
