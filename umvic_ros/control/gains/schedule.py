@@ -423,8 +423,7 @@ class GainSchedule:
         gs, ok = self._g_s, self._g_ok
         if not self._any_stiff or _abs_max(dtheta_E) > self.rest_velocity:  # moving
             if self._g_held:
-                for gi in range(len(ok)):
-                    ok[gi] = True
+                ok[:] = [True] * len(ok)
                 self.suspended[:] = False
                 self._g_held = False
         else:
@@ -554,8 +553,7 @@ class GainSchedule:
 
     def _apply_targets(self, theta_E: np.ndarray, q_ES: np.ndarray) -> float:
         self._sync_s()
-        K = self.gains.array
-        T = self.targets.array
+        K, T = self.gains.array, self.targets.array
         down = K > T
         released = 0.0
         if down.any():
