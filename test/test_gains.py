@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from umvic_ros.control.gains.schedule import DJ, DM, PJ, PM, GainError, GainSchedule, GainSet
+from umvic_ros.control.gains.gainset import DJ, DM, PJ, PM, GainError, GainSet
+from umvic_ros.control.gains.schedule import GainSchedule
 from umvic_ros.control.gains.validation import gravity_gradient_samples, validate_gains
 from umvic_ros.model import ArmModel
 

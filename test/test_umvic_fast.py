@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 from umvic_ros.control.gains import schedule as G
+from umvic_ros.control.gains.gainset import PJ, PM
 from umvic_ros.control.gains.schedule import GainSchedule
 from umvic_ros.control.interface import MeasuredState, Reference
 from umvic_ros.params import build_controller
@@ -117,7 +118,7 @@ class _CheckedTables(GainSchedule):
         if self._ent is None:
             return
         f = lambda a, i: float(a.flat[i])  # noqa: E731
-        want = [[int(i), int(i % self.n), bool(i // self.n in (G.PM, G.PJ)), f(self._start, i), f(self._delta, i),
+        want = [[int(i), int(i % self.n), bool(i // self.n in (PM, PJ)), f(self._start, i), f(self._delta, i),
                  f(self._s, i), True] for i in np.flatnonzero(self._active)]
         assert self._ent == want
         if self._grouped:

@@ -17,7 +17,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from umvic_ros.control.gains.schedule import GainSet
+from umvic_ros.control.gains.gainset import GainSet
 from umvic_ros.control.interface import MeasuredState, Reference
 from umvic_ros.params import build_controller, load_config
 from umvic_ros.params.sections import with_p_d

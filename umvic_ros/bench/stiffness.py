@@ -142,7 +142,7 @@ def measure(model, params: dict, q_h: np.ndarray, u: np.ndarray, joints, contact
     """Run the load sequence (module docstring) with the controller of ``params`` (a hold
     mapping, ``_hold_params``); ``contact``: a GainSet handed to the controller after the first
     settle. Returns the measured stiffness per joint and at the hand, with the windows used."""
-    from umvic_ros.control.gains.schedule import GAIN_NAMES
+    from umvic_ros.control.gains.gainset import GAIN_NAMES
     from umvic_ros.runtime.inputs import JointSample, WrenchSample
     from umvic_ros.runtime.loop import ControlLoop
     from umvic_ros.sim import SeaArmSim

@@ -73,7 +73,7 @@ from typing import Mapping
 import numpy as np
 import pinocchio as pin
 
-from umvic_ros.control.gains.schedule import GAIN_NAMES, GainSet
+from umvic_ros.control.gains.gainset import GAIN_NAMES, GainSet
 from umvic_ros.control.gains.validation import link_stiffness
 from umvic_ros.control.interface import ControlOutput, Controller, MeasuredState, Reference
 from umvic_ros.model.derivatives import FastRigidBodyRates, TustinDifferentiator

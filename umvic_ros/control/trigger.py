@@ -47,7 +47,7 @@ class TriggerConfig:
 
     enabled: trigger on/off; joints: the trigger joints (model names); force_threshold: N (> 0);
     window: samples (>= 1); hold_time: s (>= 0); hysteresis: restore below hysteresis *
-    force_threshold, in (0, 1]; contact: {gain name (``gains.schedule.GAIN_NAMES``): (len(joints),) read-only
+    force_threshold, in (0, 1]; contact: {gain name (``gains.gainset.GAIN_NAMES``): (len(joints),) read-only
     array in ``joints`` order} for the gains the contact set states (Nm/rad, Nms/rad; K_PM > 0,
     the others >= 0); wrench_source: "topic" | "observer".
     """

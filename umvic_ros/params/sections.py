@@ -15,7 +15,8 @@ import numpy as np
 
 from umvic_ros.control.esp import EspConfig
 from umvic_ros.control.observer import ObserverConfig
-from umvic_ros.control.gains.schedule import GAIN_NAMES, GainsConfig, GainSet
+from umvic_ros.control.gains.gainset import GAIN_NAMES, GainSet
+from umvic_ros.control.gains.schedule import GainsConfig
 from umvic_ros.control.gains.validation import contact_gain_set, validate_gains
 from umvic_ros.control.task import TaskConfig
 from umvic_ros.control.trajectory import TrajectoryError, make_trajectory

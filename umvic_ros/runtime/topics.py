@@ -53,7 +53,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from umvic_ros.control.gains.schedule import GAIN_NAMES  # noqa: F401  (the ~/gains layout: T.GAIN_NAMES)
+from umvic_ros.control.gains.gainset import GAIN_NAMES  # noqa: F401  (the ~/gains layout: T.GAIN_NAMES)
 
 LOCKSTEP = "lockstep"
 REALTIME = "realtime"

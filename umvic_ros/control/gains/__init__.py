@@ -1,1 +1,1 @@
-"""UMVIC gains: ``schedule`` (GainSet, GainSchedule, the gains section) and ``validation``."""
+"""UMVIC gains: ``gainset`` (GainSet), ``schedule`` (GainSchedule, the gains section) and ``validation``."""

@@ -33,7 +33,7 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from umvic_ros.control.gains.schedule import DJ, DM, GAIN_NAMES, PJ, PM, GainError, GainSet
+from umvic_ros.control.gains.gainset import DJ, DM, GAIN_NAMES, PJ, PM, GainError, GainSet
 
 #: conversions (the umvic.conversion option) and which equilibrium / band check applies
 HOLD_EQUILIBRIUM_MODES = ("simplified", "full_model")

@@ -39,7 +39,7 @@ from typing import Mapping
 import numpy as np
 import pinocchio as pin
 
-from umvic_ros.control.gains.schedule import GAIN_NAMES, GainSet
+from umvic_ros.control.gains.gainset import GAIN_NAMES, GainSet
 from umvic_ros.control.gains.validation import validate_gains
 from umvic_ros.control.interface import ControlOutput, Controller, MeasuredState, Reference
 from umvic_ros.control.umvic.pss import PssDistribution
