@@ -63,7 +63,7 @@ def generate_launch_description():
                  "min_subscribers": ParameterValue(PythonExpression(["2 if '", record, "' == 'true' else 1"]),
                                                    value_type=int),
                  # lockstep with the recorder: at most pace_lead ahead of what it has taken
-                 # (docs/decisions/recorder.md)
+                 # (docs/decisions/recorder.md; the topic is umvic_ros.runtime.topics.RECORDER_PROGRESS)
                  "pace_topic": ParameterValue(PythonExpression(
                      [f"'/{RECORDER_NODE}/progress' if '", record, "' == 'true' else ''"]), value_type=str),
              }]),

@@ -37,7 +37,7 @@ from umvic_ros.bags.run import Run
 from umvic_ros.experiments.config import CONTROLLER_NODE, Experiment, controller_parameters, run_meta
 from umvic_ros.runtime import topics as T
 from umvic_ros.runtime.inputs import JointSample, WrenchSample
-from umvic_ros.runtime.telemetry import JOINT_SIGNALS, VECTOR_SIGNALS, signal_layout
+from umvic_ros.runtime.telemetry import JOINT_SIGNALS, VECTOR_SIGNALS, Signals, signal_layout
 from umvic_ros.sim.truth import TRUTH_SIZE
 
 #: files written per run besides metrics.json: the law's torque per step (for windowed
@@ -71,16 +71,12 @@ class _Signals:
     signal; ``series`` puts them in command order with the layouts the node publishes
     (``nodes/outputs.py``)."""
 
-    JOINT = JOINT_SIGNALS
-    VECTORS = VECTOR_SIGNALS
-
     def __init__(self, n_steps: int, n: int):
         self.n = n
-        self.layout = lay = signal_layout(n)
+        lay = signal_layout(n)
         self.flat = np.zeros((n_steps, lay["width"].stop))
-        keys = self.JOINT + ("gains",) + tuple(k for k, _ in self.VECTORS)
-        self.rows = {k: self.flat[:, lay[k]] for k in keys}  # column views of ``flat``
-        self.have = {k: np.zeros(n_steps, dtype=bool) for k in keys}
+        self.rows = {k: self.flat[:, lay[k]] for k in Signals.KEYS}  # column views of ``flat``
+        self.have = {k: np.zeros(n_steps, dtype=bool) for k in Signals.KEYS}
 
     def add(self, k: int, sg: dict) -> None:
         """Record step ``k``'s signals (only the keys it has): a RUN step's flat vector at once."""
@@ -106,7 +102,7 @@ class _Signals:
     def series(self, t: np.ndarray, cmd_names, idx: np.ndarray) -> dict:
         """{signal: JointStateSeries} in command order (``idx``: model -> command order)."""
         n, out = self.n, {}
-        for key in self.JOINT:
+        for key in JOINT_SIGNALS:
             h = self.have[key]
             r = self.rows[key][h]
             out[key] = _series(t[h], cmd_names, *(r[:, i * n:(i + 1) * n][:, idx] for i in range(3)))
@@ -116,7 +112,7 @@ class _Signals:
         fields = [np.concatenate([r[:, (3 * g + i) * n:(3 * g + i + 1) * n][:, idx] for g in range(G)], axis=1)
                   for i in range(3)]
         out["gains"] = _series(t[h], [f"{j}/{g}" for g in T.GAIN_NAMES for j in cmd_names], *fields)
-        for key, labels in self.VECTORS:
+        for key, labels in VECTOR_SIGNALS:
             h = self.have[key]
             r = self.rows[key][h]
             z = np.zeros_like(r)
